@@ -1,0 +1,1 @@
+"""HTTP service (FastAPI) accepting cases and returning zarr-stored metrics."""

@@ -1,0 +1,1 @@
+"""The solid phase: DEM spheres with spring-dashpot contacts, walls and periodic ends."""

@@ -1,0 +1,1 @@
+"""Validation cases of solver.dem (registered with solver.validation)."""

@@ -1,0 +1,1 @@
+"""The liquid phase: volume-averaged Navier-Stokes with k-epsilon turbulence."""

@@ -1,0 +1,1 @@
+"""Validation cases of solver.fluid (registered with solver.validation)."""

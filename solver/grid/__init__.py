@@ -1,0 +1,1 @@
+"""Boundary-fitted curvilinear multi-block grids."""

@@ -1,0 +1,1 @@
+"""Validation cases of solver.grid (registered with solver.validation)."""

@@ -1,0 +1,1 @@
+"""Everything that touches MPI: launching ranks, slab decomposition, halo messages."""

@@ -1,0 +1,120 @@
+"""The registry of validation cases.
+
+A case is a function ``f(**params) -> list[Measurement]``. Its defaults are the full-size
+check; ``reduced`` holds the overrides the default test suite uses (smaller, same physics,
+same tolerance).
+"""
+
+from __future__ import annotations
+
+import importlib
+import math
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, field
+from typing import Any
+
+# Modules whose import registers cases. Kept as names so that ``segsim validate`` loads
+# only what it runs and the registry has no import cycles with the physics.
+CASE_MODULES = (
+    "solver.dem.validation",
+    "solver.grid.validation",
+    "solver.fluid.validation",
+)
+
+
+@dataclass(frozen=True)
+class Measurement:
+    """One measured quantity against its expected value.
+
+    ``passed`` is ``|measured - expected| <= tolerance * |expected|`` unless the case sets
+    ``absolute=True`` (then ``|measured - expected| <= tolerance``) or gives ``passed``
+    itself for a range check (``expected`` is then the range centre, documented in params).
+    """
+
+    name: str
+    measured: float
+    expected: float
+    tolerance: float
+    params: dict[str, Any] = field(default_factory=dict)
+    absolute: bool = False
+    passed_override: bool | None = None
+
+    @property
+    def rel_error(self) -> float:
+        if self.expected == 0.0:
+            return abs(self.measured)
+        return abs(self.measured - self.expected) / abs(self.expected)
+
+    @property
+    def passed(self) -> bool:
+        if self.passed_override is not None:
+            return bool(self.passed_override)
+        if not (math.isfinite(self.measured) and math.isfinite(self.expected)):
+            return False
+        if self.absolute:
+            return abs(self.measured - self.expected) <= self.tolerance
+        return self.rel_error <= self.tolerance
+
+    def as_json(self) -> dict[str, Any]:
+        d = asdict(self)
+        d.pop("passed_override")
+        d["rel_error"] = self.rel_error
+        d["passed"] = self.passed
+        return d
+
+
+@dataclass(frozen=True)
+class ValidationCase:
+    name: str
+    func: Callable[..., list[Measurement]]
+    description: str
+    defaults: dict[str, Any]
+    reduced: dict[str, Any]
+
+
+_REGISTRY: dict[str, ValidationCase] = {}
+
+
+def validation_case(name: str, *, reduced: dict[str, Any] | None = None, **defaults: Any):
+    """Register ``func`` as validation case ``name`` with default parameters."""
+
+    def wrap(func: Callable[..., list[Measurement]]) -> Callable[..., list[Measurement]]:
+        if name in _REGISTRY:
+            raise ValueError(f"validation case {name!r} registered twice")
+        doc = (func.__doc__ or "").strip().splitlines()
+        _REGISTRY[name] = ValidationCase(name, func, doc[0] if doc else "", defaults,
+                                         reduced or {})
+        return func
+
+    return wrap
+
+
+def _load() -> None:
+    for module in CASE_MODULES:
+        importlib.import_module(module)
+
+
+def all_cases() -> dict[str, ValidationCase]:
+    _load()
+    return dict(_REGISTRY)
+
+
+def get_case(name: str) -> ValidationCase:
+    cases = all_cases()
+    if name not in cases:
+        raise KeyError(f"unknown validation case {name!r}; known: {', '.join(sorted(cases))}")
+    return cases[name]
+
+
+def run_case(name: str, reduced: bool = False, **overrides: Any) -> list[Measurement]:
+    """Run one case with its defaults, then ``reduced`` overrides, then ``overrides``."""
+    case = get_case(name)
+    params = dict(case.defaults)
+    if reduced:
+        params.update(case.reduced)
+    unknown = set(overrides) - set(params)
+    if unknown:
+        raise KeyError(f"case {name!r} has no parameter(s) {sorted(unknown)}; "
+                       f"known: {sorted(params)}")
+    params.update(overrides)
+    return case.func(**params)
