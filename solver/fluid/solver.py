@@ -1,0 +1,342 @@
+"""State and time step of the liquid phase on one block.
+
+One step t^n -> t^{n+1} (fractional step, pressure-free predictor; Zang, Street & Koseff
+1994, with semi-Lagrangian advection):
+
+1. dt from the CFL limit (or given); nu_t from k^n, eps^n.
+2. Advection: u*, k*, eps* = local cubic of the old fields at the departure points (k and
+   eps bound-preserving).
+3. Diffusion and forces: u* += int_{t^n}^{t^{n+1}} [(1/Phi) div(Phi nu_eff (grad u +
+   grad u^T)) + F(t) + R / (rho Phi)] dt by explicit Heun (RK2) sub-steps under the
+   diffusion stability limit; the same for k and eps, then their implicit sources.
+4. Projection: face fluxes F* by momentum interpolation, A phi = [D F* + V (Phi^{n+1} -
+   Phi^n) / dt] / dt with A = D G; F^{n+1} = F* - dt G phi satisfies the discrete
+   volume-averaged continuity D F^{n+1} + V (Phi^{n+1} - Phi^n) / dt = 0 to the solver
+   tolerance; nodes: u^{n+1} = u* - dt grad phi, p = rho phi.
+
+Walls: no-slip (wall nodes u = 0) with, under k-epsilon, log-law wall functions.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .advection import advect, contravariant, departure_points
+from .geometry import FluidGrid
+from .operators import divergence, face_flux, face_metric, node_gradient
+from .pressure import PressureConfig, PressureSolver
+from .turbulence import KEpsilonConstants, eddy_viscosity, source_update, strain_rate_sq
+from .viscous import (
+    diffusion_stable_dt,
+    face_average,
+    scalar_diffusion,
+    velocity_gradients,
+    viscous_divergence,
+)
+from .wall_functions import WallFunctions
+
+Drive = Callable[[float], np.ndarray]
+
+
+@dataclass(frozen=True)
+class FluidConfig:
+    """Physical and numerical parameters of the liquid phase.
+
+    nu [m^2/s], rho [kg/m^3]; turbulence: "laminar" or "k-epsilon"; cfl: Courant number
+    in lattice units per step (the semi-Lagrangian scheme allows > 1; the axial value is
+    further limited by the halo); dt_max: upper bound of the step [s];
+    diffusion_safety: fraction of the explicit stability limit used per sub-step.
+    """
+
+    nu: float = 1.004e-6
+    rho: float = 998.2
+    turbulence: str = "laminar"
+    cfl: float = 1.0
+    dt_max: float = np.inf
+    diffusion_safety: float = 0.8
+    trajectory_iterations: int = 2
+    bounded_velocity: bool = False
+    pressure: PressureConfig = field(default_factory=PressureConfig)
+    kepsilon: KEpsilonConstants = field(default_factory=KEpsilonConstants)
+
+    def __post_init__(self):
+        if self.turbulence not in ("laminar", "k-epsilon"):
+            raise ValueError(f"turbulence must be 'laminar' or 'k-epsilon', "
+                             f"not {self.turbulence!r}")
+
+
+@dataclass
+class StepInfo:
+    """Diagnostics of one step."""
+
+    t: float
+    dt: float
+    pressure_iterations: int
+    pressure_residual: float
+    continuity_residual: float
+    diffusion_substeps: int
+
+
+def uniform_drive(force: Callable[[float], float]) -> Drive:
+    """Axial body force F(t) e_x [m/s^2] from a scalar function of time."""
+    return lambda t: np.array([force(t), 0.0, 0.0])
+
+
+class FluidSolver:
+    """Liquid phase on one block: state arrays and :meth:`step`.
+
+    Parameters
+    ----------
+    grid : block metrics with axial halo (>= 3).
+    exchange : halo exchanger (``solver.parallel.halo``).
+    config : physics and numerics.
+    drive : F(t) -> (3,) body force per unit mass [m/s^2].
+
+    State (``(NI, nj, nk)`` scalars, ``(3, NI, nj, nk)`` vectors, halos filled):
+    ``u`` [m/s], ``p`` [Pa], ``k`` [m^2/s^2], ``eps`` [m^2/s^3], ``phi`` liquid fraction,
+    ``source`` R [N/m^3], ``t`` [s], ``flux`` F^{n+1} face volume fluxes [m^3/s].
+    """
+
+    def __init__(self, grid: FluidGrid, exchange, config: FluidConfig | None = None,
+                 drive: Drive | None = None):
+        self.g = grid
+        self.ex = exchange
+        self.cfg = config or FluidConfig()
+        self.drive = drive or (lambda t: np.zeros(3))
+        if grid.halo < 3:
+            raise ValueError("the semi-Lagrangian stencil needs an axial halo of >= 3")
+        shp = grid.shape
+        self.i0, self.i1 = grid.halo, grid.halo + grid.ni
+        self.u = np.zeros((3,) + shp)
+        self.p = np.zeros(shp)
+        self.phi = np.ones(shp)
+        self.source = np.zeros((3,) + shp)
+        c = self.cfg.kepsilon
+        self.k = np.full(shp, 1e-8)
+        self.eps = np.full(shp, 1e-8)
+        self.nut = np.zeros(shp)
+        self.t = 0.0
+        self.flux = np.zeros((3,) + shp)
+        self._uc_prev: np.ndarray | None = None
+        self.turbulent = self.cfg.turbulence == "k-epsilon"
+        self.walls = WallFunctions(grid, self.cfg.nu, c) if self.turbulent else None
+        self.cg = np.zeros((3, 3) + shp)
+        face_metric(grid.s_x, grid.xi_x, np.ones(shp), grid.wj, grid.wk, self.i0, self.i1,
+                    self.cg)
+        self.vol = grid.volume
+        self.interior = np.zeros(shp, bool)
+        self.interior[self.i0:self.i1, 1:-1, 1:-1] = True
+        self.pressure = PressureSolver(grid, exchange, self.cfg.pressure)
+        self._phi_set = self.phi.copy()
+        self.wall_tau: list[np.ndarray] = []
+
+    # -- helpers --------------------------------------------------------------------------
+    def fill(self, *arrays: np.ndarray) -> None:
+        """Refill the axial halos of the given arrays."""
+        for a in arrays:
+            self.ex.fill(a)
+
+    def set_velocity(self, u: np.ndarray) -> None:
+        """Set the velocity (3, NI, nj, nk); walls are forced to zero, halos filled."""
+        self.u[:] = u
+        self._zero_walls(self.u)
+        self.fill(self.u)
+        self._uc_prev = None
+
+    @staticmethod
+    def _zero_walls(u: np.ndarray) -> None:
+        u[..., 0, :] = 0.0
+        u[..., -1, :] = 0.0
+        u[..., :, 0] = 0.0
+        u[..., :, -1] = 0.0
+
+    def stable_dt(self) -> float:
+        """CFL-limited step [s] from the current velocity (global over blocks)."""
+        uc = np.empty_like(self.u)
+        contravariant(self.u, self.g.xi_x, uc)
+        own = uc[:, self.i0:self.i1]
+        umax = self.ex.max(float(np.abs(own).max()))
+        uax = self.ex.max(float(np.abs(own[0]).max()))
+        dt = self.cfg.dt_max
+        if umax > 0:
+            dt = min(dt, self.cfg.cfl / umax)
+        if uax > 0:
+            dt = min(dt, (self.g.halo - 1.5) / uax)
+        return dt
+
+    def _nu_eff(self) -> np.ndarray:
+        if not self.turbulent:
+            return np.full(self.g.shape, self.cfg.nu)
+        c = self.cfg.kepsilon
+        eddy_viscosity(self.k, self.eps, c.c_mu, c.nut_max_ratio * self.cfg.nu, self.nut)
+        return self.cfg.nu + self.nut
+
+    # -- the step -------------------------------------------------------------------------
+    def step(self, dt: float | None = None, phi_new: np.ndarray | None = None) -> StepInfo:
+        """Advance one step; ``phi_new`` is the liquid fraction at t^{n+1} (halo filled)."""
+        g, cfg = self.g, self.cfg
+        i0, i1 = self.i0, self.i1
+        if dt is None:
+            dt = self.stable_dt()
+        phi_old = self.phi.copy()
+        if phi_new is not None:
+            self.phi[:] = phi_new
+            self.fill(self.phi)
+        phi = self.phi
+        nu_eff = self._nu_eff()
+
+        # 1. semi-Lagrangian advection
+        uc = np.empty_like(self.u)
+        contravariant(self.u, g.xi_x, uc)
+        um = uc if self._uc_prev is None else 1.5 * uc - 0.5 * self._uc_prev
+        self._uc_prev = uc
+        pts = np.zeros_like(self.u)
+        dmax = departure_points(np.ascontiguousarray(um), dt, i0, i1,
+                                cfg.trajectory_iterations, pts)
+        if dmax > g.halo - 1.0:
+            raise RuntimeError(f"axial departure {dmax:.2f} cells exceeds the halo "
+                               f"({g.halo}); reduce dt")
+        ustar = advect(self.u, pts, i0, i1, cfg.bounded_velocity)
+        self._zero_walls(ustar)
+        self.fill(ustar)
+        if self.turbulent:
+            kstar = advect(self.k, pts, i0, i1, True)
+            estar = advect(self.eps, pts, i0, i1, True)
+            self.fill(kstar, estar)
+
+        # 2. diffusion + body forces (Heun sub-steps)
+        phi_f = np.zeros((3,) + g.shape)
+        face_average(phi, i0, i1, phi_f)
+        mu_f = np.zeros((3,) + g.shape)
+        face_average(phi * nu_eff, i0, i1, mu_f)
+        if self.turbulent:
+            prod_w, eps_w, self.wall_tau = self.walls.apply(ustar, kstar, mu_f, phi_f)
+        phivol = phi * self.vol
+        # the transpose term adds grad(div u) whose spectral radius equals the Laplacian's:
+        # the vector operator's bound is twice the scalar one
+        dts = 0.5 * cfg.diffusion_safety * diffusion_stable_dt(self.cg, mu_f, phivol)
+        nsub = max(1, int(np.ceil(dt / dts)))
+        nsub = int(self.ex.max(nsub))
+        h = dt / nsub
+        rho_phi = cfg.rho * phi
+        du = np.zeros((3, 3) + g.shape)
+        rhs = np.zeros_like(self.u)
+
+        def tendency(v: np.ndarray, t: float) -> np.ndarray:
+            velocity_gradients(v, i0 - 1, i1 + 1, du)
+            viscous_divergence(v, du, g.s_x, g.xi_x, mu_f, g.wj, g.wk, i0, i1, rhs)
+            out = rhs / phivol
+            out += self.drive(t)[:, None, None, None]
+            out += self.source / rho_phi
+            out[:, ~self.interior] = 0.0
+            return out
+
+        v = ustar
+        for s in range(nsub):
+            ts = self.t + s * h
+            f0 = tendency(v, ts)
+            v1 = v + h * f0
+            self.fill(v1)
+            v = v + 0.5 * h * (f0 + tendency(v1, ts + h))
+            self.fill(v)
+        ustar = v
+
+        # 3. projection
+        if not np.array_equal(phi, self._phi_set):
+            self.pressure.set_phi(phi)
+            self._phi_set = phi.copy()
+        fstar = np.zeros_like(self.u)
+        face_flux(ustar, g.s_x, phi, g.wj, g.wk, i0, i1, fstar)
+        div = np.zeros(g.shape)
+        divergence(fstar, i0, i1, div)
+        dphi = (phi - phi_old) * self.vol / dt
+        b = (div + dphi)[i0:i1].ravel() / dt
+        sol, info = self.pressure.solve(b)
+        pphi = np.zeros(g.shape)
+        pphi[i0:i1] = sol.reshape((g.ni,) + g.shape[1:])
+        self.fill(pphi)
+        self.flux = fstar - dt * self.pressure.face_gradient(pphi)
+        divergence(self.flux, i0, i1, div)
+        cont = self._continuity_residual(div + dphi, dphi)
+        grad = np.zeros_like(self.u)
+        node_gradient(pphi, g.xi_x, i0, i1, grad)
+        unew = ustar - dt * grad
+        self._zero_walls(unew)
+        self.fill(unew)
+        self.u = unew
+        self.p = cfg.rho * pphi
+
+        # 4. k-epsilon
+        if self.turbulent:
+            self._turbulence(kstar, estar, nu_eff, phi_f, phivol, dt, prod_w, eps_w, du)
+
+        self.t += dt
+        return StepInfo(self.t, dt, info.iterations, info.residual, cont, nsub)
+
+    def _continuity_residual(self, net: np.ndarray, dphi: np.ndarray) -> float:
+        """max |D F + V dPhi/dt| over max of the gross flux through a dual cell.
+
+        The gross flux (sum of |F| over the cell's faces plus |V dPhi/dt|) is the scale
+        the net imbalance is compared with, so the measure is a relative one even when the
+        net divergence before projection is itself small.
+        """
+        i0, i1 = self.i0, self.i1
+        a = np.abs(self.flux)
+        gross = a.sum(axis=0) + np.abs(dphi)
+        gross[1:] += a[0, :-1]
+        gross[:, 1:] += a[1, :, :-1]
+        gross[:, :, 1:] += a[2, :, :, :-1]
+        num = self.ex.max(float(np.abs(net[i0:i1]).max()))
+        den = self.ex.max(float(gross[i0:i1].max()))
+        return num / den if den > 0 else num
+
+    def _turbulence(self, kstar, estar, nu_eff, phi_f, phivol, dt, prod_w, eps_w, du):
+        g, c = self.g, self.cfg.kepsilon
+        i0, i1 = self.i0, self.i1
+        nu = self.cfg.nu
+        k_old, e_old = self.k, self.eps
+        mu_k = np.zeros((3,) + g.shape)
+        mu_e = np.zeros((3,) + g.shape)
+        face_average(self.phi * (nu + self.nut / c.sigma_k), i0, i1, mu_k)
+        face_average(self.phi * (nu + self.nut / c.sigma_e), i0, i1, mu_e)
+        self.walls.k_wall_faces(mu_k)
+        self.walls.k_wall_faces(mu_e)
+        out = np.zeros(g.shape)
+        fields = []
+        for f, mu in ((kstar, mu_k), (estar, mu_e)):
+            dts = self.cfg.diffusion_safety * diffusion_stable_dt(self.cg, mu, phivol)
+            nsub = int(self.ex.max(max(1, int(np.ceil(dt / dts)))))
+            h = dt / nsub
+            v = f
+            for _ in range(nsub):
+                scalar_diffusion(v, self.cg, mu, i0, i1, out)
+                f0 = np.where(self.interior, out / phivol, 0.0)
+                v1 = v + h * f0
+                self.fill(v1)
+                scalar_diffusion(v1, self.cg, mu, i0, i1, out)
+                v = v + 0.5 * h * (f0 + np.where(self.interior, out / phivol, 0.0))
+                self.fill(v)
+            fields.append(v)
+        knew, enew = fields
+        # production from the projected velocity
+        velocity_gradients(self.u, i0, i1, du)
+        s2 = np.zeros(g.shape)
+        strain_rate_sq(du, g.xi_x, i0, i1, s2)
+        prod = self.nut * s2
+        isp = self.walls.is_p
+        prod[isp] = prod_w[isp]
+        source_update(knew, enew, k_old, e_old, prod, dt, c.c1, c.c2, c.k_min, c.eps_min)
+        enew[isp] = np.maximum(c.c_mu**0.75 * knew[isp]**1.5
+                               / (c.kappa * self.walls.ymin[isp]), c.eps_min)
+        del eps_w
+        # wall nodes: copy the first interior values (not solved; used only in averages)
+        for arr in (knew, enew):
+            arr[:, 0, :] = arr[:, 1, :]
+            arr[:, -1, :] = arr[:, -2, :]
+            arr[:, :, 0] = arr[:, :, 1]
+            arr[:, :, -1] = arr[:, :, -2]
+        self.fill(knew, enew)
+        self.k, self.eps = knew, enew

@@ -1,0 +1,178 @@
+"""Viscous stress and scalar diffusion with the full metric tensor.
+
+Momentum (per unit liquid volume, divided by Phi):
+
+    (1 / Phi) div[ Phi nu_eff (grad u + grad u^T) ]
+        ~ 1 / (Phi V) sum_faces  mu_f  <J dxi^m/dx_b>_f (G_ab + G_ba),
+    G_ab = sum_n (du_a/dxi^n)_f <dxi^n/dx_b>_f,
+
+with mu_f = Phi_f nu_eff,f on the face (averaged from nodes; wall functions override the
+faces next to walls), (du/dxi^n)_f compact for n = m and the average of the two nodal
+central differences for n != m. All non-orthogonal (cross-derivative) terms are kept; the
+transpose term is kept although it vanishes for constant nu in incompressible flow,
+because nu_t varies.
+
+Scalars (k, epsilon): (1 / (Phi V)) sum_faces mu_f sum_n C^{mn}_f (df/dxi^n)_f with
+C^{mn}_f = w <J dxi^m/dx_a>_f <dxi^n/dx_a>_f (``operators.face_metric`` with coef = 1).
+
+Wall nodes (transverse index 0 or n-1) are not updated by these kernels.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+from .operators import dnode, face_weight
+
+
+@njit(cache=True)
+def velocity_gradients(u: np.ndarray, i_lo: int, i_hi: int, out: np.ndarray) -> None:
+    """``out[a, n]`` (3, 3, NI, nj, nk) = du_a/dxi^n at nodes of rows i_lo..i_hi-1."""
+    _, _, nj, nk = u.shape
+    for a in range(3):
+        ua = u[a]
+        for i in range(i_lo, i_hi):
+            for j in range(nj):
+                for k in range(nk):
+                    for n in range(3):
+                        out[a, n, i, j, k] = dnode(ua, n, i, j, k)
+
+
+@njit(cache=True)
+def face_average(f: np.ndarray, i0: int, i1: int, out: np.ndarray) -> None:
+    """Arithmetic face averages ``out[m]`` (3, NI, nj, nk) of a nodal field (NI, nj, nk)."""
+    ni, nj, nk = f.shape
+    out[:] = 0.0
+    for i in range(i0 - 1, i1):
+        for j in range(nj):
+            for k in range(nk):
+                out[0, i, j, k] = 0.5 * (f[i, j, k] + f[i + 1, j, k])
+                if j < nj - 1:
+                    out[1, i, j, k] = 0.5 * (f[i, j, k] + f[i, j + 1, k])
+                if k < nk - 1:
+                    out[2, i, j, k] = 0.5 * (f[i, j, k] + f[i, j, k + 1])
+
+
+@njit(cache=True)
+def viscous_divergence(u: np.ndarray, du: np.ndarray, s_x: np.ndarray, xi_x: np.ndarray,
+                       mu_f: np.ndarray, wj: np.ndarray, wk: np.ndarray, i0: int, i1: int,
+                       out: np.ndarray) -> None:
+    """Integrated viscous force on each dual cell, ``out`` (3, NI, nj, nk) [m^4/s^2].
+
+    ``du`` from :func:`velocity_gradients` on rows i0-1..i1; ``mu_f`` (3, NI, nj, nk) the
+    face values of Phi nu_eff [m^2/s]. Only interior (non-wall) nodes of rows i0..i1-1
+    receive contributions.
+    """
+    _, ni, nj, nk = u.shape
+    out[:] = 0.0
+    dfa = np.empty((3, 3))
+    xif = np.empty((3, 3))
+    sf = np.empty(3)
+    for m in range(3):
+        lo = i0 - 1 if m == 0 else i0
+        for i in range(lo, i1):
+            for j in range(nj):
+                for k in range(nk):
+                    if m == 1 and j == nj - 1:
+                        continue
+                    if m == 2 and k == nk - 1:
+                        continue
+                    i2, j2, k2 = i, j, k
+                    if m == 0:
+                        i2 += 1
+                    elif m == 1:
+                        j2 += 1
+                    else:
+                        k2 += 1
+                    mu = mu_f[m, i, j, k]
+                    if mu == 0.0:
+                        continue
+                    for a in range(3):
+                        for n in range(3):
+                            if n == m:
+                                dfa[a, n] = u[a, i2, j2, k2] - u[a, i, j, k]
+                            else:
+                                dfa[a, n] = 0.5 * (du[a, n, i, j, k] + du[a, n, i2, j2, k2])
+                            xif[n, a] = 0.5 * (xi_x[n, a, i, j, k] + xi_x[n, a, i2, j2, k2])
+                        sf[a] = 0.5 * (s_x[m, a, i, j, k] + s_x[m, a, i2, j2, k2])
+                    w = face_weight(m, j, k, wj, wk) * mu
+                    for a in range(3):
+                        fl = 0.0
+                        for b in range(3):
+                            gab = 0.0
+                            gba = 0.0
+                            for n in range(3):
+                                gab += dfa[a, n] * xif[n, b]
+                                gba += dfa[b, n] * xif[n, a]
+                            fl += (gab + gba) * sf[b]
+                        fl *= w
+                        if i >= i0 and 0 < j < nj - 1 and 0 < k < nk - 1:
+                            out[a, i, j, k] += fl
+                        if i2 < i1 and 0 < j2 < nj - 1 and 0 < k2 < nk - 1:
+                            out[a, i2, j2, k2] -= fl
+
+
+@njit(cache=True)
+def scalar_diffusion(f: np.ndarray, cg: np.ndarray, mu_f: np.ndarray, i0: int, i1: int,
+                     out: np.ndarray) -> None:
+    """Integrated diffusive flux balance of a scalar, ``out`` (NI, nj, nk).
+
+    ``cg`` (3, 3, NI, nj, nk) the face coefficients C^{mn}_f (weights included),
+    ``mu_f`` (3, NI, nj, nk) face diffusivities Phi_f nu_f [m^2/s]; a zero ``mu_f`` makes a
+    face adiabatic (zero flux, used at walls for k).
+    """
+    ni, nj, nk = f.shape
+    out[:] = 0.0
+    for m in range(3):
+        lo = i0 - 1 if m == 0 else i0
+        for i in range(lo, i1):
+            for j in range(nj):
+                for k in range(nk):
+                    if m == 1 and j == nj - 1:
+                        continue
+                    if m == 2 and k == nk - 1:
+                        continue
+                    mu = mu_f[m, i, j, k]
+                    if mu == 0.0:
+                        continue
+                    i2, j2, k2 = i, j, k
+                    if m == 0:
+                        i2 += 1
+                    elif m == 1:
+                        j2 += 1
+                    else:
+                        k2 += 1
+                    fl = 0.0
+                    for n in range(3):
+                        if n == m:
+                            d = f[i2, j2, k2] - f[i, j, k]
+                        else:
+                            d = 0.5 * (dnode(f, n, i, j, k) + dnode(f, n, i2, j2, k2))
+                        fl += cg[m, n, i, j, k] * d
+                    fl *= mu
+                    if i >= i0 and 0 < j < nj - 1 and 0 < k < nk - 1:
+                        out[i, j, k] += fl
+                    if i2 < i1 and 0 < j2 < nj - 1 and 0 < k2 < nk - 1:
+                        out[i2, j2, k2] -= fl
+
+
+def diffusion_stable_dt(cg: np.ndarray, mu_f: np.ndarray, phi_vol: np.ndarray) -> float:
+    """Largest explicit step for the diffusion operator (Gershgorin bound, RK2 limit 2).
+
+    Parameters
+    ----------
+    cg : (3, 3, NI, nj, nk) face coefficients.
+    mu_f : (3, NI, nj, nk) face diffusivities.
+    phi_vol : (NI, nj, nk) Phi V of the nodes (only interior entries are used).
+    """
+    # Row sum of |coefficients| of the 2D/3D stencil: each face adds ~ 2 mu (|C^mm| +
+    # sum_n |C^mn|) to its two nodes.
+    face = np.abs(cg).sum(axis=1) * mu_f  # (3, NI, nj, nk)
+    tot = face.sum(axis=0)
+    tot[1:] += face[0, :-1]
+    tot[:, 1:] += face[1, :, :-1]
+    tot[:, :, 1:] += face[2, :, :, :-1]
+    inner = tot[:, 1:-1, 1:-1] / phi_vol[:, 1:-1, 1:-1]
+    lam = 2.0 * float(inner.max())
+    return np.inf if lam == 0.0 else 2.0 / lam

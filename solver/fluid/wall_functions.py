@@ -1,0 +1,122 @@
+"""Log-law wall functions (Launder & Spalding 1974) for the vertex-centred grid.
+
+Wall nodes lie on the wall (u = 0). For the first interior node P at wall distance y_P
+(measured along the wall normal from the wall node of the same grid line), with
+u_k = C_mu^{1/4} k_P^{1/2} and y* = u_k y_P / nu:
+
+    tau_w / rho = nu_w |u_t,P| / y_P,     nu_w = kappa u_k y_P / ln(E y*)   (y* > 11.225)
+                                          nu_w = nu                          (otherwise),
+
+imposed as the face viscosity of the dual face between the wall node and P, so the wall
+stress enters P's momentum balance through that face with the direction of the tangential
+velocity. In P's k equation the wall face is adiabatic and the production is
+P_k = (tau_w/rho) u_k / (kappa y_P); epsilon at P is fixed to C_mu^{3/4} k_P^{3/2} /
+(kappa y_P). A node next to two walls (square corner) takes P_k and epsilon from the
+nearer wall and the shear of each wall through its own face.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .geometry import FluidGrid
+from .turbulence import KEpsilonConstants
+
+Y_STAR_LAMINAR = 11.225  # intersection of u+ = y+ and the log law for kappa 0.41, E 9.8
+
+
+def _strip(a: np.ndarray, m: int, idx: int) -> np.ndarray:
+    """View of ``a[..., :, idx, :]`` (m = 1) or ``a[..., :, :, idx]`` (m = 2)."""
+    return a[..., :, idx, :] if m == 1 else a[..., :, :, idx]
+
+
+@dataclass(frozen=True, eq=False)
+class WallSide:
+    """One of the four walls of the cross-section."""
+
+    m: int           # transverse direction normal to the wall (1 or 2)
+    face: int        # index of the dual face between wall node and P
+    wall: int        # index of the wall nodes
+    p: int           # index of the first interior nodes
+    y: np.ndarray    # (NI, n_other) wall distance of P [m]
+    n: np.ndarray    # (3, NI, n_other) unit normal into the fluid
+    inner: np.ndarray  # (n_other,) True where P is an interior node along the wall
+
+
+class WallFunctions:
+    """Geometry and per-step evaluation of the wall functions of one block."""
+
+    def __init__(self, grid: FluidGrid, nu: float, const: KEpsilonConstants):
+        self.nu = nu
+        self.c = const
+        nj, nk = grid.shape[1:]
+        self.sides: list[WallSide] = []
+        for m, n_m in ((1, nj), (2, nk)):
+            for wall, p, face, sign in ((0, 1, 0, 1.0), (n_m - 1, n_m - 2, n_m - 2, -1.0)):
+                grad = _strip(grid.s_x[m], m, wall)           # (3, NI, n_other)
+                nrm = sign * grad / np.linalg.norm(grad, axis=0)
+                dx = _strip(grid.x, m, p) - _strip(grid.x, m, wall)
+                y = np.abs((dx * nrm).sum(axis=0))
+                n_other = y.shape[1]
+                inner = np.zeros(n_other, bool)
+                inner[1:-1] = True
+                self.sides.append(WallSide(m, face, wall, p, y, nrm, inner))
+        # nearest wall of every first-interior node
+        shape = grid.shape
+        self.ymin = np.full(shape, np.inf)
+        self.owner = np.full(shape, -1, dtype=int)
+        for s_id, s in enumerate(self.sides):
+            ys = _strip(self.ymin, s.m, s.p)
+            ow = _strip(self.owner, s.m, s.p)
+            closer = (s.y < ys) & s.inner[None, :]
+            ys[closer] = s.y[closer]
+            ow[closer] = s_id
+        self.is_p = self.owner >= 0
+
+    def apply(self, u: np.ndarray, k: np.ndarray, phi_f_mu: np.ndarray,
+              phi_face: np.ndarray) -> tuple[np.ndarray, np.ndarray, list[np.ndarray]]:
+        """Wall-face viscosities, P-node production and epsilon.
+
+        Parameters
+        ----------
+        u : (3, NI, nj, nk) velocity; k : (NI, nj, nk) turbulent kinetic energy.
+        phi_f_mu : (3, NI, nj, nk) face values of Phi nu_eff, overwritten on wall faces.
+        phi_face : (3, NI, nj, nk) face values of Phi.
+
+        Returns
+        -------
+        prod, eps_p : (NI, nj, nk) production [m^2/s^3] and epsilon [m^2/s^3] on P nodes
+        (zero elsewhere); tau : per side (NI, n_other) wall shear stress / rho [m^2/s^2].
+        """
+        c = self.c
+        prod = np.zeros(k.shape)
+        eps_p = np.zeros(k.shape)
+        taus = []
+        cmu4 = c.c_mu**0.25
+        for s_id, s in enumerate(self.sides):
+            up = _strip(u, s.m, s.p)
+            un = (up * s.n).sum(axis=0)
+            ut = np.sqrt(np.maximum((up * up).sum(axis=0) - un * un, 0.0))
+            kp = np.maximum(_strip(k, s.m, s.p), c.k_min)
+            uk = cmu4 * np.sqrt(kp)
+            ystar = uk * s.y / self.nu
+            turb = ystar > Y_STAR_LAMINAR
+            nu_w = np.where(turb, c.kappa * uk * s.y / np.log(c.e_wall * np.maximum(ystar, 1.0)),
+                            self.nu)
+            face_mu = _strip(phi_f_mu[s.m], s.m, s.face)
+            face_mu[:, s.inner] = (_strip(phi_face[s.m], s.m, s.face) * nu_w)[:, s.inner]
+            tau = nu_w * ut / s.y
+            taus.append(tau)
+            mine = _strip(self.owner, s.m, s.p) == s_id
+            pk = np.where(turb, tau * uk / (c.kappa * s.y), 0.0)
+            ep = c.c_mu**0.75 * kp**1.5 / (c.kappa * s.y)
+            _strip(prod, s.m, s.p)[mine] = pk[mine]
+            _strip(eps_p, s.m, s.p)[mine] = ep[mine]
+        return prod, eps_p, taus
+
+    def k_wall_faces(self, mu_k: np.ndarray) -> None:
+        """Make the wall faces adiabatic for k (zero flux) in place on ``mu_k``."""
+        for s in self.sides:
+            _strip(mu_k[s.m], s.m, s.face)[:] = 0.0
