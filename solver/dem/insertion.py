@@ -1,0 +1,201 @@
+"""Initial beds: random non-overlapping insertion, then settling under gravity."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+
+import numpy as np
+from numba import njit
+
+from solver.dem.contact import Species
+
+RANDOM_LOOSE_LIMIT = 0.64   # no random packing of spheres is denser than this
+
+
+@njit(cache=True)
+def _insert(candidates, radii, order, lo, inv_h, dims, max_per_cell, placed_pos, placed_r):
+    """Accept candidate positions that overlap nothing placed before (greedy, in order).
+
+    candidates : (n, n_try, 3) tries per particle; returns a bool array of successes.
+    """
+    nx, ny, nz = dims[0], dims[1], dims[2]
+    cell_count = np.zeros(nx * ny * nz, dtype=np.int64)
+    cell_items = np.empty((nx * ny * nz, max_per_cell), dtype=np.int64)
+    ok = np.zeros(len(order), dtype=np.bool_)
+    nplaced = 0
+    for a in range(len(order)):
+        i = order[a]
+        ri = radii[i]
+        for t in range(candidates.shape[1]):
+            x, y, z = candidates[i, t, 0], candidates[i, t, 1], candidates[i, t, 2]
+            cx = min(max(int((x - lo[0]) * inv_h), 0), nx - 1)
+            cy = min(max(int((y - lo[1]) * inv_h), 0), ny - 1)
+            cz = min(max(int((z - lo[2]) * inv_h), 0), nz - 1)
+            free = True
+            for dz in range(-1, 2):
+                for dy in range(-1, 2):
+                    for dx in range(-1, 2):
+                        jx, jy, jz = cx + dx, cy + dy, cz + dz
+                        if jx < 0 or jy < 0 or jz < 0 or jx >= nx or jy >= ny or jz >= nz:
+                            continue
+                        c = jx + nx * (jy + ny * jz)
+                        for q in range(cell_count[c]):
+                            j = cell_items[c, q]
+                            d2 = ((x - placed_pos[j, 0]) ** 2 + (y - placed_pos[j, 1]) ** 2
+                                  + (z - placed_pos[j, 2]) ** 2)
+                            if d2 < (ri + placed_r[j]) ** 2:
+                                free = False
+                                break
+                        if not free:
+                            break
+                    if not free:
+                        break
+                if not free:
+                    break
+            if free:
+                c = cx + nx * (cy + ny * cz)
+                if cell_count[c] < max_per_cell:
+                    cell_items[c, cell_count[c]] = nplaced
+                    cell_count[c] += 1
+                    placed_pos[nplaced, 0] = x
+                    placed_pos[nplaced, 1] = y
+                    placed_pos[nplaced, 2] = z
+                    placed_r[nplaced] = ri
+                    nplaced += 1
+                    ok[i] = True
+                    for k in range(3):
+                        candidates[i, 0, k] = candidates[i, t, k]
+                    break
+    return ok
+
+
+def random_insertion(radii: np.ndarray, sampler: Callable[[np.ndarray, float, np.random.Generator],
+                                                          np.ndarray],
+                     box_lo: np.ndarray, box_hi: np.ndarray, rng: np.random.Generator,
+                     tries: int = 200) -> tuple[np.ndarray, np.ndarray]:
+    """Place spheres one by one (largest first) at random points that overlap nothing.
+
+    ``sampler(radii, n_try, rng)`` returns (n, n_try, 3) candidate centres that keep each
+    sphere inside the container. Returns (positions (n, 3), placed mask (n,)).
+    """
+    radii = np.asarray(radii, dtype=np.float64)
+    n = len(radii)
+    cand = np.ascontiguousarray(sampler(radii, tries, rng), dtype=np.float64)
+    h = 2.0 * radii.max()
+    lo = np.asarray(box_lo, dtype=np.float64)
+    dims = np.maximum(1, np.ceil((np.asarray(box_hi) - lo) / h)).astype(np.int64)
+    order = np.argsort(-radii, kind="stable")
+    placed_pos = np.zeros((n, 3))
+    placed_r = np.zeros(n)
+    ok = _insert(cand, radii, order, lo, 1.0 / h, dims, 16, placed_pos, placed_r)
+    return cand[:, 0, :].copy(), ok
+
+
+def species_radii(species: list[Species], counts: list[int]) -> tuple[np.ndarray, np.ndarray]:
+    """Radii (m) and species index of a mix, species by species."""
+    if len(counts) != len(species):
+        raise ValueError("one particle count per species is needed")
+    for s, c in zip(species, counts, strict=True):
+        if c < 0:
+            raise ValueError(f"species {s.name!r}: count must be >= 0, got {c}")
+    idx = np.repeat(np.arange(len(species)), counts)
+    radii = np.array([0.5 * s.diameter for s in species])[idx]
+    return radii, idx
+
+
+def pipe_bed(species: list[Species], counts: list[int], radius: float, length: float,
+             rng: np.random.Generator, x0: float = 0.0, fill: float = 0.5,
+             ) -> tuple[np.ndarray, np.ndarray]:
+    """Random non-overlapping mix in the lower part of a pipe along x (axis at y = z = 0).
+
+    Particles go below height ``fill`` x diameter above the bottom first; the band grows
+    until every particle finds a place. Raises ValueError when the mix cannot fit.
+    """
+    radii, idx = species_radii(species, counts)
+    v_particles = float(np.sum(4.0 / 3.0 * math.pi * radii**3))
+    v_pipe = math.pi * radius**2 * length
+    if v_particles > RANDOM_LOOSE_LIMIT * v_pipe:
+        raise ValueError(
+            f"species counts: {len(radii)} particles ({v_particles:.3g} m³) do not fit in "
+            f"the pipe ({v_pipe:.3g} m³) at any random packing (max {RANDOM_LOOSE_LIMIT})")
+    if radii.max() >= radius:
+        raise ValueError("species diameter: a particle is wider than the pipe")
+    band = fill
+    while True:
+        top = -radius + band * 2.0 * radius
+
+        def sampler(r, n_try, g, top=top):
+            # z uniform in the band, y uniform across the chord at that height: not
+            # area-uniform, which does not matter for a bed that settles afterwards.
+            n = len(r)
+            rr = (radius - r)[:, None]
+            zmax = np.minimum(top - r[:, None], rr)
+            cand = np.empty((n, n_try, 3))
+            cand[..., 0] = x0 + g.random((n, n_try)) * length
+            z = -rr + g.random((n, n_try)) * np.maximum(zmax + rr, 0.0)
+            half_chord = np.sqrt(np.maximum(rr**2 - z**2, 0.0))
+            cand[..., 1] = (2.0 * g.random((n, n_try)) - 1.0) * half_chord
+            cand[..., 2] = z
+            return cand
+
+        pos, ok = random_insertion(radii, sampler, np.array([x0, -radius, -radius]),
+                                   np.array([x0 + length, radius, radius]), rng)
+        if ok.all():
+            return pos, idx
+        if band >= 1.0:
+            raise ValueError(
+                f"species counts: only {int(ok.sum())} of {len(radii)} particles could be "
+                "placed without overlap in the pipe")
+        band = min(1.0, band + 0.15)
+
+
+def box_bed(species: list[Species], counts: list[int], lx: float, ly: float, height: float,
+            rng: np.random.Generator, periodic_x: bool = True) -> tuple[np.ndarray, np.ndarray]:
+    """Random non-overlapping mix in [0, lx] x [0, ly] x [0, height] (x periodic or walled).
+
+    On a periodic x the spheres near the two ends may overlap each other's images; the
+    first steps push such pairs apart.
+    """
+    radii, idx = species_radii(species, counts)
+
+    def sampler(r, n_try, g):
+        n = len(r)
+        cand = np.empty((n, n_try, 3))
+        if periodic_x:
+            cand[..., 0] = g.random((n, n_try)) * lx
+        else:
+            cand[..., 0] = r[:, None] + g.random((n, n_try)) * (lx - 2 * r[:, None])
+        cand[..., 1] = r[:, None] + g.random((n, n_try)) * (ly - 2 * r[:, None])
+        cand[..., 2] = r[:, None] + g.random((n, n_try)) * (height - 2 * r[:, None])
+        return cand
+
+    pos, ok = random_insertion(radii, sampler, np.zeros(3), np.array([lx, ly, height]), rng)
+    if not ok.all():
+        raise ValueError(f"species counts: only {int(ok.sum())} of {len(radii)} particles "
+                         f"fit without overlap in the {lx} x {ly} x {height} m box")
+    return pos, idx
+
+
+def settle(system, *, ke_per_particle: float | None = None, max_time: float = 2.0,
+           check_every: float = 0.005, progress: Callable[[float, float], None] | None = None
+           ) -> float:
+    """Run until the mean kinetic energy per particle falls below a threshold.
+
+    The default threshold is 1e-6 m g d of the smallest species: the bed is then at rest to
+    within a thousandth of a diameter per second of drift. Returns the settling time (s).
+    """
+    if ke_per_particle is None:
+        s = min(system.species, key=lambda sp: sp.mass)
+        ke_per_particle = 1e-6 * s.mass * 9.81 * s.diameter
+    n = max(1, system.n_particles)
+    steps = max(1, round(check_every / system.dt))
+    t0 = system.time
+    while system.time - t0 < max_time:
+        system.run(steps)
+        ke = system.kinetic_energy() / n
+        if progress is not None:
+            progress(system.time - t0, ke)
+        if ke < ke_per_particle and system.time - t0 > 5 * check_every:
+            break
+    return system.time - t0

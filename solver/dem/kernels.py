@@ -1,0 +1,677 @@
+"""Numba kernels of the DEM step: cell binning, Verlet lists, walls, the fused step.
+
+Conventions
+-----------
+- Local particles ``0 .. n_own-1`` are owned (integrated here); ``n_own .. n_own+n_ghost-1``
+  are ghosts (copies of other ranks' particles, or periodic images), read but not moved.
+- Positions, velocities, ... are (capacity, 3) float64; per-particle scalars (capacity,).
+- ``vel`` holds the leapfrog half-step velocity v_{n-1/2}; ``vel_c`` the contact velocity
+  v_n ≈ v_{n-1/2} + Δt/2 a_{n-1}, used by the dashpots (second order in Δt, and what a
+  ghost carries). The same for ``omega``/``omega_c``.
+- Half Verlet list in CSR form: ``nbr_start[i] .. nbr_start[i+1]`` are the partners j of
+  owned i with j > i (owned) or j a ghost. ``nbr_hist[k]`` is the tangential spring
+  ξ (m) of entry k, in i's frame (force on i is -k_t ξ).
+- Pair constants come from (ns+1, ns+1) tables indexed by species; index ns is the wall.
+"""
+
+import numpy as np
+from numba import njit
+
+from solver.dem.walls import closest_point_triangle
+
+MAX_WALL_SLOTS = 4          # simultaneous wall contacts with tangential history
+MAX_WALL_CANDIDATES = 32    # wall faces in contact with one particle in one step
+SLOT_MATCH_COS = 0.7        # a wall contact keeps its history while its normal turns < 45°
+
+
+# --------------------------------------------------------------------------- cell grid
+@njit(cache=True)
+def cell_index(x, y, z, origin, inv_h, dims):
+    ix = int((x - origin[0]) * inv_h)
+    iy = int((y - origin[1]) * inv_h)
+    iz = int((z - origin[2]) * inv_h)
+    ix = min(max(ix, 0), dims[0] - 1)
+    iy = min(max(iy, 0), dims[1] - 1)
+    iz = min(max(iz, 0), dims[2] - 1)
+    return ix + dims[0] * (iy + dims[1] * iz)
+
+
+@njit(cache=True)
+def sort_order_by_cell(pos, n, origin, inv_h, dims):
+    """Counting sort of particles 0..n-1 by cell: returns the permutation (new -> old)."""
+    ncell = dims[0] * dims[1] * dims[2]
+    counts = np.zeros(ncell + 1, dtype=np.int64)
+    cells = np.empty(n, dtype=np.int64)
+    for i in range(n):
+        c = cell_index(pos[i, 0], pos[i, 1], pos[i, 2], origin, inv_h, dims)
+        cells[i] = c
+        counts[c + 1] += 1
+    for c in range(ncell):
+        counts[c + 1] += counts[c]
+    order = np.empty(n, dtype=np.int64)
+    for i in range(n):
+        c = cells[i]
+        order[counts[c]] = i
+        counts[c] += 1
+    return order
+
+
+@njit(cache=True)
+def bin_particles(pos, n, origin, inv_h, dims):
+    """CSR cell lists of particles 0..n-1: (cell_start (ncell+1), cell_items (n))."""
+    ncell = dims[0] * dims[1] * dims[2]
+    start = np.zeros(ncell + 1, dtype=np.int64)
+    cells = np.empty(n, dtype=np.int64)
+    for i in range(n):
+        c = cell_index(pos[i, 0], pos[i, 1], pos[i, 2], origin, inv_h, dims)
+        cells[i] = c
+        start[c + 1] += 1
+    for c in range(ncell):
+        start[c + 1] += start[c]
+    fill = start[:-1].copy()
+    items = np.empty(n, dtype=np.int64)
+    for i in range(n):
+        items[fill[cells[i]]] = i
+        fill[cells[i]] += 1
+    return start, items
+
+
+# --------------------------------------------------------------------------- histories
+@njit(cache=True)
+def histories_to_partners(n_own, gid, nbr_start, nbr_j, nbr_hist,
+                          partner_n, partner_gid, partner_hist):
+    """Per-particle tables of the active tangential springs, keyed by partner global id.
+
+    Each owned particle gets (partner gid, ξ in its own frame); an owned-owned pair is
+    written to both ends (ξ and -ξ), so that a particle carries its contacts when it
+    migrates or is re-sorted. Returns the largest table length needed.
+    """
+    maxp = partner_gid.shape[1]
+    need = 0
+    for i in range(n_own):
+        partner_n[i] = 0
+    for i in range(n_own):
+        for k in range(nbr_start[i], nbr_start[i + 1]):
+            hx, hy, hz = nbr_hist[k, 0], nbr_hist[k, 1], nbr_hist[k, 2]
+            if hx == 0.0 and hy == 0.0 and hz == 0.0:
+                continue
+            j = nbr_j[k]
+            m = partner_n[i]
+            if m < maxp:
+                partner_gid[i, m] = gid[j]
+                partner_hist[i, m, 0] = hx
+                partner_hist[i, m, 1] = hy
+                partner_hist[i, m, 2] = hz
+            partner_n[i] = m + 1
+            need = max(need, m + 1)
+            if j < n_own:
+                m = partner_n[j]
+                if m < maxp:
+                    partner_gid[j, m] = gid[i]
+                    partner_hist[j, m, 0] = -hx
+                    partner_hist[j, m, 1] = -hy
+                    partner_hist[j, m, 2] = -hz
+                partner_n[j] = m + 1
+                need = max(need, m + 1)
+    return need
+
+
+# --------------------------------------------------------------------------- lists
+@njit(cache=True)
+def build_neighbour_list(n_own, n_tot, pos, radius, gid, skin, origin, inv_h, dims,
+                         partner_n, partner_gid, partner_hist):
+    """Half Verlet list (CSR) of pairs closer than r_i + r_j + skin, histories restored.
+
+    Returns (nbr_start (n_own+1,), nbr_j (m,), nbr_hist (m, 3)).
+    """
+    cell_start, cell_items = bin_particles(pos, n_tot, origin, inv_h, dims)
+    nx, ny, nz = dims[0], dims[1], dims[2]
+    counts = np.zeros(n_own + 1, dtype=np.int64)
+    for sweep in range(2):
+        if sweep == 1:
+            for i in range(n_own):
+                counts[i + 1] += counts[i]
+            nbr_j = np.empty(counts[n_own], dtype=np.int64)
+            nbr_hist = np.zeros((counts[n_own], 3))
+        for i in range(n_own):
+            xi, yi, zi, ri = pos[i, 0], pos[i, 1], pos[i, 2], radius[i]
+            c = cell_index(xi, yi, zi, origin, inv_h, dims)
+            cx = c % nx
+            cy = (c // nx) % ny
+            cz = c // (nx * ny)
+            k = counts[i] if sweep == 1 else 0
+            for dz in range(-1, 2):
+                jz = cz + dz
+                if jz < 0 or jz >= nz:
+                    continue
+                for dy in range(-1, 2):
+                    jy = cy + dy
+                    if jy < 0 or jy >= ny:
+                        continue
+                    for dx in range(-1, 2):
+                        jx = cx + dx
+                        if jx < 0 or jx >= nx:
+                            continue
+                        cc = jx + nx * (jy + ny * jz)
+                        for q in range(cell_start[cc], cell_start[cc + 1]):
+                            j = cell_items[q]
+                            if j < n_own and j <= i:
+                                continue
+                            ddx = xi - pos[j, 0]
+                            ddy = yi - pos[j, 1]
+                            ddz = zi - pos[j, 2]
+                            reach = ri + radius[j] + skin
+                            if ddx * ddx + ddy * ddy + ddz * ddz < reach * reach:
+                                if sweep == 0:
+                                    k += 1
+                                else:
+                                    nbr_j[k] = j
+                                    gj = gid[j]
+                                    for m in range(min(partner_n[i], partner_gid.shape[1])):
+                                        if partner_gid[i, m] == gj:
+                                            nbr_hist[k, 0] = partner_hist[i, m, 0]
+                                            nbr_hist[k, 1] = partner_hist[i, m, 1]
+                                            nbr_hist[k, 2] = partner_hist[i, m, 2]
+                                            break
+                                    k += 1
+            if sweep == 0:
+                counts[i + 1] = k
+    return counts, nbr_j, nbr_hist
+
+
+@njit(cache=True)
+def point_triangle_distance2(px, py, pz, tri_pts, t):
+    qx, qy, qz, _ = closest_point_triangle(
+        px, py, pz, tri_pts[t, 0, 0], tri_pts[t, 0, 1], tri_pts[t, 0, 2],
+        tri_pts[t, 1, 0], tri_pts[t, 1, 1], tri_pts[t, 1, 2],
+        tri_pts[t, 2, 0], tri_pts[t, 2, 1], tri_pts[t, 2, 2])
+    return (px - qx) ** 2 + (py - qy) ** 2 + (pz - qz) ** 2
+
+
+@njit(cache=True)
+def build_wall_list(n_own, pos, radius, skin, tri_pts, origin, inv_h, dims):
+    """Per owned particle, the wall triangles closer than r + skin (CSR)."""
+    ntri = tri_pts.shape[0]
+    nx, ny, nz = dims[0], dims[1], dims[2]
+    ncell = nx * ny * nz
+    h = 1.0 / inv_h
+    rmax = 0.0
+    for i in range(n_own):
+        rmax = max(rmax, radius[i])
+    reach = rmax + skin
+    # Bin each triangle into every cell its reach-expanded bounding box overlaps.
+    lo = np.empty((ntri, 3), dtype=np.int64)
+    hi = np.empty((ntri, 3), dtype=np.int64)
+    cstart = np.zeros(ncell + 1, dtype=np.int64)
+    for t in range(ntri):
+        for a in range(3):
+            mn = min(tri_pts[t, 0, a], tri_pts[t, 1, a], tri_pts[t, 2, a]) - reach
+            mx = max(tri_pts[t, 0, a], tri_pts[t, 1, a], tri_pts[t, 2, a]) + reach
+            lo[t, a] = min(max(int(np.floor((mn - origin[a]) / h)), 0), dims[a] - 1)
+            hi[t, a] = min(max(int(np.floor((mx - origin[a]) / h)), 0), dims[a] - 1)
+        for iz in range(lo[t, 2], hi[t, 2] + 1):
+            for iy in range(lo[t, 1], hi[t, 1] + 1):
+                for ix in range(lo[t, 0], hi[t, 0] + 1):
+                    cstart[ix + nx * (iy + ny * iz) + 1] += 1
+    for c in range(ncell):
+        cstart[c + 1] += cstart[c]
+    fill = cstart[:-1].copy()
+    items = np.empty(cstart[ncell], dtype=np.int64)
+    for t in range(ntri):
+        for iz in range(lo[t, 2], hi[t, 2] + 1):
+            for iy in range(lo[t, 1], hi[t, 1] + 1):
+                for ix in range(lo[t, 0], hi[t, 0] + 1):
+                    c = ix + nx * (iy + ny * iz)
+                    items[fill[c]] = t
+                    fill[c] += 1
+    counts = np.zeros(n_own + 1, dtype=np.int64)
+    for sweep in range(2):
+        if sweep == 1:
+            for i in range(n_own):
+                counts[i + 1] += counts[i]
+            wall_tri = np.empty(counts[n_own], dtype=np.int64)
+        for i in range(n_own):
+            c = cell_index(pos[i, 0], pos[i, 1], pos[i, 2], origin, inv_h, dims)
+            k = counts[i] if sweep == 1 else 0
+            ri = radius[i] + skin
+            for q in range(cstart[c], cstart[c + 1]):
+                t = items[q]
+                if point_triangle_distance2(pos[i, 0], pos[i, 1], pos[i, 2], tri_pts, t) < ri * ri:
+                    if sweep == 1:
+                        wall_tri[k] = t
+                    k += 1
+            if sweep == 0:
+                counts[i + 1] = k
+    return counts, wall_tri
+
+
+# --------------------------------------------------------------------------- contact law
+@njit(cache=True, fastmath=True, inline="always")
+def spring_dashpot(nx, ny, nz, overlap, vcx, vcy, vcz, hist, k, kn, kt, etan, etat, mu, dt):
+    """Force on the particle (and new tangential spring) of one contact.
+
+    n points from the partner (or wall) to the particle; v_c is the particle's contact-point
+    velocity relative to the partner. ``hist[k]`` holds ξ and is updated in place.
+    Returns (fx, fy, fz, ftx, fty, ftz, elastic energy).
+    """
+    vn = vcx * nx + vcy * ny + vcz * nz
+    fn = kn * overlap - etan * vn
+    vtx = vcx - vn * nx
+    vty = vcy - vn * ny
+    vtz = vcz - vn * nz
+    # Rotate the stored spring into the current tangent plane, keeping its length.
+    hx, hy, hz = hist[k, 0], hist[k, 1], hist[k, 2]
+    h2 = hx * hx + hy * hy + hz * hz
+    if h2 > 0.0:
+        hn = hx * nx + hy * ny + hz * nz
+        hx -= hn * nx
+        hy -= hn * ny
+        hz -= hn * nz
+        p2 = hx * hx + hy * hy + hz * hz
+        if p2 > 0.0:
+            scale = np.sqrt(h2 / p2)
+            hx *= scale
+            hy *= scale
+            hz *= scale
+    hx += vtx * dt
+    hy += vty * dt
+    hz += vtz * dt
+    ftx = -kt * hx - etat * vtx
+    fty = -kt * hy - etat * vty
+    ftz = -kt * hz - etat * vtz
+    fmax = mu * max(fn, 0.0)
+    ft2 = ftx * ftx + fty * fty + ftz * ftz
+    if ft2 > fmax * fmax:
+        # Coulomb slider: cap |F_t| and set the spring to what the capped force implies.
+        s = fmax / np.sqrt(ft2)
+        ftx *= s
+        fty *= s
+        ftz *= s
+        if kt > 0.0:
+            hx = -(ftx + etat * vtx) / kt
+            hy = -(fty + etat * vty) / kt
+            hz = -(ftz + etat * vtz) / kt
+    hist[k, 0] = hx
+    hist[k, 1] = hy
+    hist[k, 2] = hz
+    energy = 0.5 * kn * overlap * overlap + 0.5 * kt * (hx * hx + hy * hy + hz * hz)
+    return fn * nx + ftx, fn * ny + fty, fn * nz + ftz, ftx, fty, ftz, energy
+
+
+# --------------------------------------------------------------------------- walls
+@njit(cache=True, fastmath=True)
+def _is_local_minimum(px, py, pz, qx, qy, qz, t, feat, edge_nbr_dir, vert_start, vert_dir,
+                      tri_vert):
+    """Is q (on an edge or vertex of triangle t) the closest point of the whole surface?
+
+    An edge point is, unless the face across that edge leans toward p: with u the unit
+    in-plane direction from the edge into the neighbour face, (p - q)·u must be <= 0.
+    A vertex is, unless p projects onto the inside of one of its edges: (p - V)·(W - V)
+    <= 0 for every edge V-W. Without this, the edge of a face two rings away from the
+    true contact would touch a large sphere too and count twice.
+    """
+    dx, dy, dz = px - qx, py - qy, pz - qz
+    tol = 1e-9 * np.sqrt(dx * dx + dy * dy + dz * dz)
+    if feat <= 3:
+        e = feat - 1
+        return (dx * edge_nbr_dir[t, e, 0] + dy * edge_nbr_dir[t, e, 1]
+                + dz * edge_nbr_dir[t, e, 2]) <= tol
+    v = tri_vert[t, feat - 4]
+    for q in range(vert_start[v], vert_start[v + 1]):
+        if dx * vert_dir[q, 0] + dy * vert_dir[q, 1] + dz * vert_dir[q, 2] > tol:
+            return False
+    return True
+
+
+@njit(cache=True, fastmath=True)
+def wall_forces(i, px, py, pz, ri, vx, vy, vz, wx, wy, wz, s, ns,
+                wall_start, wall_tri, tri_pts, tri_nrm, tri_vert, edge_nbr_dir,
+                vert_start, vert_dir, slot_n, slot_hist, k_n, k_t, eta_n, eta_t, mu, dt,
+                scratch_f, scratch_i):
+    """Sum of wall contact forces and torques on particle i, each contact counted once.
+
+    A face contact (closest point inside a triangle) always counts. An edge or vertex
+    contact counts only if it is the closest point of the surface around it (see
+    _is_local_minimum) and no contact already counted has the same closest point.
+    Returns (fx, fy, fz, tx, ty, tz, elastic energy).
+    """
+    ncand = 0
+    # scratch_f[c] = (n, overlap, q, spare spring), scratch_i[c] = (is_face, accepted)
+    for q in range(wall_start[i], wall_start[i + 1]):
+        t = wall_tri[q]
+        qx, qy, qz, feat = closest_point_triangle(
+            px, py, pz, tri_pts[t, 0, 0], tri_pts[t, 0, 1], tri_pts[t, 0, 2],
+            tri_pts[t, 1, 0], tri_pts[t, 1, 1], tri_pts[t, 1, 2],
+            tri_pts[t, 2, 0], tri_pts[t, 2, 1], tri_pts[t, 2, 2])
+        dx, dy, dz = px - qx, py - qy, pz - qz
+        if feat == 0:
+            # Face interior: signed distance along the inward normal, so a centre that has
+            # crossed the face is still pushed back into the domain.
+            sd = dx * tri_nrm[t, 0] + dy * tri_nrm[t, 1] + dz * tri_nrm[t, 2]
+            if sd >= ri or sd <= -ri:
+                continue
+            nx, ny, nz, ov = tri_nrm[t, 0], tri_nrm[t, 1], tri_nrm[t, 2], ri - sd
+        else:
+            d2 = dx * dx + dy * dy + dz * dz
+            if d2 >= ri * ri or d2 == 0.0:
+                continue
+            if not _is_local_minimum(px, py, pz, qx, qy, qz, t, feat, edge_nbr_dir,
+                                     vert_start, vert_dir, tri_vert):
+                continue
+            d = np.sqrt(d2)
+            nx, ny, nz, ov = dx / d, dy / d, dz / d, ri - d
+        if ncand < scratch_f.shape[0]:
+            scratch_f[ncand, 0] = nx
+            scratch_f[ncand, 1] = ny
+            scratch_f[ncand, 2] = nz
+            scratch_f[ncand, 3] = ov
+            scratch_f[ncand, 4] = qx
+            scratch_f[ncand, 5] = qy
+            scratch_f[ncand, 6] = qz
+            scratch_i[ncand, 0] = 1 if feat == 0 else 0
+            scratch_i[ncand, 1] = 0
+            ncand += 1
+    # Accept faces first, then the rest; a closest point already taken counts once.
+    same = (1e-7 * ri) ** 2
+    for sweep in range(2):
+        for c in range(ncand):
+            if scratch_i[c, 0] != 1 - sweep:
+                continue
+            keep = 1
+            for o in range(ncand):
+                if scratch_i[o, 1] == 1:
+                    ddx = scratch_f[o, 4] - scratch_f[c, 4]
+                    ddy = scratch_f[o, 5] - scratch_f[c, 5]
+                    ddz = scratch_f[o, 6] - scratch_f[c, 6]
+                    if ddx * ddx + ddy * ddy + ddz * ddz <= same:
+                        keep = 0
+                        break
+            scratch_i[c, 1] = keep
+    # Forces, with the tangential spring kept in per-particle slots matched by normal.
+    fx = fy = fz = tx = ty = tz = energy = 0.0
+    used = 0
+    for c in range(ncand):
+        if scratch_i[c, 1] == 0:
+            continue
+        nx, ny, nz, ov = scratch_f[c, 0], scratch_f[c, 1], scratch_f[c, 2], scratch_f[c, 3]
+        best = -1
+        best_cos = SLOT_MATCH_COS
+        free = -1
+        for m in range(MAX_WALL_SLOTS):
+            if (used >> m) & 1:
+                continue
+            sn2 = slot_n[i, m, 0] ** 2 + slot_n[i, m, 1] ** 2 + slot_n[i, m, 2] ** 2
+            if sn2 == 0.0:
+                if free < 0:
+                    free = m
+                continue
+            cs = slot_n[i, m, 0] * nx + slot_n[i, m, 1] * ny + slot_n[i, m, 2] * nz
+            if cs > best_cos:
+                best_cos = cs
+                best = m
+        if best < 0:
+            best = free
+            if best >= 0:
+                slot_hist[i, best, 0] = 0.0
+                slot_hist[i, best, 1] = 0.0
+                slot_hist[i, best, 2] = 0.0
+        # contact-point velocity of the particle: v - r ω x n (the wall is at rest)
+        vcx = vx - ri * (wy * nz - wz * ny)
+        vcy = vy - ri * (wz * nx - wx * nz)
+        vcz = vz - ri * (wx * ny - wy * nx)
+        if best >= 0:
+            used |= 1 << best
+            slot_n[i, best, 0] = nx
+            slot_n[i, best, 1] = ny
+            slot_n[i, best, 2] = nz
+            hist = slot_hist[i]
+            slot = best
+        else:
+            # More simultaneous wall contacts than slots: this one gets no spring memory.
+            scratch_f[c, 7] = 0.0
+            scratch_f[c, 8] = 0.0
+            scratch_f[c, 9] = 0.0
+            hist = scratch_f[c:c + 1, 7:10]
+            slot = 0
+        cfx, cfy, cfz, ftx, fty, ftz, e = spring_dashpot(
+            nx, ny, nz, ov, vcx, vcy, vcz, hist, slot, k_n[s, ns], k_t[s, ns],
+            eta_n[s, ns], eta_t[s, ns], mu[s, ns], dt)
+        fx += cfx
+        fy += cfy
+        fz += cfz
+        # torque (-r n) x F_t
+        tx -= ri * (ny * ftz - nz * fty)
+        ty -= ri * (nz * ftx - nx * ftz)
+        tz -= ri * (nx * fty - ny * ftx)
+        energy += e
+    # Slots not touched this step: the contact has ended, forget its spring.
+    for m in range(MAX_WALL_SLOTS):
+        if not (used >> m) & 1:
+            slot_n[i, m, 0] = 0.0
+            slot_n[i, m, 1] = 0.0
+            slot_n[i, m, 2] = 0.0
+    return fx, fy, fz, tx, ty, tz, energy
+
+
+# --------------------------------------------------------------------------- the step
+@njit(cache=True, fastmath=True)
+def step(n_own, pos, vel, vel_c, omega, omega_c, force, torque, force_out, ext_force,
+         ext_torque, radius, species, mass_s, inv_mass_s, inv_inertia_s,
+         k_n, k_t, eta_n, eta_t, mu, gravity, dt,
+         nbr_start, nbr_j, nbr_hist, wall_start, wall_tri, tri_pts, tri_nrm, tri_vert,
+         edge_nbr_dir, vert_start, vert_dir, slot_n, slot_hist, pos_ref, energy,
+         scratch_f, scratch_i):
+    """One leapfrog step of all owned particles, fused: contacts, then integrate.
+
+    Owned particle i is integrated as soon as its force is complete: every pair (j, i)
+    with j < i was added while j was processed, and pairs (i, j) are added now, so no
+    particle is read after it moved. Ghosts are never moved here.
+
+    Discrete scheme (per particle):
+        F_n = F_contact(x_n, v_c) + m g + F_ext
+        v_{n+1/2} = v_{n-1/2} + Δt F_n / m,   x_{n+1} = x_n + Δt v_{n+1/2}
+        v_c <- v_{n+1/2} + Δt/2 F_n / m       (contact velocity of the next step)
+    and the same for ω with the torque and I.
+
+    ``energy`` (4,) receives, at level n: translational and rotational kinetic energy
+    (m v_{n-1/2}·v_{n+1/2} / 2), gravitational potential -m g·x, elastic energy.
+    Returns the largest squared displacement since the last list build (m²).
+    """
+    ns = k_n.shape[0] - 1
+    ke_t = 0.0
+    ke_r = 0.0
+    pe_g = 0.0
+    pe_e = 0.0
+    disp2 = 0.0
+    half_dt = 0.5 * dt
+    for i in range(n_own):
+        px, py, pz = pos[i, 0], pos[i, 1], pos[i, 2]
+        ri = radius[i]
+        si = species[i]
+        vix, viy, viz = vel_c[i, 0], vel_c[i, 1], vel_c[i, 2]
+        wix, wiy, wiz = omega_c[i, 0], omega_c[i, 1], omega_c[i, 2]
+        fx, fy, fz, tx, ty, tz, e_w = wall_forces(
+            i, px, py, pz, ri, vix, viy, viz, wix, wiy, wiz, si, ns,
+            wall_start, wall_tri, tri_pts, tri_nrm, tri_vert, edge_nbr_dir, vert_start,
+            vert_dir, slot_n, slot_hist, k_n, k_t, eta_n, eta_t, mu, dt, scratch_f, scratch_i)
+        pe_e += e_w
+        for k in range(nbr_start[i], nbr_start[i + 1]):
+            j = nbr_j[k]
+            dx = px - pos[j, 0]
+            dy = py - pos[j, 1]
+            dz = pz - pos[j, 2]
+            rj = radius[j]
+            rsum = ri + rj
+            d2 = dx * dx + dy * dy + dz * dz
+            if d2 >= rsum * rsum:
+                if nbr_hist[k, 0] != 0.0 or nbr_hist[k, 1] != 0.0 or nbr_hist[k, 2] != 0.0:
+                    nbr_hist[k, 0] = 0.0
+                    nbr_hist[k, 1] = 0.0
+                    nbr_hist[k, 2] = 0.0
+                continue
+            d = np.sqrt(d2)
+            inv_d = 1.0 / d
+            nx, ny, nz = dx * inv_d, dy * inv_d, dz * inv_d
+            sj = species[j]
+            # contact-point velocity of i relative to j: v_i - v_j - (r_i ω_i + r_j ω_j) x n
+            sx = ri * wix + rj * omega_c[j, 0]
+            sy = ri * wiy + rj * omega_c[j, 1]
+            sz = ri * wiz + rj * omega_c[j, 2]
+            vcx = vix - vel_c[j, 0] - (sy * nz - sz * ny)
+            vcy = viy - vel_c[j, 1] - (sz * nx - sx * nz)
+            vcz = viz - vel_c[j, 2] - (sx * ny - sy * nx)
+            cfx, cfy, cfz, ftx, fty, ftz, e = spring_dashpot(
+                nx, ny, nz, rsum - d, vcx, vcy, vcz, nbr_hist, k, k_n[si, sj],
+                k_t[si, sj], eta_n[si, sj], eta_t[si, sj], mu[si, sj], dt)
+            # torque on i: (-r_i n) x F_t; on j: (r_j n) x (-F_t) = -r_j n x F_t
+            cx = ny * ftz - nz * fty
+            cy = nz * ftx - nx * ftz
+            cz = nx * fty - ny * ftx
+            fx += cfx
+            fy += cfy
+            fz += cfz
+            tx -= ri * cx
+            ty -= ri * cy
+            tz -= ri * cz
+            if j < n_own:
+                force[j, 0] -= cfx
+                force[j, 1] -= cfy
+                force[j, 2] -= cfz
+                torque[j, 0] -= rj * cx
+                torque[j, 1] -= rj * cy
+                torque[j, 2] -= rj * cz
+                pe_e += e
+            else:
+                pe_e += 0.5 * e   # the ghost's owner counts the other half
+        m = mass_s[si]
+        inv_m = inv_mass_s[si]
+        inv_i = inv_inertia_s[si]
+        fx += force[i, 0] + m * gravity[0] + ext_force[i, 0]
+        fy += force[i, 1] + m * gravity[1] + ext_force[i, 1]
+        fz += force[i, 2] + m * gravity[2] + ext_force[i, 2]
+        tx += torque[i, 0] + ext_torque[i, 0]
+        ty += torque[i, 1] + ext_torque[i, 1]
+        tz += torque[i, 2] + ext_torque[i, 2]
+        force[i, 0] = 0.0
+        force[i, 1] = 0.0
+        force[i, 2] = 0.0
+        torque[i, 0] = 0.0
+        torque[i, 1] = 0.0
+        torque[i, 2] = 0.0
+        force_out[i, 0] = fx
+        force_out[i, 1] = fy
+        force_out[i, 2] = fz
+        ax, ay, az = fx * inv_m, fy * inv_m, fz * inv_m
+        bx, by, bz = tx * inv_i, ty * inv_i, tz * inv_i
+        pe_g -= m * (gravity[0] * px + gravity[1] * py + gravity[2] * pz)
+        # Kinetic energy at level n as m v_{n-1/2}·v_{n+1/2} / 2: for linear contact forces
+        # this makes the total the exactly conserved invariant of leapfrog, so the energy
+        # check measures drift, not the O(Δt²) wobble of v_n within a contact.
+        ux, uy, uz = vel[i, 0], vel[i, 1], vel[i, 2]
+        vel[i, 0] += dt * ax
+        vel[i, 1] += dt * ay
+        vel[i, 2] += dt * az
+        ke_t += 0.5 * m * (ux * vel[i, 0] + uy * vel[i, 1] + uz * vel[i, 2])
+        ux, uy, uz = omega[i, 0], omega[i, 1], omega[i, 2]
+        omega[i, 0] += dt * bx
+        omega[i, 1] += dt * by
+        omega[i, 2] += dt * bz
+        ke_r += 0.5 * (ux * omega[i, 0] + uy * omega[i, 1] + uz * omega[i, 2]) / inv_i
+        vel_c[i, 0] = vel[i, 0] + half_dt * ax
+        vel_c[i, 1] = vel[i, 1] + half_dt * ay
+        vel_c[i, 2] = vel[i, 2] + half_dt * az
+        omega_c[i, 0] = omega[i, 0] + half_dt * bx
+        omega_c[i, 1] = omega[i, 1] + half_dt * by
+        omega_c[i, 2] = omega[i, 2] + half_dt * bz
+        px += dt * vel[i, 0]
+        py += dt * vel[i, 1]
+        pz += dt * vel[i, 2]
+        pos[i, 0] = px
+        pos[i, 1] = py
+        pos[i, 2] = pz
+        ddx = px - pos_ref[i, 0]
+        ddy = py - pos_ref[i, 1]
+        ddz = pz - pos_ref[i, 2]
+        disp2 = max(disp2, ddx * ddx + ddy * ddy + ddz * ddz)
+    energy[0] = ke_t
+    energy[1] = ke_r
+    energy[2] = pe_g
+    energy[3] = pe_e
+    return disp2
+
+
+# --------------------------------------------------------------------------- ghosts
+@njit(cache=True)
+def pack_ghost_state(src, shift_x, pos, vel_c, omega_c, buf):
+    """buf[k] = (x + shift, y, z, v_c, ω_c) of particle src[k]; buf (n, 9)."""
+    for k in range(src.shape[0]):
+        i = src[k]
+        buf[k, 0] = pos[i, 0] + shift_x[k]
+        buf[k, 1] = pos[i, 1]
+        buf[k, 2] = pos[i, 2]
+        for a in range(3):
+            buf[k, 3 + a] = vel_c[i, a]
+            buf[k, 6 + a] = omega_c[i, a]
+
+
+@njit(cache=True)
+def unpack_ghost_state(first, buf, pos, vel_c, omega_c):
+    for k in range(buf.shape[0]):
+        g = first + k
+        for a in range(3):
+            pos[g, a] = buf[k, a]
+            vel_c[g, a] = buf[k, 3 + a]
+            omega_c[g, a] = buf[k, 6 + a]
+
+
+@njit(cache=True)
+def copy_local_ghosts(n_own, src, shift_x, pos, vel_c, omega_c):
+    """Ghosts that are periodic images of this rank's own particles (one rank on the axis)."""
+    for k in range(src.shape[0]):
+        i = src[k]
+        g = n_own + k
+        pos[g, 0] = pos[i, 0] + shift_x[k]
+        pos[g, 1] = pos[i, 1]
+        pos[g, 2] = pos[i, 2]
+        for a in range(3):
+            vel_c[g, a] = vel_c[i, a]
+            omega_c[g, a] = omega_c[i, a]
+
+
+# --------------------------------------------------------------------------- diagnostics
+@njit(cache=True)
+def count_points_in_spheres(xs, ys, zs, pos, radius, cell_start, cell_items, origin, inv_h,
+                            dims):
+    """How many lattice points (xs x ys x zs) lie inside at least one sphere."""
+    nx, ny, nz = dims[0], dims[1], dims[2]
+    inside = 0
+    for x in xs:
+        for y in ys:
+            for z in zs:
+                c = cell_index(x, y, z, origin, inv_h, dims)
+                cx = c % nx
+                cy = (c // nx) % ny
+                cz = c // (nx * ny)
+                hit = False
+                for dz in range(-1, 2):
+                    for dy in range(-1, 2):
+                        for dx in range(-1, 2):
+                            jx, jy, jz = cx + dx, cy + dy, cz + dz
+                            if jx < 0 or jy < 0 or jz < 0 or jx >= nx or jy >= ny or jz >= nz:
+                                continue
+                            cc = jx + nx * (jy + ny * jz)
+                            for q in range(cell_start[cc], cell_start[cc + 1]):
+                                j = cell_items[q]
+                                if ((x - pos[j, 0]) ** 2 + (y - pos[j, 1]) ** 2
+                                        + (z - pos[j, 2]) ** 2) < radius[j] ** 2:
+                                    hit = True
+                                    break
+                            if hit:
+                                break
+                        if hit:
+                            break
+                    if hit:
+                        break
+                if hit:
+                    inside += 1
+    return inside

@@ -1,0 +1,126 @@
+"""Slab decomposition of a domain along x: one slab per MPI rank.
+
+Rank r owns x in [x0 + r L/N, x0 + (r+1) L/N). Messages go only to the left and right
+neighbour slabs; across the periodic seam a message carries a shift of ±L in x.
+With one rank on a periodic axis, the left and right neighbours are the rank itself and
+messages are local copies, so serial and parallel runs share every code path but MPI.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+LEFTWARD, RIGHTWARD = 11, 12   # message tags by direction of travel
+
+
+@dataclass
+class SlabTopology:
+    """Where this rank's slab is and who its neighbours are.
+
+    ``comm`` is an mpi4py communicator or None (one rank, no MPI).
+    """
+
+    x0: float
+    length: float
+    periodic: bool
+    comm: object = None
+
+    def __post_init__(self) -> None:
+        if not self.length > 0.0:
+            raise ValueError(f"domain length must be > 0, got {self.length}")
+        self.rank = 0 if self.comm is None else self.comm.Get_rank()
+        self.size = 1 if self.comm is None else self.comm.Get_size()
+        w = self.length / self.size
+        self.width = w
+        self.xlo = self.x0 + self.rank * w
+        self.xhi = self.x0 + (self.rank + 1) * w if self.rank < self.size - 1 else (
+            self.x0 + self.length)
+        r, n = self.rank, self.size
+        self.left = (r - 1) % n if (self.periodic or r > 0) else None
+        self.right = (r + 1) % n if (self.periodic or r < n - 1) else None
+        # A particle sent left from the first slab reappears one period further on.
+        self.shift_left = self.length if (self.periodic and r == 0) else 0.0
+        self.shift_right = -self.length if (self.periodic and r == n - 1) else 0.0
+
+    @property
+    def parallel(self) -> bool:
+        return self.size > 1
+
+    def slab_of(self, x: np.ndarray) -> np.ndarray:
+        idx = np.floor((x - self.x0) / self.width).astype(np.int64)
+        return np.clip(idx, 0, self.size - 1)
+
+    # ------------------------------------------------------------------ messages
+    def exchange(self, to_left: np.ndarray, to_right: np.ndarray
+                 ) -> tuple[np.ndarray, np.ndarray]:
+        """Send rows to both neighbours; return (rows from left, rows from right).
+
+        Row counts may differ per message: sizes travel first. Arrays are 2D, C-contiguous.
+        """
+        if not self.parallel:
+            empty = to_left[:0]
+            from_left = to_right if self.left is not None else empty
+            from_right = to_left if self.right is not None else empty
+            return from_left.copy(), from_right.copy()
+        from mpi4py import MPI
+
+        proc = MPI.PROC_NULL
+        left = self.left if self.left is not None else proc
+        right = self.right if self.right is not None else proc
+        ncol = to_left.shape[1]
+        counts = np.zeros(2, dtype=np.int64)
+        sent = np.array([len(to_left), len(to_right)], dtype=np.int64)
+        self.comm.Sendrecv(sent[0:1], dest=left, sendtag=LEFTWARD, recvbuf=counts[1:2],
+                           source=right, recvtag=LEFTWARD)
+        self.comm.Sendrecv(sent[1:2], dest=right, sendtag=RIGHTWARD, recvbuf=counts[0:1],
+                           source=left, recvtag=RIGHTWARD)
+        from_left = np.empty((counts[0], ncol), dtype=to_left.dtype)
+        from_right = np.empty((counts[1], ncol), dtype=to_left.dtype)
+        self.sendrecv_fixed(to_left, to_right, from_left, from_right)
+        return from_left, from_right
+
+    def sendrecv_fixed(self, to_left, to_right, from_left, from_right) -> None:
+        """Exchange with buffers whose sizes both sides already know (every step)."""
+        if not self.parallel:
+            if self.left is not None:
+                from_left[...] = to_right
+            if self.right is not None:
+                from_right[...] = to_left
+            return
+        from mpi4py import MPI
+
+        proc = MPI.PROC_NULL
+        left = self.left if self.left is not None else proc
+        right = self.right if self.right is not None else proc
+        self.comm.Sendrecv(to_left, dest=left, sendtag=LEFTWARD, recvbuf=from_right,
+                           source=right, recvtag=LEFTWARD)
+        self.comm.Sendrecv(to_right, dest=right, sendtag=RIGHTWARD, recvbuf=from_left,
+                           source=left, recvtag=RIGHTWARD)
+
+    def max(self, value: float) -> float:
+        if not self.parallel:
+            return value
+        from mpi4py import MPI
+
+        buf = np.array([value])
+        self.comm.Allreduce(MPI.IN_PLACE, buf, op=MPI.MAX)
+        return float(buf[0])
+
+    def sum(self, values: np.ndarray) -> np.ndarray:
+        values = np.ascontiguousarray(values, dtype=np.float64)
+        if not self.parallel:
+            return values.copy()
+        from mpi4py import MPI
+
+        out = np.empty_like(values)
+        self.comm.Allreduce(values, out, op=MPI.SUM)
+        return out
+
+    def gather_rows(self, rows: np.ndarray) -> np.ndarray | None:
+        """Concatenate every rank's rows on rank 0 (None elsewhere)."""
+        if not self.parallel:
+            return rows.copy()
+        parts = self.comm.gather(rows, root=0)
+        return np.concatenate(parts) if self.rank == 0 else None
