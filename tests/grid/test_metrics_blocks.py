@@ -1,0 +1,126 @@
+"""Metrics (GCL), the discrete divergence, and the axial block decomposition."""
+
+import numpy as np
+import pytest
+
+from solver.grid.blocks import connectivity_table, exchange_halos, halo_nodes, split_axial
+from solver.grid.metrics import compute_metrics, divergence
+from solver.grid.pipe import make_pipe
+
+
+@pytest.fixture(scope="module")
+def pipe():
+    return make_pipe(n_cross=12, n_axial=8)
+
+
+def normalised_divergence(m, u):
+    """|div u| relative to the flux differences it cancels (dimensionless).
+
+    Corner cells of the square-to-disk section are ~10³ times smaller than the others,
+    so the raw divergence of a round-off-exact scheme scales with 1/h_min there; the
+    ratio to Σ_m |flux_m| / J, the size of the summed terms, is what round-off bounds."""
+    flux = np.einsum("...ma,...a->...m", m.j_dxi_dx, u)
+    scale = np.abs(flux).sum(axis=-1) / m.jacobian
+    return np.abs(divergence(m, u)) / scale
+
+
+def test_metrics_exact_for_affine_map():
+    rng = np.random.default_rng(3)
+    A = np.eye(3) + 0.3 * rng.normal(size=(3, 3))
+    idx = np.stack(np.meshgrid(*(np.arange(n) for n in (5, 6, 7)), indexing="ij"), -1)
+    x = idx @ A.T + np.array([1.0, -2.0, 0.5])
+    m = compute_metrics(x)
+    np.testing.assert_allclose(m.jacobian, np.linalg.det(A), rtol=1e-12)
+    np.testing.assert_allclose(m.dx_dxi, np.broadcast_to(A, m.dx_dxi.shape), atol=1e-12)
+    inv = np.linalg.inv(A)
+    np.testing.assert_allclose(m.dxi_dx, np.broadcast_to(inv, m.dxi_dx.shape), atol=1e-12)
+    np.testing.assert_allclose(m.j_dxi_dx, np.linalg.det(A) * m.dxi_dx, atol=1e-12)
+    np.testing.assert_allclose(m.g_contra, np.broadcast_to(inv @ inv.T, m.g_contra.shape),
+                               atol=1e-12)
+
+
+def test_cylinder_metrics_converge_second_order():
+    # polar-like lattice x = ξ h, y = (1 + 0.1 η h) cos(ζ h), z = … sin: J analytic
+    errs = []
+    for n in (9, 17, 33):
+        h = 1.0 / (n - 1)
+        i, j, k = np.meshgrid(*(np.arange(n),) * 3, indexing="ij")
+        r = 1 + 0.5 * j * h
+        th = k * h
+        x = np.stack([i * h, r * np.cos(th), r * np.sin(th)], -1)
+        m = compute_metrics(x)
+        exact = 0.5 * r * h**3
+        q = (slice(1, -1),) * 3           # interior: central differences
+        errs.append(np.abs(m.jacobian[q] / exact[q] - 1).max())
+    orders = np.log2(np.array(errs[:-1]) / errs[1:])
+    assert np.all(orders > 1.9), orders
+
+
+def test_free_stream_preserved_to_round_off(pipe):
+    m = compute_metrics(pipe.extended(2), halo=2)
+    u = np.broadcast_to(np.array([1.0, 0.3, -0.7]), m.jacobian.shape + (3,))
+    # 1e-12 relative: round-off of a handful of terms in double precision is ~1e-15
+    assert normalised_divergence(m, u).max() < 1e-12
+    # and a randomly perturbed lattice: the GCL is an algebraic identity of the
+    # commuting D_m, it holds for any node positions (J's sign plays no part)
+    rng = np.random.default_rng(0)
+    x = pipe.nodes + 2e-4 * rng.normal(size=pipe.nodes.shape)
+    m2 = compute_metrics(x)
+    assert normalised_divergence(m2, np.ones(x.shape)).max() < 1e-12
+
+
+def test_divergence_second_order_for_linear_field():
+    # u = (0, y, z), div u = 2. Away from the walls the lattice is smooth and the
+    # central scheme is second order; near the corner-derived lines the section map is
+    # singular and the error does not converge (documented in docs/grid.md).
+    errs = []
+    for n in (6, 12, 24):
+        g = make_pipe(n_cross=n, n_axial=4, beta=0.9)
+        x = g.extended(2)
+        m = compute_metrics(x, halo=2)
+        u = np.zeros_like(x)
+        u[..., 1:] = x[..., 1:]
+        d = divergence(m, u)
+        q = slice(n // 4, n - n // 4)
+        errs.append(np.abs(d[m.owned, q, q] - 2.0).max())
+    orders = np.log2(np.array(errs[:-1]) / errs[1:])
+    assert orders[-1] > 1.8, (errs, orders)
+
+
+def test_split_connectivity_and_halos(pipe):
+    blocks = split_axial(pipe, 4)
+    assert [b.n_cells for b in blocks] == [2, 2, 2, 2]
+    np.testing.assert_array_equal(connectivity_table(blocks), [[3, 1], [0, 2], [1, 3],
+                                                               [2, 0]])
+    ext = pipe.extended(2)
+    for b in blocks:
+        h = halo_nodes(blocks, b.index, 2)
+        start = b.i_start
+        np.testing.assert_array_equal(h, ext[start: start + b.n_cells + 5])
+    with pytest.raises(ValueError):
+        split_axial(pipe, 3)
+    with pytest.raises(ValueError):
+        halo_nodes(blocks, 0, 3)
+
+
+def test_block_metrics_equal_global_metrics(pipe):
+    glob = compute_metrics(pipe.extended(2), halo=2)
+    blocks = split_axial(pipe, 4)
+    for b in blocks:
+        mb = compute_metrics(halo_nodes(blocks, b.index, 2), halo=2)
+        s = slice(2 + b.i_start, 2 + b.i_start + b.n_cells + 1)
+        np.testing.assert_allclose(mb.j_dxi_dx[mb.owned], glob.j_dxi_dx[s],
+                                   rtol=0, atol=1e-13 * np.abs(glob.j_dxi_dx).max())
+        np.testing.assert_allclose(mb.jacobian[mb.owned], glob.jacobian[s], rtol=1e-12)
+
+
+def test_exchange_halos_matches_periodic_field(pipe):
+    blocks = split_axial(pipe, 4)
+    ext = pipe.extended(2)
+    # a periodic field of x
+    f_ext = np.sin(2 * np.pi * ext[..., 0] / pipe.length) + ext[..., 2]
+    fields = [f_ext[2 + b.i_start: 2 + b.i_start + b.n_cells + 1] for b in blocks]
+    out = exchange_halos(fields, blocks, 2)
+    for b, o in zip(blocks, out, strict=True):
+        np.testing.assert_allclose(o, f_ext[b.i_start: b.i_start + b.n_cells + 5],
+                                   atol=1e-14)
