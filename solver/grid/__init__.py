@@ -16,6 +16,14 @@ from solver.grid.blocks import (
 )
 from solver.grid.domain import PeriodicGrid
 from solver.grid.elliptic import EllipticResult, solve_elliptic
+from solver.grid.interface import FaceInterpolator, conservative_scale
+from solver.grid.locate import (
+    flat_cells,
+    interpolate_cubic,
+    interpolate_trilinear,
+    locate,
+    locate_points,
+)
 from solver.grid.metrics import (
     BlockMetrics,
     cell_volumes,
@@ -24,21 +32,35 @@ from solver.grid.metrics import (
     divergence_kernel,
 )
 from solver.grid.pipe import make_pipe
+from solver.grid.shapes import make_constriction
+from solver.grid.walls import periodic_extent, wall_quads
+from solver.grid.xdmf import write_grid
 
 __all__ = [
     "Block",
     "BlockMetrics",
     "Connection",
     "EllipticResult",
+    "FaceInterpolator",
     "PeriodicGrid",
     "cell_volumes",
     "compute_metrics",
+    "conservative_scale",
     "connectivity_table",
     "divergence",
     "divergence_kernel",
     "exchange_halos",
+    "flat_cells",
     "halo_nodes",
+    "interpolate_cubic",
+    "interpolate_trilinear",
+    "locate",
+    "locate_points",
+    "make_constriction",
     "make_pipe",
+    "periodic_extent",
     "solve_elliptic",
     "split_axial",
+    "wall_quads",
+    "write_grid",
 ]

@@ -163,6 +163,9 @@ def make_pipe(diameter: float = DIAMETER, length: float = LENGTH, n_axial: int =
                              period=np.array([length * n_solve / n_axial, 0.0, 0.0]),
                              scheme=scheme, tol=tol,
                              omega=omega, max_iter=max_iter)
+        if not np.isfinite(res.residual[0]):
+            raise ValueError("the TFI start has folded cells (J <= 0): clustering too strong "
+                             f"for n_cross={n_cross}; raise first_cell or lower beta")
         if not res.converged:
             raise RuntimeError(f"elliptic pipe solve did not converge: drop {res.drop:.2e} "
                                f"after {res.residual.size - 1} sweeps")
