@@ -152,15 +152,18 @@ def make_pipe(diameter: float = DIAMETER, length: float = LENGTH, n_axial: int =
     # A prism's TTM solution with φ₁ = 0 is the same in every plane (g^{1m} = 0 for
     # m ≠ 1 and x_{ξ¹ξ¹} = 0), and so is every SOR iterate; solving the 3D periodic system
     # on the minimum of 4 planes and extruding is therefore exact, not an approximation.
+    # The reduced solve's axial spacing does not enter its solution (x_{ξ¹ξ¹} = 0 and
+    # g^{1m} = 0), but g^{11} damps the point update; a long spacing removes that damping.
     n_solve = 4
-    xs = x0 + length * np.arange(n_solve) / n_axial
+    dx_solve = 10.0 * diameter
+    xs = x0 + dx_solve * np.arange(n_solve)
     start = np.repeat(sec[None], n_solve, axis=0)
     start[..., 0] = xs[:, None, None]
     info: dict = {"diameter": diameter, "length": length, "n_axial": n_axial,
                   "n_cross": n_cross, "first_cell": first_cell, "s": s}
     if elliptic:
         res = solve_elliptic(start, pipe_control(s, n_solve), periodic=True,
-                             period=np.array([length * n_solve / n_axial, 0.0, 0.0]),
+                             period=np.array([dx_solve * n_solve, 0.0, 0.0]),
                              scheme=scheme, tol=tol,
                              omega=omega, max_iter=max_iter)
         if not np.isfinite(res.residual[0]):
