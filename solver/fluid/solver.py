@@ -6,9 +6,11 @@ One step t^n -> t^{n+1} (fractional step, pressure-free predictor; Zang, Street 
 1. dt from the CFL limit (or given); nu_t from k^n, eps^n.
 2. Advection: u*, k*, eps* = local cubic of the old fields at the departure points (k and
    eps bound-preserving).
-3. Diffusion and forces: u* += int_{t^n}^{t^{n+1}} [(1/Phi) div(Phi nu_eff (grad u +
-   grad u^T)) + F(t) + R / (rho Phi)] dt by explicit Heun (RK2) sub-steps under the
-   diffusion stability limit; the same for k and eps, then their implicit sources.
+3. Diffusion and forces: Phi V (u - u*) / dt = theta L u + (1 - theta) L u* + T(u*) +
+   Phi V F(t^{n+1/2}) + V R / rho, with L the Laplacian part of the viscous stress
+   (implicit, Crank-Nicolson by default) and T = (grad Phi nu_eff) . (du/dx_a) the
+   non-stiff remainder of the transpose-gradient stress (explicit, ``transpose_stress``);
+   the same theta scheme for k and eps (backward Euler by default), then their sources.
 4. Projection: face fluxes F* by momentum interpolation, A phi = [D F* + V (Phi^{n+1} -
    Phi^n) / dt] / dt with A = D G; F^{n+1} = F* - dt G phi satisfies the discrete
    volume-averaged continuity D F^{n+1} + V (Phi^{n+1} - Phi^n) / dt = 0 to the solver
@@ -29,13 +31,7 @@ from .geometry import FluidGrid
 from .operators import divergence, face_flux, face_metric, node_gradient
 from .pressure import PressureConfig, PressureSolver
 from .turbulence import KEpsilonConstants, eddy_viscosity, source_update, strain_rate_sq
-from .viscous import (
-    diffusion_stable_dt,
-    face_average,
-    scalar_diffusion,
-    velocity_gradients,
-    viscous_divergence,
-)
+from .viscous import ImplicitDiffusion, face_average, transpose_stress, velocity_gradients
 from .wall_functions import WallFunctions
 
 Drive = Callable[[float], np.ndarray]
@@ -56,7 +52,8 @@ class FluidConfig:
     turbulence: str = "laminar"
     cfl: float = 1.0
     dt_max: float = np.inf
-    diffusion_safety: float = 0.8
+    theta: float = 0.5
+    theta_turb: float = 1.0
     trajectory_iterations: int = 2
     bounded_velocity: bool = False
     pressure: PressureConfig = field(default_factory=PressureConfig)
@@ -77,7 +74,7 @@ class StepInfo:
     pressure_iterations: int
     pressure_residual: float
     continuity_residual: float
-    diffusion_substeps: int
+    diffusion_iterations: int
 
 
 def uniform_drive(force: Callable[[float], float]) -> Drive:
@@ -131,6 +128,8 @@ class FluidSolver:
         self.interior[self.i0:self.i1, 1:-1, 1:-1] = True
         self.pressure = PressureSolver(grid, exchange, self.cfg.pressure)
         self._phi_set = self.phi.copy()
+        self._phi_version = 0
+        self._diff_cache = None
         self.wall_tau: list[np.ndarray] = []
 
     # -- helpers --------------------------------------------------------------------------
@@ -183,6 +182,8 @@ class FluidSolver:
             dt = self.stable_dt()
         phi_old = self.phi.copy()
         if phi_new is not None:
+            if not np.array_equal(phi_new, self.phi):
+                self._phi_version += 1
             self.phi[:] = phi_new
             self.fill(self.phi)
         phi = self.phi
@@ -207,7 +208,7 @@ class FluidSolver:
             estar = advect(self.eps, pts, i0, i1, True)
             self.fill(kstar, estar)
 
-        # 2. diffusion + body forces (Heun sub-steps)
+        # 2. diffusion (theta scheme on the Laplacian part) + body forces
         phi_f = np.zeros((3,) + g.shape)
         face_average(phi, i0, i1, phi_f)
         mu_f = np.zeros((3,) + g.shape)
@@ -215,34 +216,23 @@ class FluidSolver:
         if self.turbulent:
             prod_w, eps_w, self.wall_tau = self.walls.apply(ustar, kstar, mu_f, phi_f)
         phivol = phi * self.vol
-        # the transpose term adds grad(div u) whose spectral radius equals the Laplacian's:
-        # the vector operator's bound is twice the scalar one
-        dts = 0.5 * cfg.diffusion_safety * diffusion_stable_dt(self.cg, mu_f, phivol)
-        nsub = max(1, int(np.ceil(dt / dts)))
-        nsub = int(self.ex.max(nsub))
-        h = dt / nsub
-        rho_phi = cfg.rho * phi
+        diff = self._momentum_diffusion(mu_f, phivol, dt)
         du = np.zeros((3, 3) + g.shape)
-        rhs = np.zeros_like(self.u)
-
-        def tendency(v: np.ndarray, t: float) -> np.ndarray:
-            velocity_gradients(v, i0 - 1, i1 + 1, du)
-            viscous_divergence(v, du, g.s_x, g.xi_x, mu_f, g.wj, g.wk, i0, i1, rhs)
-            out = rhs / phivol
-            out += self.drive(t)[:, None, None, None]
-            out += self.source / rho_phi
-            out[:, ~self.interior] = 0.0
-            return out
-
-        v = ustar
-        for s in range(nsub):
-            ts = self.t + s * h
-            f0 = tendency(v, ts)
-            v1 = v + h * f0
-            self.fill(v1)
-            v = v + 0.5 * h * (f0 + tendency(v1, ts + h))
-            self.fill(v)
-        ustar = v
+        velocity_gradients(ustar, i0 - 1, i1 + 1, du)
+        trans = np.zeros_like(self.u)
+        if self.turbulent or self._phi_version > 0 or np.ptp(phi) > 0:
+            gmu = np.zeros_like(self.u)
+            node_gradient(np.ascontiguousarray(phi * nu_eff), g.xi_x, i0, i1, gmu)
+            transpose_stress(du, g.xi_x, gmu, self.vol, i0, i1, trans)
+        force = self.drive(self.t + 0.5 * dt)
+        unew = ustar.copy()
+        for a in range(3):
+            # explicit: the transpose-gradient part of the stress, body force, source R
+            src = trans[a] + phivol * force[a] + self.vol * self.source[a] / cfg.rho
+            unew[a, i0:i1] = diff.solve(ustar[a], src)
+        self._zero_walls(unew)
+        self.fill(unew)
+        ustar = unew
 
         # 3. projection
         if not np.array_equal(phi, self._phi_set):
@@ -274,7 +264,8 @@ class FluidSolver:
             self._turbulence(kstar, estar, nu_eff, phi_f, phivol, dt, prod_w, eps_w, du)
 
         self.t += dt
-        return StepInfo(self.t, dt, info.iterations, info.residual, cont, nsub)
+        return StepInfo(self.t, dt, info.iterations, info.residual, cont,
+                        diff.iterations)
 
     def _continuity_residual(self, net: np.ndarray, dphi: np.ndarray) -> float:
         """max |D F + V dPhi/dt| over max of the gross flux through a dual cell.
@@ -293,6 +284,17 @@ class FluidSolver:
         den = self.ex.max(float(gross[i0:i1].max()))
         return num / den if den > 0 else num
 
+    def _momentum_diffusion(self, mu_f: np.ndarray, phivol: np.ndarray,
+                            dt: float) -> ImplicitDiffusion:
+        """The momentum diffusion solver; reused while dt, Phi and nu_eff are unchanged."""
+        key = (dt, self._phi_version)
+        if (not self.turbulent and self._diff_cache is not None
+                and self._diff_cache[0] == key):
+            return self._diff_cache[1]
+        diff = ImplicitDiffusion(self.g, self.ex, self.cg, mu_f, phivol, self.cfg.theta, dt)
+        self._diff_cache = (key, diff)
+        return diff
+
     def _turbulence(self, kstar, estar, nu_eff, phi_f, phivol, dt, prod_w, eps_w, du):
         g, c = self.g, self.cfg.kepsilon
         i0, i1 = self.i0, self.i1
@@ -304,21 +306,11 @@ class FluidSolver:
         face_average(self.phi * (nu + self.nut / c.sigma_e), i0, i1, mu_e)
         self.walls.k_wall_faces(mu_k)
         self.walls.k_wall_faces(mu_e)
-        out = np.zeros(g.shape)
         fields = []
         for f, mu in ((kstar, mu_k), (estar, mu_e)):
-            dts = self.cfg.diffusion_safety * diffusion_stable_dt(self.cg, mu, phivol)
-            nsub = int(self.ex.max(max(1, int(np.ceil(dt / dts)))))
-            h = dt / nsub
-            v = f
-            for _ in range(nsub):
-                scalar_diffusion(v, self.cg, mu, i0, i1, out)
-                f0 = np.where(self.interior, out / phivol, 0.0)
-                v1 = v + h * f0
-                self.fill(v1)
-                scalar_diffusion(v1, self.cg, mu, i0, i1, out)
-                v = v + 0.5 * h * (f0 + np.where(self.interior, out / phivol, 0.0))
-                self.fill(v)
+            solver = ImplicitDiffusion(g, self.ex, self.cg, mu, phivol, self.cfg.theta_turb, dt)
+            v = f.copy()
+            v[i0:i1] = solver.solve(f)
             fields.append(v)
         knew, enew = fields
         # production from the projected velocity
@@ -328,10 +320,12 @@ class FluidSolver:
         prod = self.nut * s2
         isp = self.walls.is_p
         prod[isp] = prod_w[isp]
+        knew = np.maximum(knew, c.k_min)
+        enew = np.maximum(enew, c.eps_min)
         source_update(knew, enew, k_old, e_old, prod, dt, c.c1, c.c2, c.k_min, c.eps_min)
         enew[isp] = np.maximum(c.c_mu**0.75 * knew[isp]**1.5
                                / (c.kappa * self.walls.ymin[isp]), c.eps_min)
-        del eps_w
+        del eps_w, nu_eff, phi_f
         # wall nodes: copy the first interior values (not solved; used only in averages)
         for arr in (knew, enew):
             arr[:, 0, :] = arr[:, 1, :]

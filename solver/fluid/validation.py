@@ -1,1 +1,175 @@
-"""Validation cases of solver.fluid (registered with solver.validation)."""
+"""Validation cases of solver.fluid (registered with solver.validation).
+
+Every case builds the reference pipe cross-section (D = 50 mm) with
+``solver.grid.pipe.make_pipe``, runs the liquid solver and compares with an analytic
+solution or a published correlation (``solver.fluid.analytic``). Tolerances are the
+issue's acceptance limits; the reasons for each measurement are in docs/fluid.md.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from solver.validation.registry import Measurement, validation_case
+
+from . import analytic
+from .geometry import FluidGrid, from_periodic_grid
+from .solver import FluidConfig, FluidSolver, uniform_drive
+
+RADIUS = 0.025
+#: Wall clustering of the validation grids (tanh strength held fixed under refinement,
+#: so a refinement study refines a fixed mapping; ~1.2 gives the reference 1 mm first
+#: cell at 24 section cells).
+BETA = 1.2
+
+
+def pipe_grid(n_cross: int, n_axial: int, length: float = 0.09,
+              first_cell: float | None = None, beta: float | None = None,
+              halo: int = 3) -> FluidGrid:
+    """Single-block fluid view of the reference pipe grid of the grid package.
+
+    ``first_cell`` [m] or ``beta`` (tanh stretching held fixed under refinement) set the
+    wall clustering, see ``solver.grid.pipe.section_distribution``.
+    """
+    from solver.grid.pipe import make_pipe
+
+    pg = make_pipe(diameter=2 * RADIUS, length=length, n_axial=n_axial, n_cross=n_cross,
+                   first_cell=first_cell, beta=beta)
+    return from_periodic_grid(pg, halo)
+
+
+def single_block(grid: FluidGrid, config: FluidConfig, drive) -> FluidSolver:
+    from solver.parallel.halo import PeriodicExchange
+
+    return FluidSolver(grid, PeriodicExchange(grid.ni, grid.halo), config, drive)
+
+
+def section_weights(grid: FluidGrid) -> np.ndarray:
+    """Simpson weights in computational space times the conservative area Jacobian.
+
+    ``(nj, nk)`` quadrature weights [m^2] of the first owned cross-section (the pipe is a
+    prism). Simpson along each section direction (n_cross even) removes the O(h^2) error
+    of the trapezoidal rule for the smooth velocity profile; the remaining error is that
+    of the polygonal wall (``J dxi/dx`` of the grid package sums to the polygon area).
+    """
+    nj, nk = grid.shape[1:]
+    if (nj - 1) % 2 or (nk - 1) % 2:
+        raise ValueError("Simpson weights need an even number of section cells")
+
+    def simpson(n):
+        w = np.ones(n)
+        w[1:-1:2] = 4.0
+        w[2:-1:2] = 2.0
+        return w / 3.0
+
+    return simpson(nj)[:, None] * simpson(nk)[None, :] * grid.s_x[0, 0, grid.halo]
+
+
+def _radius(grid: FluidGrid) -> np.ndarray:
+    return np.hypot(grid.x[1], grid.x[2])
+
+
+# -- Poiseuille ---------------------------------------------------------------------------
+def run_poiseuille(n_cross: int, n_axial: int, nu: float, u_centre: float,
+                   t_end_diffusion: float):
+    """Steady laminar pipe flow from rest; returns (solver, force, diagnostics)."""
+    grid = pipe_grid(n_cross, n_axial, beta=BETA)
+    force = 4.0 * nu * u_centre / RADIUS**2
+    # backward Euler: Crank-Nicolson barely damps the stiff modes in a march to steady state
+    s = single_block(grid, FluidConfig(nu=nu, dt_max=0.05 * RADIUS**2 / nu, theta=1.0),
+                     uniform_drive(lambda t: force))
+    t_end = t_end_diffusion * RADIUS**2 / nu
+    worst_div = 0.0
+    while s.t < t_end:
+        info = s.step()
+        worst_div = max(worst_div, info.continuity_residual)
+    return s, force, worst_div
+
+
+@validation_case("poiseuille", reduced={"n_cross": 16}, n_cross=24, n_axial=4, nu=1e-4,
+                 u_centre=0.01, t_end_diffusion=2.5)
+def poiseuille(n_cross: int, n_axial: int, nu: float, u_centre: float,
+               t_end_diffusion: float) -> list[Measurement]:
+    """Steady laminar pipe flow: centreline velocity and flow rate within 0.5%.
+
+    Started from rest and run for ``t_end_diffusion`` R^2/nu: the slowest mode decays as
+    exp(-j0^2 nu t / R^2), j0 = 2.405, so 2.5 R^2/nu leaves 5e-7 of the transient.
+    """
+    s, force, worst_div = run_poiseuille(n_cross, n_axial, nu, u_centre, t_end_diffusion)
+    g = s.g
+    c = n_cross // 2
+    uc = float(s.u[0, g.halo, c, c])
+    q = float((section_weights(g) * s.u[0, g.halo]).sum())
+    q_exact = analytic.poiseuille_flow_rate(RADIUS, force, nu)
+    p = {"n_cross": n_cross, "nu": nu, "Re": u_centre * 2 * RADIUS / nu}
+    return [
+        Measurement("centreline_u", uc, u_centre, 5e-3, p),
+        Measurement("flow_rate", q, q_exact, 5e-3, p),
+        Measurement("divergence", worst_div, 0.0, 1e-8, p, absolute=True),
+    ]
+
+
+# -- Womersley ----------------------------------------------------------------------------
+def womersley_error(alpha: float, n_cross: int, steps_per_period: int = 80,
+                    periods: float = 2.0, nu: float = 1e-4, amplitude: float = 0.01,
+                    n_axial: int = 4, beta: float | None = BETA) -> tuple[float, float]:
+    """Space-time relative L2 error of oscillating pipe flow against Womersley's solution.
+
+    The drive F(t) = F0 cos(omega t) has F0 = amplitude * omega so that the core velocity
+    amplitude is ~``amplitude`` at every alpha; the flow starts from the exact solution
+    at t = 0 and the error is accumulated over the last period at every step:
+
+        e = sqrt( sum_t sum_nodes w (u - u_ex)^2 / sum_t sum_nodes w u_ex^2 ),
+
+    with w the section quadrature weights. Returns (e, worst continuity residual).
+    """
+    omega = nu * (alpha / RADIUS) ** 2
+    f0 = amplitude * omega
+    grid = pipe_grid(n_cross, n_axial, beta=beta)
+    period = 2 * np.pi / omega
+    dt = period / steps_per_period
+    s = single_block(grid, FluidConfig(nu=nu), uniform_drive(lambda t: f0 * np.cos(omega * t)))
+    r = _radius(grid)
+    u0 = np.zeros((3,) + grid.shape)
+    u0[0] = analytic.womersley_velocity(r, 0.0, RADIUS, f0, omega, nu)
+    s.set_velocity(u0)
+    w = section_weights(grid)
+    rsec = r[grid.halo]
+    num = den = 0.0
+    worst = 0.0
+    nsteps = int(round(periods * steps_per_period))
+    for n in range(nsteps):
+        info = s.step(dt)
+        worst = max(worst, info.continuity_residual)
+        if n >= nsteps - steps_per_period:
+            ue = analytic.womersley_velocity(rsec, s.t, RADIUS, f0, omega, nu)
+            # every owned plane is a sample of the same axially uniform solution
+            uu = s.u[0, s.i0:s.i1]
+            num += float((w * (uu - ue) ** 2).sum())
+            den += float((w * ue**2).sum()) * grid.ni
+    return float(np.sqrt(num / den)), worst
+
+
+@validation_case("womersley", reduced={"n_coarse": 10, "steps_per_period": 60},
+                 alphas=(3.0, 10.0), n_coarse=12, steps_per_period=100)
+def womersley(alphas: tuple[float, ...], n_coarse: int,
+              steps_per_period: int) -> list[Measurement]:
+    """Oscillating laminar pipe flow vs Womersley: L2 < 2%, second order in space.
+
+    Errors at ``2 n_coarse`` section cells must be below 2% (issue limit), and halving
+    the cell size must divide the error by 2^p with p >= 1.7 (second order with some
+    allowance for the corner singularities of the square-to-disk map).
+    """
+    out = []
+    for alpha in alphas:
+        e1, d1 = womersley_error(alpha, n_coarse, steps_per_period)
+        e2, d2 = womersley_error(alpha, 2 * n_coarse, steps_per_period)
+        p = {"alpha": alpha, "n_cross": 2 * n_coarse}
+        order = float(np.log2(e1 / e2))
+        out.append(Measurement(f"L2_alpha{alpha:g}", e2, 0.0, 0.02, p, absolute=True))
+        out.append(Measurement(f"order_alpha{alpha:g}", order, 2.0, 0.0,
+                               {**p, "range": ">= 1.7", "e_coarse": e1},
+                               passed_override=order >= 1.7))
+        out.append(Measurement(f"divergence_alpha{alpha:g}", max(d1, d2), 0.0, 1e-8, p,
+                               absolute=True))
+    return out

@@ -176,3 +176,91 @@ def diffusion_stable_dt(cg: np.ndarray, mu_f: np.ndarray, phi_vol: np.ndarray) -
     inner = tot[:, 1:-1, 1:-1] / phi_vol[:, 1:-1, 1:-1]
     lam = 2.0 * float(inner.max())
     return np.inf if lam == 0.0 else 2.0 / lam
+
+
+class ImplicitDiffusion:
+    """Theta-scheme diffusion solve for one diffusivity field.
+
+        (Phi V - theta dt L) f^{new} = Phi V f* + (1 - theta) dt L f* + dt S,
+
+    L the integrated Laplacian part (``scalar_diffusion``) with face diffusivities
+    ``mu_f``; wall nodes are Dirichlet rows (f^{new} = the given wall value). Solved by
+    BiCGSTAB with the FFT-mode preconditioner (``krylov.AxialOperator``), which is exact
+    when the coefficients do not vary along the axis.
+
+    Parameters
+    ----------
+    grid, exchange : block geometry and halo exchanger.
+    cg : (3, 3, NI, nj, nk) face metric coefficients (weights included).
+    mu_f : (3, NI, nj, nk) face diffusivities Phi_f nu_f [m^2/s].
+    phivol : (NI, nj, nk) Phi V [m^3].
+    theta : implicitness (1/2 Crank-Nicolson, 1 backward Euler).
+    dt : time step [s].
+    """
+
+    def __init__(self, grid, exchange, cg: np.ndarray, mu_f: np.ndarray, phivol: np.ndarray,
+                 theta: float, dt: float, tol: float = 1e-10, maxiter: int = 100):
+        from .krylov import AxialOperator
+
+        self.grid = grid
+        self.cg = cg
+        self.mu_f = mu_f
+        self.phivol = phivol
+        self.theta = theta
+        self.dt = dt
+        self.tol = tol
+        self.maxiter = maxiter
+        cfm = np.ascontiguousarray(-theta * dt * cg * mu_f[:, None])
+        wall = ~grid.interior_mask()
+        self.op = AxialOperator(grid, exchange, cfm, diag=phivol, dirichlet=wall)
+        self.wall = wall
+        self._lap = np.zeros(grid.shape)
+        self.iterations = 0
+
+    def laplacian(self, f: np.ndarray) -> np.ndarray:
+        """Integrated L f (NI, nj, nk) of a halo-filled field; zero on wall nodes."""
+        i0, i1 = self.grid.halo, self.grid.halo + self.grid.ni
+        out = np.zeros(self.grid.shape)
+        scalar_diffusion(np.ascontiguousarray(f), self.cg, self.mu_f, i0, i1, out)
+        return out
+
+    def solve(self, f: np.ndarray, source: np.ndarray | None = None) -> np.ndarray:
+        """New owned values (ni, nj, nk) from the halo-filled field ``f`` and the
+        integrated explicit source ``source`` (NI, nj, nk) [f m^3 / s]."""
+        g = self.grid
+        i0, i1 = g.halo, g.halo + g.ni
+        rhs = self.phivol * f
+        if self.theta < 1.0:
+            rhs += (1.0 - self.theta) * self.dt * self.laplacian(f)
+        if source is not None:
+            rhs += self.dt * source
+        rhs = rhs[i0:i1]
+        rhs[:, self.wall] = f[i0:i1][:, self.wall]
+        x0 = np.ascontiguousarray(f[i0:i1]).ravel()
+        x, it, _ = self.op.solve(rhs.ravel(), self.tol, self.maxiter, x0)
+        self.iterations = max(self.iterations, it)
+        return x.reshape((g.ni,) + g.shape[1:])
+
+
+@njit(cache=True)
+def transpose_stress(du: np.ndarray, xi_x: np.ndarray, grad_mu: np.ndarray,
+                     vol: np.ndarray, i0: int, i1: int, out: np.ndarray) -> None:
+    """Integrated transpose-gradient stress, ``out`` (3, NI, nj, nk) [m^4/s^2].
+
+    div(mu (grad u)^T)_a = d_b(mu du_b/dx_a) = mu d_a(div u) + (d_b mu)(du_b/dx_a); the
+    first term vanishes by continuity (and, treated explicitly with dt >> h^2/nu, would
+    amplify the non-solenoidal nodal modes), so only (grad mu) . (du/dx_a) is kept, a
+    first-derivative, non-stiff term. ``grad_mu`` (3, NI, nj, nk) = grad(Phi nu_eff).
+    """
+    _, _, _, nj, nk = du.shape
+    for i in range(i0, i1):
+        for j in range(1, nj - 1):
+            for k in range(1, nk - 1):
+                for a in range(3):
+                    t = 0.0
+                    for b in range(3):
+                        dba = 0.0
+                        for n in range(3):
+                            dba += du[b, n, i, j, k] * xi_x[n, a, i, j, k]
+                        t += grad_mu[b, i, j, k] * dba
+                    out[a, i, j, k] = vol[i, j, k] * t

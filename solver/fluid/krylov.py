@@ -1,0 +1,215 @@
+"""Distributed Krylov solver and the FFT-mode preconditioner of axially periodic operators.
+
+An :class:`AxialOperator` is a sparse operator of the vertex-centred scheme,
+
+    K = D G(C) + diag(d),
+
+with face coefficients C (3, 3, NI, nj, nk) (``operators.assemble_face_gradient``), an
+optional diagonal d and optional Dirichlet rows (replaced by identity rows). It acts on
+the owned values of one axial block; the halo columns are filled by the block exchanger
+before each product.
+
+Preconditioner (MODEL.md section 7): C and d averaged along the axis (global average)
+make K shift-invariant in i, so an FFT along the periodic axis splits it into one 2D
+problem per axial mode k, M_k = C_0 + C_{+1} e^{i kappa_k} + C_{-1} e^{-i kappa_k},
+each factorized once by sparse LU. A singular operator (pure Neumann pressure) borders
+mode 0 with the constraint sum(x) = 0. For operators whose coefficients do not depend on
+i (straight pipe, uniform Phi) this is the exact inverse; for coefficients varying in
+space by a bounded factor it is spectrally equivalent with mesh-independent bounds. The
+residual is gathered along the axis for the FFT (small cross-sections), so each rank
+applies the same preconditioner and the iterations do not depend on the decomposition.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import numpy as np
+import scipy.sparse as sp
+import scipy.sparse.linalg as spla
+
+from .geometry import FluidGrid
+from .operators import assemble_divergence, assemble_face_gradient
+
+
+def bicgstab(matvec: Callable[[np.ndarray], np.ndarray],
+             prec: Callable[[np.ndarray], np.ndarray], b: np.ndarray,
+             dot: Callable[[np.ndarray, np.ndarray], float], tol: float, maxiter: int,
+             x0: np.ndarray | None = None) -> tuple[np.ndarray, int, float]:
+    """Right-preconditioned BiCGSTAB (van der Vorst 1992) with global dot products.
+
+    Stops when ||b - K x|| <= tol ||b|| and returns (x, iterations, relative residual).
+    Raises if ``maxiter`` iterations do not reach ``tol``.
+    """
+    bn = np.sqrt(dot(b, b))
+    x = np.zeros_like(b) if x0 is None else np.array(x0, float)
+    if bn == 0.0:
+        return np.zeros_like(b), 0, 0.0
+    r = b - matvec(x) if x0 is not None else b.copy()
+    rn = np.sqrt(dot(r, r))
+    if rn <= tol * bn:
+        return x, 0, rn / bn
+    rhat = r.copy()
+    rho = alpha = omega = 1.0
+    v = np.zeros_like(b)
+    p = np.zeros_like(b)
+    for it in range(1, maxiter + 1):
+        rho_new = dot(rhat, r)
+        beta = (rho_new / rho) * (alpha / omega)
+        p = r + beta * (p - omega * v)
+        ph = prec(p)
+        v = matvec(ph)
+        alpha = rho_new / dot(rhat, v)
+        s = r - alpha * v
+        sn = np.sqrt(dot(s, s))
+        if sn <= tol * bn:
+            x += alpha * ph
+            return x, it, sn / bn
+        sh = prec(s)
+        t = matvec(sh)
+        omega = dot(t, s) / dot(t, t)
+        x += alpha * ph + omega * sh
+        r = s - omega * t
+        rho = rho_new
+        rn = np.sqrt(dot(r, r))
+        if rn <= tol * bn:
+            return x, it, rn / bn
+    raise RuntimeError(f"BiCGSTAB did not reach {tol:g} in {maxiter} iterations "
+                       f"(relative residual {rn / bn:.3e})")
+
+
+class FFTModePreconditioner:
+    """Exact inverse of an axially shift-invariant operator: FFT + one sparse LU per mode."""
+
+    def __init__(self, c_minus: sp.csr_matrix, c_zero: sp.csr_matrix, c_plus: sp.csr_matrix,
+                 n_axial: int, singular: bool):
+        self.n = n_axial
+        self.m = c_zero.shape[0]
+        self.singular = singular
+        self.lu = []
+        for k in range(n_axial // 2 + 1):
+            kap = 2.0 * np.pi * k / n_axial
+            if k == 0:
+                a0 = (c_minus + c_zero + c_plus).tocsr()
+                if singular:
+                    one = sp.csr_matrix(np.ones((self.m, 1)))
+                    a0 = sp.bmat([[a0, one], [one.T, None]])
+                self.lu.append(spla.splu(a0.tocsc()))
+            elif 2 * k == n_axial:
+                self.lu.append(spla.splu((c_zero - c_plus - c_minus).tocsc()))
+            else:
+                mk = (c_zero.astype(complex) + np.exp(1j * kap) * c_plus
+                      + np.exp(-1j * kap) * c_minus)
+                self.lu.append(spla.splu(mk.tocsc()))
+
+    def apply(self, r: np.ndarray) -> np.ndarray:
+        """M^{-1} r for a global residual ``r`` (n_axial, m)."""
+        rh = np.fft.rfft(r, axis=0)
+        yh = np.empty_like(rh)
+        for k, lu in enumerate(self.lu):
+            if k == 0:
+                if self.singular:
+                    yh[0] = lu.solve(np.concatenate([rh[0].real, [0.0]]))[:-1]
+                else:
+                    yh[0] = lu.solve(np.ascontiguousarray(rh[0].real))
+            elif 2 * k == self.n:
+                yh[k] = lu.solve(np.ascontiguousarray(rh[k].real))
+            else:
+                yh[k] = lu.solve(rh[k])
+        return np.fft.irfft(yh, n=self.n, axis=0)
+
+
+def _identity_rows(mat: sp.csr_matrix, rows: np.ndarray, col_of_row: np.ndarray) -> sp.csr_matrix:
+    """Replace ``rows`` of ``mat`` by unit rows with the 1 in column ``col_of_row``."""
+    keep = np.ones(mat.shape[0])
+    keep[rows] = 0.0
+    unit = sp.csr_matrix((np.ones(rows.size), (rows, col_of_row)), shape=mat.shape)
+    return (sp.diags(keep) @ mat + unit).tocsr()
+
+
+class AxialOperator:
+    """K = D G(C) + diag(d) on one axial block, Dirichlet rows optional.
+
+    Parameters
+    ----------
+    grid : block geometry (halo >= 1).
+    exchange : halo/reduction interface.
+    cfm : (3, 3, NI, nj, nk) face coefficients.
+    diag : optional (NI, nj, nk) diagonal added on owned rows.
+    dirichlet : optional (nj, nk) bool mask of section nodes whose rows are identity.
+    singular : the operator has constant null vectors (mode 0 bordered).
+    """
+
+    def __init__(self, grid: FluidGrid, exchange, cfm: np.ndarray,
+                 diag: np.ndarray | None = None, dirichlet: np.ndarray | None = None,
+                 singular: bool = False):
+        self.grid = grid
+        self.ex = exchange
+        self.shape = grid.shape
+        self.i0, self.i1 = grid.halo, grid.halo + grid.ni
+        self.nown = grid.ni * self.shape[1] * self.shape[2]
+        self.G = assemble_face_gradient(cfm, self.i0, self.i1)
+        self.K = self._assemble(self.shape, self.G, self.i0, self.i1, diag, dirichlet)
+        self.precond = self._build_precond(cfm, diag, dirichlet, singular)
+        self._work = np.zeros(self.shape)
+
+    @staticmethod
+    def _assemble(shape, g, i0, i1, diag, dirichlet):
+        k = (assemble_divergence(shape, i0, i1) @ g).tocsr()
+        nj, nk = shape[1:]
+        nsec = nj * nk
+        if diag is not None:
+            rows = np.arange(k.shape[0])
+            cols = rows + i0 * nsec
+            k = (k + sp.csr_matrix((diag[i0:i1].ravel(), (rows, cols)), shape=k.shape)).tocsr()
+        if dirichlet is not None:
+            sec = np.flatnonzero(dirichlet.ravel())
+            rows = (np.arange(i1 - i0)[:, None] * nsec + sec[None, :]).ravel()
+            k = _identity_rows(k, rows, rows + i0 * nsec)
+        return k
+
+    def _build_precond(self, cfm, diag, dirichlet, singular) -> FFTModePreconditioner:
+        nj, nk = self.shape[1:]
+        i0, i1 = self.i0, self.i1
+        avg = self.ex.sum(cfm[:, :, i0:i1].sum(axis=2)) / self.ex.ni_global
+        mini = np.ascontiguousarray(np.repeat(avg[:, :, None], 5, axis=2))
+        mdiag = None
+        if diag is not None:
+            dav = self.ex.sum(diag[i0:i1].sum(axis=0)) / self.ex.ni_global
+            mdiag = np.repeat(dav[None], 5, axis=0)
+        gm = assemble_face_gradient(mini, 1, 4)
+        km = self._assemble((5, nj, nk), gm, 1, 4, mdiag, dirichlet)
+        m = nj * nk
+        mid = km[m:2 * m]  # rows of the middle owned slice (array slice 2)
+        blocks = [mid[:, s * m:(s + 1) * m] for s in (1, 2, 3)]
+        return FFTModePreconditioner(blocks[0], blocks[1], blocks[2], self.ex.ni_global,
+                                     singular)
+
+    def full(self, x: np.ndarray) -> np.ndarray:
+        """Owned values (flat) placed in a halo-filled work array (NI, nj, nk)."""
+        w = self._work
+        w[self.i0:self.i1] = x.reshape((self.grid.ni,) + self.shape[1:])
+        self.ex.fill(w)
+        return w
+
+    def matvec(self, x: np.ndarray) -> np.ndarray:
+        """K x for owned values ``x`` (flat)."""
+        return self.K @ self.full(x).ravel()
+
+    def prec(self, r: np.ndarray) -> np.ndarray:
+        """Preconditioner applied to owned residual values (flat)."""
+        nj, nk = self.shape[1:]
+        glob = self.ex.gather(r.reshape(self.grid.ni, nj * nk))
+        y = self.precond.apply(glob)
+        off = self.ex.i_offset
+        return np.ascontiguousarray(y[off:off + self.grid.ni]).ravel()
+
+    def dot(self, a: np.ndarray, b: np.ndarray) -> float:
+        """Global dot product."""
+        return float(self.ex.sum(float(a @ b)))
+
+    def solve(self, b: np.ndarray, tol: float, maxiter: int,
+              x0: np.ndarray | None = None) -> tuple[np.ndarray, int, float]:
+        """BiCGSTAB on K x = b (owned, flat)."""
+        return bicgstab(self.matvec, self.prec, np.asarray(b, float).ravel(), self.dot, tol,
+                        maxiter, x0)
