@@ -12,6 +12,8 @@ from solver.grid.blocks import (
     connectivity_table,
     exchange_halos,
     halo_nodes,
+    locate_in_blocks,
+    make_pipe_blocks,
     split_axial,
 )
 from solver.grid.domain import PeriodicGrid
@@ -55,9 +57,11 @@ __all__ = [
     "interpolate_cubic",
     "interpolate_trilinear",
     "locate",
+    "locate_in_blocks",
     "locate_points",
     "make_constriction",
     "make_pipe",
+    "make_pipe_blocks",
     "periodic_extent",
     "solve_elliptic",
     "split_axial",

@@ -21,11 +21,13 @@ planes.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
 from solver.grid.domain import PeriodicGrid
+from solver.grid.interface import FaceInterpolator
 
 
 @dataclass(frozen=True)
@@ -64,6 +66,8 @@ class Block:
     nodes: np.ndarray
     i_start: int
     connections: dict[str, Connection]
+    #: cached face interpolators of non-matching faces (filled on first use)
+    cache: dict[str, Any] = field(default_factory=dict, compare=False, repr=False)
 
     @property
     def n_cells(self) -> int:
@@ -116,25 +120,55 @@ def connectivity_table(blocks: list[Block]) -> np.ndarray:
                      for b in blocks], dtype=np.int64)
 
 
+def _planar(nodes: np.ndarray) -> bool:
+    """Every node plane at one x (a prism block, where sections can be swapped)."""
+    x = nodes[..., 0]
+    return bool(np.all(np.abs(x - x[:, :1, :1]) <= 1e-12 * (1 + np.abs(x).max())))
+
+
+def _interpolator(blocks: list[Block], b: int, face: str) -> FaceInterpolator:
+    """Donor (neighbour) section → this block's section, in the y–z plane."""
+    blk = blocks[b]
+    if face not in blk.cache:
+        nb = blocks[blk.connections[face].neighbour]
+        if not (_planar(blk.nodes) and _planar(nb.nodes)):
+            raise NotImplementedError("non-matching faces need planar (prismatic) blocks")
+        donor = nb.nodes[0].copy()
+        recv = blk.nodes[0].copy()
+        donor[..., 0] = 0.0
+        recv[..., 0] = 0.0
+        blk.cache[face] = FaceInterpolator(donor, recv)
+    return blk.cache[face]
+
+
+def _neighbour_planes(arr: np.ndarray, c: Connection, width: int) -> np.ndarray:
+    n_nb = arr.shape[0] - 1
+    if width > n_nb:
+        # deeper halos would need the neighbour's neighbour; keep blocks >= w cells
+        raise ValueError(f"halo width {width} exceeds block {c.neighbour}'s {n_nb} cells")
+    if c.neighbour_face == "i+":
+        return arr[n_nb - width: n_nb]
+    return arr[1: 1 + width]
+
+
 def _with_halo(arrays: list[np.ndarray], blocks: list[Block], b: int, width: int,
-               shifts: bool) -> np.ndarray:
+               coords: bool) -> np.ndarray:
     blk = blocks[b]
     own = arrays[b]
     parts = []
     for face in ("i-", "i+"):
         c = blk.connections[face]
-        nb = arrays[c.neighbour]
-        n_nb = nb.shape[0] - 1
-        if width > n_nb:
-            # deeper halos would need the neighbour's neighbour; keep blocks >= w cells
-            raise ValueError(f"halo width {width} exceeds block {c.neighbour}'s "
-                             f"{n_nb} cells")
-        if c.neighbour_face == "i+":
-            part = nb[n_nb - width: n_nb]
-        else:
-            part = nb[1: 1 + width]
-        if shifts:
+        part = _neighbour_planes(arrays[c.neighbour], c, width)
+        if coords:
             part = part + c.shift
+            if not c.matching:
+                # this block's own section, placed at the neighbour's plane positions
+                sec = np.broadcast_to(blk.nodes[0], (width,) + blk.nodes.shape[1:]).copy()
+                sec[..., 0] = part[:, :1, :1, 0]
+                part = sec
+        elif not c.matching:
+            fi = _interpolator(blocks, b, face)
+            part = np.stack([fi(plane) for plane in part])
         parts.append(part)
     out = np.concatenate([parts[0], own, parts[1]], axis=0)
     return np.ascontiguousarray(out)
@@ -147,7 +181,7 @@ def halo_nodes(blocks: list[Block], b: int, width: int) -> np.ndarray:
     -------
     (n_cells + 1 + 2 width, nj, nk, 3) float64, m; entry [width + i] is owned plane i.
     """
-    return _with_halo([blk.nodes for blk in blocks], blocks, b, width, shifts=True)
+    return _with_halo([blk.nodes for blk in blocks], blocks, b, width, coords=True)
 
 
 def exchange_halos(fields: list[np.ndarray], blocks: list[Block],
@@ -165,4 +199,103 @@ def exchange_halos(fields: list[np.ndarray], blocks: list[Block],
     -------
     list of (n_cells + 1 + 2 width, nj, nk, ...) arrays (fields are not translated).
     """
-    return [_with_halo(fields, blocks, b, width, shifts=False) for b in range(len(blocks))]
+    return [_with_halo(fields, blocks, b, width, coords=False) for b in range(len(blocks))]
+
+
+def make_pipe_blocks(n_blocks: int, n_cross: int | list[int], n_axial: int = 48,
+                     **pipe_kwargs: Any) -> list[Block]:
+    """The periodic pipe as ``n_blocks`` axial blocks, each with its own section lattice.
+
+    Parameters
+    ----------
+    n_blocks : number of blocks (must divide ``n_axial``).
+    n_cross : cells per section side, one value or one per block; neighbours with
+        different values get non-matching faces (``Connection.matching = False``), whose
+        halo values :func:`exchange_halos` interpolates by local bicubic interpolation
+        (:mod:`solver.grid.interface`). Halo *coordinates* of such a face are this block's
+        own section at the neighbour's plane positions.
+    n_axial : total axial cells (same axial spacing in every block).
+    pipe_kwargs : passed to :func:`solver.grid.pipe.make_pipe`.
+
+    Returns
+    -------
+    list of Block.
+    """
+    from solver.grid.pipe import make_pipe
+
+    ns = [n_cross] * n_blocks if isinstance(n_cross, int) else list(n_cross)
+    if len(ns) != n_blocks:
+        raise ValueError("one n_cross per block")
+    grids = {n: make_pipe(n_cross=n, n_axial=n_axial, **pipe_kwargs) for n in set(ns)}
+    blocks = []
+    for b, n in enumerate(ns):
+        ref = split_axial(grids[n], n_blocks)[b]
+        conns = {}
+        for face, c in ref.connections.items():
+            conns[face] = Connection(c.face, c.neighbour, c.neighbour_face, c.shift,
+                                     matching=ns[c.neighbour] == n)
+        blocks.append(Block(b, ref.nodes, ref.i_start, conns))
+    return blocks
+
+
+def locate_in_blocks(blocks: list[Block], points: np.ndarray, length: float,
+                     prev_block: np.ndarray | None = None,
+                     prev_cells: np.ndarray | None = None
+                     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Containing block, cell and local coordinates of points in an axial block ring.
+
+    Each block is searched with :func:`solver.grid.locate.locate_points` on its own
+    lattice (non-periodic); a point that leaves a block through an axial face is handed
+    to the neighbour across it. Python loops run over blocks and passes only.
+
+    Parameters
+    ----------
+    blocks : axial blocks along +x covering one period (matching or not).
+    points : (n, 3) positions, m (any x; wrapped into the period).
+    length : period L, m.
+    prev_block, prev_cells : (n,) int64 warm start (block id and the flat cell index of
+        that block), −1 for none.
+
+    Returns
+    -------
+    block (n,), cells (n, 3) local to the block, xi (n, 3), status (n,) (0 found,
+    −1 outside the wall, −2 not converged).
+    """
+    from solver.grid.locate import locate_points
+
+    pts = np.ascontiguousarray(points, dtype=np.float64).copy()
+    n = pts.shape[0]
+    x0 = blocks[0].nodes[0, 0, 0, 0]
+    pts[:, 0] -= length * np.floor((pts[:, 0] - x0) / length)
+    starts = np.array([b.nodes[0, b.nodes.shape[1] // 2, b.nodes.shape[2] // 2, 0]
+                       for b in blocks])
+    guess = np.clip(np.searchsorted(starts, pts[:, 0], side="right") - 1, 0, len(blocks) - 1)
+    block = guess if prev_block is None else np.where(prev_block >= 0, prev_block, guess)
+    block = block.astype(np.int64)
+    prev = (np.full(n, -1, dtype=np.int64) if prev_cells is None
+            else np.asarray(prev_cells, dtype=np.int64).copy())
+    cells = np.zeros((n, 3), dtype=np.int64)
+    xi = np.zeros((n, 3))
+    status = np.full(n, -2, dtype=np.int64)
+    todo = np.ones(n, dtype=bool)
+    for _ in range(len(blocks) + 1):
+        if not todo.any():
+            break
+        for b, blk in enumerate(blocks):
+            sel = np.flatnonzero(todo & (block == b))
+            if sel.size == 0:
+                continue
+            c = np.empty((sel.size, 3), dtype=np.int64)
+            x = np.empty((sel.size, 3))
+            p = np.ascontiguousarray(pts[sel])
+            st = locate_points(blk.nodes, p, prev[sel], 0.0, c, x)
+            cells[sel], xi[sel], status[sel] = c, x, st
+            xc = blk.nodes[:, blk.nodes.shape[1] // 2, blk.nodes.shape[2] // 2, 0]
+            below = (st == -1) & (p[:, 0] < xc[0])
+            above = (st == -1) & (p[:, 0] > xc[-1])
+            todo[sel[~(below | above)]] = False
+            # beyond an axial end: hand over to the neighbour (cold start there)
+            block[sel[below]] = blk.connections["i-"].neighbour
+            block[sel[above]] = blk.connections["i+"].neighbour
+            prev[sel[below | above]] = -1
+    return block, cells, xi, status

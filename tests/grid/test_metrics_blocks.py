@@ -124,3 +124,55 @@ def test_exchange_halos_matches_periodic_field(pipe):
     for b, o in zip(blocks, out, strict=True):
         np.testing.assert_allclose(o, f_ext[b.i_start: b.i_start + b.n_cells + 5],
                                    atol=1e-14)
+
+
+def test_non_matching_blocks_halos_interpolate():
+    from solver.grid.blocks import make_pipe_blocks
+
+    def f(p):
+        return (np.sin(60 * p[..., 1] + 0.3) * np.cos(45 * p[..., 2])
+                + np.sin(2 * np.pi * p[..., 0] / 0.09))
+
+    errs = []
+    for n in (8, 16):
+        blocks = make_pipe_blocks(4, [n, n * 3 // 2, n, n], n_axial=8, beta=0.9)
+        flags = [(b.connections["i-"].matching, b.connections["i+"].matching)
+                 for b in blocks]
+        assert flags == [(True, False), (False, False), (False, True), (True, True)]
+        out = exchange_halos([f(b.nodes) for b in blocks], blocks, 2)
+        # the matching pair (3 ↔ 0) copies planes: exact
+        h3 = halo_nodes(blocks, 3, 2)
+        np.testing.assert_allclose(out[3], f(h3), atol=1e-14)
+        errs.append(max(np.abs(out[b] - f(halo_nodes(blocks, b, 2))).max() for b in (0, 1, 2)))
+        const = exchange_halos([np.full(b.shape, 2.5) for b in blocks], blocks, 2)
+        assert max(np.abs(c - 2.5).max() for c in const) < 1e-13
+    # bicubic: ≥ third order (the validation case measures ≈ 3.3–4)
+    assert np.log2(errs[0] / errs[1]) > 3.0, errs
+
+
+def test_locate_in_blocks_matches_global_location():
+    from solver.grid.blocks import locate_in_blocks
+    from solver.grid.locate import locate
+
+    g = make_pipe(n_cross=8, n_axial=12, beta=0.9)
+    blocks = split_axial(g, 4)
+    rng = np.random.default_rng(2)
+    n = 5000
+    r = 0.024 * np.sqrt(rng.random(n))
+    th = 2 * np.pi * rng.random(n)
+    p = np.c_[rng.uniform(-0.05, 0.15, n), r * np.cos(th), r * np.sin(th)]
+    cg, xg, sg = locate(g.nodes, p, period=g.length)
+    b, c, x, s = locate_in_blocks(blocks, p, g.length)
+    ok = sg == 0
+    np.testing.assert_array_equal(s == 0, ok)
+    starts = np.array([blk.i_start for blk in blocks])
+    np.testing.assert_allclose(x[ok], xg[ok], atol=1e-9)
+    # same global cell (a point on a block face may be given to either block)
+    glob = c[ok, 0] + starts[b[ok]]
+    face = np.any((xg[ok] < 1e-9) | (xg[ok] > 1 - 1e-9), axis=1)
+    assert np.all((glob == cg[ok, 0]) | face)
+    # warm start from the answer itself is a fixed point
+    from solver.grid.locate import flat_cells
+    b2, c2, _, s2 = locate_in_blocks(blocks, p, g.length, b, flat_cells(c, 9, 9))
+    np.testing.assert_array_equal(b2[ok], b[ok])
+    np.testing.assert_array_equal(c2[ok], c[ok])
