@@ -14,6 +14,7 @@ from solver.validation.registry import Measurement, validation_case
 
 from . import analytic
 from .geometry import FluidGrid, from_periodic_grid
+from .operators import divergence
 from .solver import FluidConfig, FluidSolver, uniform_drive
 
 RADIUS = 0.025
@@ -173,3 +174,75 @@ def womersley(alphas: tuple[float, ...], n_coarse: int,
         out.append(Measurement(f"divergence_alpha{alpha:g}", max(d1, d2), 0.0, 1e-8, p,
                                absolute=True))
     return out
+
+
+# -- variable liquid fraction -------------------------------------------------------------
+def blob_phi(grid: FluidGrid, t: float, speed: float, length: float,
+             depth: float = 0.6, sigma_x: float = 0.012, sigma_r: float = 0.008,
+             centre: tuple[float, float, float] = (0.045, 0.0, -0.008)) -> np.ndarray:
+    """Liquid fraction 1 - depth exp(-...) of a Gaussian blob moving along x at ``speed``.
+
+    Periodic images along x are summed, so the field is smooth across the seam; the
+    blob is resolved by > 3 axial cells per sigma, which makes the discrete total liquid
+    volume constant to round-off as it translates (the aliasing error is ~exp(-2 pi^2 *
+    (sigma_x / dx)^2)).
+    """
+    x, y, z = grid.x
+    xc = centre[0] + speed * t
+    g = np.zeros_like(x)
+    for img in (-2, -1, 0, 1, 2):
+        g += np.exp(-(((x - xc - img * length) / sigma_x) ** 2))
+    g *= np.exp(-(((y - centre[1]) ** 2 + (z - centre[2]) ** 2) / sigma_r**2))
+    return 1.0 - depth * g
+
+
+@validation_case("continuity", reduced={"n_cross": 12, "n_axial": 24, "steps": 12},
+                 n_cross=16, n_axial=32, steps=40, blob_speed=0.02, u_centre=0.01)
+def continuity(n_cross: int, n_axial: int, steps: int, blob_speed: float,
+               u_centre: float) -> list[Measurement]:
+    """A blob of low Phi advected through the pipe: volume-averaged continuity to 1e-8.
+
+    Measured every step after the projection (max over steps):
+    - ``continuity``: max_cells |D F + V dPhi/dt| / max_cells (gross flux), the discrete
+      continuity dPhi/dt + div(Phi u) = 0 relative to the flux through a cell (< 1e-8);
+    - ``continuity_vs_dphi``: ||D F + V dPhi/dt||_2 / ||V dPhi/dt||_2 (< 1e-8, the solver
+      reaching 1e-8 of its right-hand side, which is dominated by dPhi/dt);
+    - ``liquid_volume``: drift of sum(Phi V) relative to the blob's deficit (< 1e-10).
+    """
+    length = 0.09
+    nu = 1e-4
+    grid = pipe_grid(n_cross, n_axial, length=length, beta=BETA)
+    force = 4.0 * nu * u_centre / RADIUS**2
+    s = single_block(grid, FluidConfig(nu=nu), uniform_drive(lambda t: force))
+    r = _radius(grid)
+    u0 = np.zeros((3,) + grid.shape)
+    u0[0] = analytic.poiseuille_velocity(r, RADIUS, force, nu)
+    s.set_velocity(u0)
+    s.phi[:] = blob_phi(grid, 0.0, blob_speed, length)
+    s.pressure.set_phi(s.phi)
+    s._phi_set = s.phi.copy()
+    dt = 0.5 * length / n_axial / blob_speed  # blob moves half an axial cell per step
+    own = slice(s.i0, s.i1)
+    vol0 = float((s.phi * s.vol)[own].sum())
+    deficit = float(((1.0 - s.phi) * s.vol)[own].sum())
+    worst = worst2 = drift = 0.0
+    iters = []
+    for _ in range(steps):
+        phi_new = blob_phi(grid, s.t + dt, blob_speed, length)
+        phi_old = s.phi.copy()
+        info = s.step(dt, phi_new=phi_new)
+        net = np.zeros(grid.shape)
+        divergence(s.flux, s.i0, s.i1, net)
+        dphi = ((s.phi - phi_old) * s.vol / dt)[own]
+        res = net[own] + dphi
+        worst = max(worst, info.continuity_residual)
+        worst2 = max(worst2, float(np.linalg.norm(res) / np.linalg.norm(dphi)))
+        drift = max(drift, abs(float((s.phi * s.vol)[own].sum()) - vol0) / deficit)
+        iters.append(info.pressure_iterations)
+    p = {"n_cross": n_cross, "n_axial": n_axial, "steps": steps,
+         "phi_min": float(s.phi.min()), "pressure_iterations_mean": float(np.mean(iters))}
+    return [
+        Measurement("continuity", worst, 0.0, 1e-8, p, absolute=True),
+        Measurement("continuity_vs_dphi", worst2, 0.0, 1e-8, p, absolute=True),
+        Measurement("liquid_volume", drift, 0.0, 1e-10, p, absolute=True),
+    ]

@@ -24,3 +24,7 @@ def test_poiseuille():
 
 def test_womersley():
     _check("womersley")
+
+
+def test_continuity():
+    _check("continuity")
