@@ -247,12 +247,13 @@ def build_wall_list(n_own, pos, radius, skin, tri_pts, origin, inv_h, dims):
 
 # --------------------------------------------------------------------------- contact law
 @njit(cache=True, fastmath=True, inline="always")
-def spring_dashpot(nx, ny, nz, overlap, vcx, vcy, vcz, hist, k, kn, kt, etan, etat, mu, dt):
-    """Force on the particle (and new tangential spring) of one contact.
+def spring_dashpot(nx, ny, nz, overlap, vcx, vcy, vcz, hx, hy, hz, kn, kt, etan, etat, mu, dt):
+    """Force on the particle, and its new tangential spring, of one contact.
 
     n points from the partner (or wall) to the particle; v_c is the particle's contact-point
-    velocity relative to the partner. ``hist[k]`` holds ξ and is updated in place.
-    Returns (fx, fy, fz, ftx, fty, ftz, elastic energy).
+    velocity relative to the partner; (hx, hy, hz) is the spring ξ before the step.
+    Scalars only, so that the hot loop passes no arrays (and no reference counts).
+    Returns (fx, fy, fz, ftx, fty, ftz, hx, hy, hz, elastic energy).
     """
     vn = vcx * nx + vcy * ny + vcz * nz
     fn = kn * overlap - etan * vn
@@ -260,7 +261,6 @@ def spring_dashpot(nx, ny, nz, overlap, vcx, vcy, vcz, hist, k, kn, kt, etan, et
     vty = vcy - vn * ny
     vtz = vcz - vn * nz
     # Rotate the stored spring into the current tangent plane, keeping its length.
-    hx, hy, hz = hist[k, 0], hist[k, 1], hist[k, 2]
     h2 = hx * hx + hy * hy + hz * hz
     if h2 > 0.0:
         hn = hx * nx + hy * ny + hz * nz
@@ -291,11 +291,8 @@ def spring_dashpot(nx, ny, nz, overlap, vcx, vcy, vcz, hist, k, kn, kt, etan, et
             hx = -(ftx + etat * vtx) / kt
             hy = -(fty + etat * vty) / kt
             hz = -(ftz + etat * vtz) / kt
-    hist[k, 0] = hx
-    hist[k, 1] = hy
-    hist[k, 2] = hz
     energy = 0.5 * kn * overlap * overlap + 0.5 * kt * (hx * hx + hy * hy + hz * hz)
-    return fn * nx + ftx, fn * ny + fty, fn * nz + ftz, ftx, fty, ftz, energy
+    return fn * nx + ftx, fn * ny + fty, fn * nz + ftz, ftx, fty, ftz, hx, hy, hz, energy
 
 
 # --------------------------------------------------------------------------- walls
@@ -324,133 +321,161 @@ def _is_local_minimum(px, py, pz, qx, qy, qz, t, feat, edge_nbr_dir, vert_start,
 
 
 @njit(cache=True, fastmath=True)
-def wall_forces(i, px, py, pz, ri, vx, vy, vz, wx, wy, wz, s, ns,
-                wall_start, wall_tri, tri_pts, tri_nrm, tri_vert, edge_nbr_dir,
-                vert_start, vert_dir, slot_n, slot_hist, k_n, k_t, eta_n, eta_t, mu, dt,
-                scratch_f, scratch_i):
-    """Sum of wall contact forces and torques on particle i, each contact counted once.
+def wall_pass(n_own, pos, vel_c, omega_c, radius, species, force, torque,
+              wall_start, wall_tri, tri_pts, tri_nrm, tri_vert, edge_nbr_dir,
+              vert_start, vert_dir, slot_n, slot_hist, k_n, k_t, eta_n, eta_t, mu, dt,
+              scratch_f, scratch_i):
+    """Wall contact forces and torques of all owned particles, added to force/torque.
 
     A face contact (closest point inside a triangle) always counts. An edge or vertex
     contact counts only if it is the closest point of the surface around it (see
     _is_local_minimum) and no contact already counted has the same closest point.
-    Returns (fx, fy, fz, tx, ty, tz, elastic energy).
+    One loop over the particles that have wall faces within reach (the lists say which),
+    so the step pays nothing for the bulk of a bed. Returns the elastic energy (J).
     """
-    ncand = 0
-    # scratch_f[c] = (n, overlap, q, spare spring), scratch_i[c] = (is_face, accepted)
-    for q in range(wall_start[i], wall_start[i + 1]):
-        t = wall_tri[q]
-        qx, qy, qz, feat = closest_point_triangle(
-            px, py, pz, tri_pts[t, 0, 0], tri_pts[t, 0, 1], tri_pts[t, 0, 2],
-            tri_pts[t, 1, 0], tri_pts[t, 1, 1], tri_pts[t, 1, 2],
-            tri_pts[t, 2, 0], tri_pts[t, 2, 1], tri_pts[t, 2, 2])
-        dx, dy, dz = px - qx, py - qy, pz - qz
-        if feat == 0:
-            # Face interior: signed distance along the inward normal, so a centre that has
-            # crossed the face is still pushed back into the domain.
-            sd = dx * tri_nrm[t, 0] + dy * tri_nrm[t, 1] + dz * tri_nrm[t, 2]
-            if sd >= ri or sd <= -ri:
-                continue
-            nx, ny, nz, ov = tri_nrm[t, 0], tri_nrm[t, 1], tri_nrm[t, 2], ri - sd
-        else:
-            d2 = dx * dx + dy * dy + dz * dz
-            if d2 >= ri * ri or d2 == 0.0:
-                continue
-            if not _is_local_minimum(px, py, pz, qx, qy, qz, t, feat, edge_nbr_dir,
-                                     vert_start, vert_dir, tri_vert):
-                continue
-            d = np.sqrt(d2)
-            nx, ny, nz, ov = dx / d, dy / d, dz / d, ri - d
-        if ncand < scratch_f.shape[0]:
-            scratch_f[ncand, 0] = nx
-            scratch_f[ncand, 1] = ny
-            scratch_f[ncand, 2] = nz
-            scratch_f[ncand, 3] = ov
-            scratch_f[ncand, 4] = qx
-            scratch_f[ncand, 5] = qy
-            scratch_f[ncand, 6] = qz
-            scratch_i[ncand, 0] = 1 if feat == 0 else 0
-            scratch_i[ncand, 1] = 0
-            ncand += 1
-    # Accept faces first, then the rest; a closest point already taken counts once.
-    same = (1e-7 * ri) ** 2
-    for sweep in range(2):
-        for c in range(ncand):
-            if scratch_i[c, 0] != 1 - sweep:
-                continue
-            keep = 1
-            for o in range(ncand):
-                if scratch_i[o, 1] == 1:
-                    ddx = scratch_f[o, 4] - scratch_f[c, 4]
-                    ddy = scratch_f[o, 5] - scratch_f[c, 5]
-                    ddz = scratch_f[o, 6] - scratch_f[c, 6]
-                    if ddx * ddx + ddy * ddy + ddz * ddz <= same:
-                        keep = 0
-                        break
-            scratch_i[c, 1] = keep
-    # Forces, with the tangential spring kept in per-particle slots matched by normal.
-    fx = fy = fz = tx = ty = tz = energy = 0.0
-    used = 0
-    for c in range(ncand):
-        if scratch_i[c, 1] == 0:
+    ns = k_n.shape[0] - 1
+    energy = 0.0
+    for i in range(n_own):
+        if wall_start[i + 1] == wall_start[i]:
             continue
-        nx, ny, nz, ov = scratch_f[c, 0], scratch_f[c, 1], scratch_f[c, 2], scratch_f[c, 3]
-        best = -1
-        best_cos = SLOT_MATCH_COS
-        free = -1
-        for m in range(MAX_WALL_SLOTS):
-            if (used >> m) & 1:
+        px, py, pz = pos[i, 0], pos[i, 1], pos[i, 2]
+        ri = radius[i]
+        s = species[i]
+        vx, vy, vz = vel_c[i, 0], vel_c[i, 1], vel_c[i, 2]
+        wx, wy, wz = omega_c[i, 0], omega_c[i, 1], omega_c[i, 2]
+        ncand = 0
+        # scratch_f[c] = (n, overlap, q), scratch_i[c] = (is_face, accepted)
+        for q in range(wall_start[i], wall_start[i + 1]):
+            t = wall_tri[q]
+            qx, qy, qz, feat = closest_point_triangle(
+                px, py, pz, tri_pts[t, 0, 0], tri_pts[t, 0, 1], tri_pts[t, 0, 2],
+                tri_pts[t, 1, 0], tri_pts[t, 1, 1], tri_pts[t, 1, 2],
+                tri_pts[t, 2, 0], tri_pts[t, 2, 1], tri_pts[t, 2, 2])
+            dx, dy, dz = px - qx, py - qy, pz - qz
+            if feat == 0:
+                # Face interior: signed distance along the inward normal, so a centre that has
+                # crossed the face is still pushed back into the domain.
+                sd = dx * tri_nrm[t, 0] + dy * tri_nrm[t, 1] + dz * tri_nrm[t, 2]
+                if sd >= ri or sd <= -ri:
+                    continue
+                nx, ny, nz, ov = tri_nrm[t, 0], tri_nrm[t, 1], tri_nrm[t, 2], ri - sd
+            else:
+                d2 = dx * dx + dy * dy + dz * dz
+                if d2 >= ri * ri or d2 == 0.0:
+                    continue
+                # Is q the closest point of the surface around it? (see _is_local_minimum;
+                # written out here because a call passing arrays costs more than the test)
+                tol = 1e-9 * np.sqrt(d2)
+                local_min = True
+                if feat <= 3:
+                    e = feat - 1
+                    local_min = (dx * edge_nbr_dir[t, e, 0] + dy * edge_nbr_dir[t, e, 1]
+                                 + dz * edge_nbr_dir[t, e, 2]) <= tol
+                else:
+                    v = tri_vert[t, feat - 4]
+                    for qq in range(vert_start[v], vert_start[v + 1]):
+                        if (dx * vert_dir[qq, 0] + dy * vert_dir[qq, 1]
+                                + dz * vert_dir[qq, 2]) > tol:
+                            local_min = False
+                            break
+                if not local_min:
+                    continue
+                d = np.sqrt(d2)
+                nx, ny, nz, ov = dx / d, dy / d, dz / d, ri - d
+            if ncand < scratch_f.shape[0]:
+                scratch_f[ncand, 0] = nx
+                scratch_f[ncand, 1] = ny
+                scratch_f[ncand, 2] = nz
+                scratch_f[ncand, 3] = ov
+                scratch_f[ncand, 4] = qx
+                scratch_f[ncand, 5] = qy
+                scratch_f[ncand, 6] = qz
+                scratch_i[ncand, 0] = 1 if feat == 0 else 0
+                scratch_i[ncand, 1] = 0
+                ncand += 1
+        # Accept faces first, then the rest; a closest point already taken counts once.
+        same = (1e-7 * ri) ** 2
+        for sweep in range(2):
+            for c in range(ncand):
+                if scratch_i[c, 0] != 1 - sweep:
+                    continue
+                keep = 1
+                for o in range(ncand):
+                    if scratch_i[o, 1] == 1:
+                        ddx = scratch_f[o, 4] - scratch_f[c, 4]
+                        ddy = scratch_f[o, 5] - scratch_f[c, 5]
+                        ddz = scratch_f[o, 6] - scratch_f[c, 6]
+                        if ddx * ddx + ddy * ddy + ddz * ddz <= same:
+                            keep = 0
+                            break
+                scratch_i[c, 1] = keep
+        # Forces, with the tangential spring kept in per-particle slots matched by normal.
+        fx = fy = fz = tx = ty = tz = 0.0
+        used = 0
+        for c in range(ncand):
+            if scratch_i[c, 1] == 0:
                 continue
-            sn2 = slot_n[i, m, 0] ** 2 + slot_n[i, m, 1] ** 2 + slot_n[i, m, 2] ** 2
-            if sn2 == 0.0:
-                if free < 0:
-                    free = m
-                continue
-            cs = slot_n[i, m, 0] * nx + slot_n[i, m, 1] * ny + slot_n[i, m, 2] * nz
-            if cs > best_cos:
-                best_cos = cs
-                best = m
-        if best < 0:
-            best = free
+            nx, ny, nz, ov = scratch_f[c, 0], scratch_f[c, 1], scratch_f[c, 2], scratch_f[c, 3]
+            best = -1
+            best_cos = SLOT_MATCH_COS
+            free = -1
+            for m in range(MAX_WALL_SLOTS):
+                if (used >> m) & 1:
+                    continue
+                sn2 = slot_n[i, m, 0] ** 2 + slot_n[i, m, 1] ** 2 + slot_n[i, m, 2] ** 2
+                if sn2 == 0.0:
+                    if free < 0:
+                        free = m
+                    continue
+                cs = slot_n[i, m, 0] * nx + slot_n[i, m, 1] * ny + slot_n[i, m, 2] * nz
+                if cs > best_cos:
+                    best_cos = cs
+                    best = m
+            if best < 0:
+                best = free
+                if best >= 0:
+                    slot_hist[i, best, 0] = 0.0
+                    slot_hist[i, best, 1] = 0.0
+                    slot_hist[i, best, 2] = 0.0
+            # contact-point velocity of the particle: v - r ω x n (the wall is at rest)
+            vcx = vx - ri * (wy * nz - wz * ny)
+            vcy = vy - ri * (wz * nx - wx * nz)
+            vcz = vz - ri * (wx * ny - wy * nx)
+            hx = hy = hz = 0.0     # beyond MAX_WALL_SLOTS contacts: no spring memory
             if best >= 0:
-                slot_hist[i, best, 0] = 0.0
-                slot_hist[i, best, 1] = 0.0
-                slot_hist[i, best, 2] = 0.0
-        # contact-point velocity of the particle: v - r ω x n (the wall is at rest)
-        vcx = vx - ri * (wy * nz - wz * ny)
-        vcy = vy - ri * (wz * nx - wx * nz)
-        vcz = vz - ri * (wx * ny - wy * nx)
-        if best >= 0:
-            used |= 1 << best
-            slot_n[i, best, 0] = nx
-            slot_n[i, best, 1] = ny
-            slot_n[i, best, 2] = nz
-            hist = slot_hist[i]
-            slot = best
-        else:
-            # More simultaneous wall contacts than slots: this one gets no spring memory.
-            scratch_f[c, 7] = 0.0
-            scratch_f[c, 8] = 0.0
-            scratch_f[c, 9] = 0.0
-            hist = scratch_f[c:c + 1, 7:10]
-            slot = 0
-        cfx, cfy, cfz, ftx, fty, ftz, e = spring_dashpot(
-            nx, ny, nz, ov, vcx, vcy, vcz, hist, slot, k_n[s, ns], k_t[s, ns],
-            eta_n[s, ns], eta_t[s, ns], mu[s, ns], dt)
-        fx += cfx
-        fy += cfy
-        fz += cfz
-        # torque (-r n) x F_t
-        tx -= ri * (ny * ftz - nz * fty)
-        ty -= ri * (nz * ftx - nx * ftz)
-        tz -= ri * (nx * fty - ny * ftx)
-        energy += e
-    # Slots not touched this step: the contact has ended, forget its spring.
-    for m in range(MAX_WALL_SLOTS):
-        if not (used >> m) & 1:
-            slot_n[i, m, 0] = 0.0
-            slot_n[i, m, 1] = 0.0
-            slot_n[i, m, 2] = 0.0
-    return fx, fy, fz, tx, ty, tz, energy
+                used |= 1 << best
+                slot_n[i, best, 0] = nx
+                slot_n[i, best, 1] = ny
+                slot_n[i, best, 2] = nz
+                hx, hy, hz = slot_hist[i, best, 0], slot_hist[i, best, 1], slot_hist[i, best, 2]
+            cfx, cfy, cfz, ftx, fty, ftz, hx, hy, hz, e = spring_dashpot(
+                nx, ny, nz, ov, vcx, vcy, vcz, hx, hy, hz, k_n[s, ns], k_t[s, ns],
+                eta_n[s, ns], eta_t[s, ns], mu[s, ns], dt)
+            if best >= 0:
+                slot_hist[i, best, 0] = hx
+                slot_hist[i, best, 1] = hy
+                slot_hist[i, best, 2] = hz
+            fx += cfx
+            fy += cfy
+            fz += cfz
+            # torque (-r n) x F_t
+            tx -= ri * (ny * ftz - nz * fty)
+            ty -= ri * (nz * ftx - nx * ftz)
+            tz -= ri * (nx * fty - ny * ftx)
+            energy += e
+        # Slots not touched this step: the contact has ended, forget its spring.
+        for m in range(MAX_WALL_SLOTS):
+            if not (used >> m) & 1:
+                slot_n[i, m, 0] = 0.0
+                slot_n[i, m, 1] = 0.0
+                slot_n[i, m, 2] = 0.0
+        force[i, 0] += fx
+        force[i, 1] += fy
+        force[i, 2] += fz
+        torque[i, 0] += tx
+        torque[i, 1] += ty
+        torque[i, 2] += tz
+    return energy
 
 
 # --------------------------------------------------------------------------- the step
@@ -461,7 +486,7 @@ def step(n_own, pos, vel, vel_c, omega, omega_c, force, torque, force_out, ext_f
          nbr_start, nbr_j, nbr_hist, wall_start, wall_tri, tri_pts, tri_nrm, tri_vert,
          edge_nbr_dir, vert_start, vert_dir, slot_n, slot_hist, pos_ref, energy,
          scratch_f, scratch_i):
-    """One leapfrog step of all owned particles, fused: contacts, then integrate.
+    """One leapfrog step of all owned particles: walls, then pairs fused with integration.
 
     Owned particle i is integrated as soon as its force is complete: every pair (j, i)
     with j < i was added while j was processed, and pairs (i, j) are added now, so no
@@ -477,11 +502,13 @@ def step(n_own, pos, vel, vel_c, omega, omega_c, force, torque, force_out, ext_f
     (m v_{n-1/2}·v_{n+1/2} / 2), gravitational potential -m g·x, elastic energy.
     Returns the largest squared displacement since the last list build (m²).
     """
-    ns = k_n.shape[0] - 1
     ke_t = 0.0
     ke_r = 0.0
     pe_g = 0.0
-    pe_e = 0.0
+    pe_e = wall_pass(n_own, pos, vel_c, omega_c, radius, species, force, torque,
+                     wall_start, wall_tri, tri_pts, tri_nrm, tri_vert, edge_nbr_dir,
+                     vert_start, vert_dir, slot_n, slot_hist, k_n, k_t, eta_n, eta_t, mu, dt,
+                     scratch_f, scratch_i)
     disp2 = 0.0
     half_dt = 0.5 * dt
     for i in range(n_own):
@@ -490,11 +517,7 @@ def step(n_own, pos, vel, vel_c, omega, omega_c, force, torque, force_out, ext_f
         si = species[i]
         vix, viy, viz = vel_c[i, 0], vel_c[i, 1], vel_c[i, 2]
         wix, wiy, wiz = omega_c[i, 0], omega_c[i, 1], omega_c[i, 2]
-        fx, fy, fz, tx, ty, tz, e_w = wall_forces(
-            i, px, py, pz, ri, vix, viy, viz, wix, wiy, wiz, si, ns,
-            wall_start, wall_tri, tri_pts, tri_nrm, tri_vert, edge_nbr_dir, vert_start,
-            vert_dir, slot_n, slot_hist, k_n, k_t, eta_n, eta_t, mu, dt, scratch_f, scratch_i)
-        pe_e += e_w
+        fx = fy = fz = tx = ty = tz = 0.0
         for k in range(nbr_start[i], nbr_start[i + 1]):
             j = nbr_j[k]
             dx = px - pos[j, 0]
@@ -520,9 +543,13 @@ def step(n_own, pos, vel, vel_c, omega, omega_c, force, torque, force_out, ext_f
             vcx = vix - vel_c[j, 0] - (sy * nz - sz * ny)
             vcy = viy - vel_c[j, 1] - (sz * nx - sx * nz)
             vcz = viz - vel_c[j, 2] - (sx * ny - sy * nx)
-            cfx, cfy, cfz, ftx, fty, ftz, e = spring_dashpot(
-                nx, ny, nz, rsum - d, vcx, vcy, vcz, nbr_hist, k, k_n[si, sj],
-                k_t[si, sj], eta_n[si, sj], eta_t[si, sj], mu[si, sj], dt)
+            cfx, cfy, cfz, ftx, fty, ftz, hx, hy, hz, e = spring_dashpot(
+                nx, ny, nz, rsum - d, vcx, vcy, vcz, nbr_hist[k, 0], nbr_hist[k, 1],
+                nbr_hist[k, 2], k_n[si, sj], k_t[si, sj], eta_n[si, sj], eta_t[si, sj],
+                mu[si, sj], dt)
+            nbr_hist[k, 0] = hx
+            nbr_hist[k, 1] = hy
+            nbr_hist[k, 2] = hz
             # torque on i: (-r_i n) x F_t; on j: (r_j n) x (-F_t) = -r_j n x F_t
             cx = ny * ftz - nz * fty
             cy = nz * ftx - nx * ftz
@@ -675,3 +702,31 @@ def count_points_in_spheres(xs, ys, zs, pos, radius, cell_start, cell_items, ori
                 if hit:
                     inside += 1
     return inside
+
+
+# --------------------------------------------------------------------------- serial loop
+@njit(cache=True)
+def run_serial(n_steps, half_skin2, ghost_src, ghost_shift,
+               n_own, pos, vel, vel_c, omega, omega_c, force, torque, force_out, ext_force,
+               ext_torque, radius, species, mass_s, inv_mass_s, inv_inertia_s,
+               k_n, k_t, eta_n, eta_t, mu, gravity, dt,
+               nbr_start, nbr_j, nbr_hist, wall_start, wall_tri, tri_pts, tri_nrm, tri_vert,
+               edge_nbr_dir, vert_start, vert_dir, slot_n, slot_hist, pos_ref, energy,
+               scratch_f, scratch_i):
+    """Up to n_steps steps on one rank without leaving compiled code.
+
+    Ghosts are periodic images of own particles, refreshed in place before each step.
+    Stops early, after the step that moved some particle more than half the skin, and
+    returns the number of steps done (the caller then rebuilds the lists).
+    """
+    for s in range(n_steps):
+        copy_local_ghosts(n_own, ghost_src, ghost_shift, pos, vel_c, omega_c)
+        disp2 = step(n_own, pos, vel, vel_c, omega, omega_c, force, torque, force_out,
+                     ext_force, ext_torque, radius, species, mass_s, inv_mass_s, inv_inertia_s,
+                     k_n, k_t, eta_n, eta_t, mu, gravity, dt, nbr_start, nbr_j, nbr_hist,
+                     wall_start, wall_tri, tri_pts, tri_nrm, tri_vert, edge_nbr_dir,
+                     vert_start, vert_dir, slot_n, slot_hist, pos_ref, energy, scratch_f,
+                     scratch_i)
+        if disp2 > half_skin2:
+            return s + 1
+    return n_steps

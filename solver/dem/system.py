@@ -288,6 +288,10 @@ class DemSystem:
             p.partner_n, p.partner_gid, p.partner_hist)
         self.wall_start, self.wall_tri = K.build_wall_list(
             p.n_own, p.pos, p.radius, self.skin, self.walls.points, origin, inv_h, dims)
+        # A particle with no wall face within reach cannot touch one before the next
+        # rebuild: its wall springs end here (the step only visits particles near walls).
+        far = np.nonzero(np.diff(self.wall_start) == 0)[0]
+        p.slot_n[far] = 0.0
         p.pos_ref[: p.n_own] = p.pos[: p.n_own]
         self._built = True
         self.rebuilds += 1
@@ -335,10 +339,6 @@ class DemSystem:
     # ------------------------------------------------------------------ stepping
     def _update_ghosts(self) -> None:
         p, topo = self.p, self.topo
-        if not topo.parallel:
-            K.copy_local_ghosts(p.n_own, self.local_src, self.local_shift, p.pos, p.vel_c,
-                                p.omega_c)
-            return
         K.pack_ghost_state(self.send_l, self.shift_l, p.pos, p.vel_c, p.omega_c, self._buf_l)
         K.pack_ghost_state(self.send_r, self.shift_r, p.pos, p.vel_c, p.omega_c, self._buf_r)
         topo.sendrecv_fixed(self._buf_l, self._buf_r, self._recv_l, self._recv_r)
@@ -346,30 +346,46 @@ class DemSystem:
         K.unpack_ghost_state(p.n_own + self.n_from_left, self._recv_r, p.pos, p.vel_c,
                              p.omega_c)
 
-    def _step_kernel(self) -> float:
+    def _kernel_args(self) -> tuple:
         p, t, w = self.p, self.tables, self.walls
-        return K.step(p.n_own, p.pos, p.vel, p.vel_c, p.omega, p.omega_c, p.force, p.torque,
-                      p.force_out, p.ext_force, p.ext_torque, p.radius, p.species,
-                      self.mass_s, self.inv_mass_s, self.inv_inertia_s, t.k_n, t.k_t,
-                      t.eta_n, t.eta_t, t.friction, self.gravity, self.dt,
-                      self.nbr_start, self.nbr_j, self.nbr_hist, self.wall_start,
-                      self.wall_tri, w.points, w.normals, w.corner_vertex,
-                      w.edge_neighbour_dir, w.vertex_start, w.vertex_dir, p.slot_n,
-                      p.slot_hist, p.pos_ref, self.energy_local, self._scratch_f,
-                      self._scratch_i)
+        return (p.n_own, p.pos, p.vel, p.vel_c, p.omega, p.omega_c, p.force, p.torque,
+                p.force_out, p.ext_force, p.ext_torque, p.radius, p.species, self.mass_s,
+                self.inv_mass_s, self.inv_inertia_s, t.k_n, t.k_t, t.eta_n, t.eta_t,
+                t.friction, self.gravity, self.dt, self.nbr_start, self.nbr_j, self.nbr_hist,
+                self.wall_start, self.wall_tri, w.points, w.normals, w.corner_vertex,
+                w.edge_neighbour_dir, w.vertex_start, w.vertex_dir, p.slot_n, p.slot_hist,
+                p.pos_ref, self.energy_local, self._scratch_f, self._scratch_i)
 
     def run(self, n_steps: int) -> None:
-        """Advance ``n_steps`` time steps (collective)."""
+        """Advance ``n_steps`` time steps (collective over the ranks)."""
         if not self._built:
             self.rebuild()
         half_skin2 = (0.5 * self.skin) ** 2
-        for _ in range(int(n_steps)):
+        n_steps = int(n_steps)
+        if not self.topo.parallel:
+            # one rank: the loop stays compiled until a list rebuild is due
+            done = 0
+            while done < n_steps:
+                k = K.run_serial(n_steps - done, half_skin2, self.local_src, self.local_shift,
+                                 *self._kernel_args())
+                done += k
+                self.step_count += k
+                self.time += k * self.dt
+                if self._moved_too_far(half_skin2):
+                    self.rebuild()
+            return
+        for _ in range(n_steps):
             self._update_ghosts()
-            disp2 = self._step_kernel()
+            disp2 = K.step(*self._kernel_args())
             self.step_count += 1
             self.time += self.dt
             if self.topo.max(disp2) > half_skin2:
                 self.rebuild()
+
+    def _moved_too_far(self, half_skin2: float) -> bool:
+        n = self.p.n_own
+        d = self.p.pos[:n] - self.p.pos_ref[:n]
+        return n > 0 and float(np.max(np.einsum("ij,ij->i", d, d))) > half_skin2
 
     # ------------------------------------------------------------------ diagnostics
     def energy(self) -> dict[str, float]:

@@ -1,0 +1,109 @@
+"""DEM throughput on the shared benchmark beds (../shared/bench/BENCH_DEM.md).
+
+    python benchmarks/dem.py --bed small --ranks 1
+
+prints one JSON object: ``us_per_particle_step`` (median of --repeats runs; wall time of
+the timed steps / (steps x particles), everything a step needs included) and the
+parameters. With --ranks N > 1 the script relaunches itself under mpiexec.
+"""
+
+from __future__ import annotations
+
+import argparse
+import gzip
+import json
+import os
+import statistics
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+BENCH_DIR = Path(__file__).resolve().parents[1].parent / "shared" / "bench"
+BEDS = {  # box (m) and step counts from BENCH_DEM.md
+    "small": {"lx": 0.090, "ly": 0.050, "warmup": 2000, "timed": 20000},
+    "large": {"lx": 0.417743, "ly": 0.232079, "warmup": 200, "timed": 500},
+}
+
+
+def load_bed(name: str, bench_dir: Path) -> dict[str, np.ndarray]:
+    path = bench_dir / f"{name}_bed.csv.gz"
+    with gzip.open(path, "rt") as f:
+        rows = [ln for ln in f if ln.strip() and not ln.startswith("#")]
+    header = rows[0].strip().split(",")
+    numeric = [k for k, h in enumerate(header) if h != "species"]   # species is a label
+    data = np.loadtxt(rows[1:], delimiter=",", usecols=numeric)
+    return {header[k]: data[:, c] for c, k in enumerate(numeric)}
+
+
+def run_once(bed: str, bench_dir: Path, comm) -> dict:
+    from solver.dem.contact import ContactModel, Species
+    from solver.dem.system import DemSystem, Domain
+    from solver.dem.walls import box_walls
+
+    cfg = BEDS[bed]
+    data = load_bed(bed, bench_dir)
+    diam = np.unique(data["diameter_m"])
+    dens = float(data["density_kg_m3"][0])
+    species = [Species(float(d), dens) for d in diam]
+    sp = np.searchsorted(diam, data["diameter_m"])
+    contact = ContactModel(k_n=5000.0, k_t_ratio=2.0 / 7.0, restitution=None, gamma_n=6000.0,
+                           eta_t_ratio=0.5, friction=0.5)
+    walls = box_walls(cfg["lx"], cfg["ly"], None, 0.005)
+    system = DemSystem(species, contact, Domain(0.0, cfg["lx"], True), walls=walls,
+                       gravity=(0.0, 0.0, -9.81), dt=1e-5, skin=0.0005, comm=comm)
+    pos = np.stack([data["x_m"], data["y_m"], data["z_m"]], axis=1)
+    system.add_particles(pos, sp, gid=data["id"].astype(np.int64))
+    system.run(cfg["warmup"])
+    if comm is not None:
+        comm.Barrier()
+    rebuilds0 = system.rebuilds
+    t0 = time.perf_counter()
+    system.run(cfg["timed"])
+    if comm is not None:
+        comm.Barrier()
+    wall = time.perf_counter() - t0
+    n = system.n_particles
+    return {"wall_s": wall, "particles": n, "steps": cfg["timed"],
+            "rebuilds": system.rebuilds - rebuilds0,
+            "us_per_particle_step": wall / (cfg["timed"] * n) * 1e6}
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__)
+    ap.add_argument("--bed", choices=list(BEDS), default="small")
+    ap.add_argument("--ranks", type=int, default=1)
+    ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--bench-dir", type=Path, default=BENCH_DIR)
+    ap.add_argument("--_worker", action="store_true", help=argparse.SUPPRESS)
+    a = ap.parse_args()
+    if a.ranks > 1 and not a._worker:
+        from solver.parallel.launch import mpi_env, mpiexec_path
+
+        cmd = [mpiexec_path(), "-n", str(a.ranks), sys.executable, __file__, "--bed", a.bed,
+               "--ranks", str(a.ranks), "--repeats", str(a.repeats), "--bench-dir",
+               str(a.bench_dir), "--_worker"]
+        sys.exit(subprocess.run(cmd, env=mpi_env(a.ranks, 1)).returncode)
+    comm = None
+    if a._worker:
+        from mpi4py import MPI
+
+        comm = MPI.COMM_WORLD
+    else:
+        os.environ.setdefault("NUMBA_NUM_THREADS", "1")
+    runs = [run_once(a.bed, a.bench_dir, comm) for _ in range(a.repeats)]
+    if comm is None or comm.Get_rank() == 0:
+        per = [r["us_per_particle_step"] for r in runs]
+        print(json.dumps({
+            "benchmark": "dem", "bed": a.bed, "ranks": a.ranks,
+            "us_per_particle_step": statistics.median(per), "runs_us_per_particle_step": per,
+            "particles": runs[0]["particles"], "timed_steps": runs[0]["steps"],
+            "rebuilds_per_run": [r["rebuilds"] for r in runs], "dt_s": 1e-5, "skin_m": 5e-4,
+            "k_n": 5000.0, "gamma_n": 6000.0, "mu": 0.5,
+        }))
+
+
+if __name__ == "__main__":
+    main()
