@@ -1,0 +1,389 @@
+"""The case file schema: the one source of truth for what a ``CASE.toml`` may contain.
+
+A case file is TOML. It is read with :mod:`tomllib`, checked field by field by the pydantic
+models below (unknown fields are errors, every number has its physical bounds), and then
+checked across fields (does the mix fit in the pipe, can the pipe be cut into that many
+slabs). Any problem becomes one :class:`CaseError` whose message names the file and the
+dotted path of the field, e.g. ``case.toml: species[1].diameter: must be > 0 (got -0.002)``.
+
+Pydantic stays at this edge: :func:`to_species`, :func:`to_contact` and
+:func:`to_walls` turn a validated :class:`CaseSpec` into the solver's frozen dataclasses.
+
+Units are SI throughout: m, kg/m³, s, N/m, J. docs/cli.md lists every field.
+"""
+
+from __future__ import annotations
+
+import difflib
+import math
+import os
+import tomllib
+from pathlib import Path
+from typing import TYPE_CHECKING, Annotated, Any, Literal
+
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+
+if TYPE_CHECKING:
+    from solver.dem.contact import ContactModel, Species
+    from solver.dem.walls import WallMesh
+
+# Densest random packing of spheres: a mix whose solid volume exceeds this fraction of the
+# pipe cannot be placed at all (the insertion itself may give up earlier, see run-time).
+RANDOM_PACKING_LIMIT = 0.64
+
+PositiveFloat = Annotated[float, Field(gt=0.0, allow_inf_nan=False)]
+NonNegativeFloat = Annotated[float, Field(ge=0.0, allow_inf_nan=False)]
+Restitution = Annotated[float, Field(gt=0.0, le=1.0, allow_inf_nan=False)]
+Name = Annotated[str, Field(min_length=1, max_length=64, pattern=r"^[A-Za-z0-9][A-Za-z0-9_.-]*$")]
+
+
+class CaseError(ValueError):
+    """An invalid case file (or option); the message names the file and the field."""
+
+
+class _Section(BaseModel):
+    # strict: TOML already types its values, so "5000" (a string) for a number is a mistake
+    # worth reporting rather than coercing; ints are still accepted where floats are asked.
+    model_config = ConfigDict(extra="forbid", strict=True, frozen=True)
+
+
+class CaseSection(_Section):
+    """``[case]``: what the case is called and which kind of run it is."""
+
+    name: Name = Field(description="case name; also the default output directory name")
+    kind: Literal["dem-settling"] = Field(
+        "dem-settling", description="dem-settling: DEM only, a bed settling in a pipe")
+    description: str = Field("", description="free text, copied into the HDF5 file")
+
+
+class GeometrySection(_Section):
+    """``[geometry]``: the pipe (axis along x, horizontal; z up), periodic at both ends."""
+
+    pipe_diameter: PositiveFloat = Field(0.05, description="inner diameter (m)")
+    pipe_length: PositiveFloat = Field(0.09, description="length along the axis (m)")
+    wall_faces_around: Annotated[int, Field(ge=8, le=4096)] = Field(
+        64, description="wall quads around the circumference")
+    wall_faces_along: Annotated[int, Field(ge=1, le=4096)] = Field(
+        18, description="wall quads along the axis")
+
+
+class SpeciesSection(_Section):
+    """One ``[[species]]`` entry: a particle size class."""
+
+    name: Name
+    diameter: PositiveFloat = Field(description="sphere diameter (m)")
+    density: PositiveFloat = Field(description="particle density (kg/m³)")
+    count: Annotated[int, Field(ge=0, le=10_000_000)] = Field(
+        description="number of particles of this species")
+
+
+class ContactSection(_Section):
+    """``[contact]``: linear spring-dashpot with Coulomb friction (MODEL.md §3)."""
+
+    k_n: PositiveFloat = Field(description="normal spring stiffness (N/m)")
+    restitution: Restitution = Field(description="normal restitution, particle-particle")
+    friction: NonNegativeFloat = Field(description="Coulomb friction μ, particle-particle")
+    restitution_wall: Restitution | None = Field(
+        None, description="normal restitution, particle-wall (default: restitution)")
+    friction_wall: NonNegativeFloat | None = Field(
+        None, description="Coulomb friction, particle-wall (default: friction)")
+    k_t_ratio: NonNegativeFloat = Field(2.0 / 7.0, description="k_t / k_n")
+
+
+class RunSection(_Section):
+    """``[run]``: how long to run, how often to write, on how many ranks."""
+
+    ranks: Annotated[int, Field(ge=1, le=1024)] | None = Field(
+        None, description="MPI ranks (default: 2, capped at the machine's core count)")
+    end_time: PositiveFloat | None = Field(None, description="run for this long (s)")
+    settle: bool = Field(False, description="run until the bed is at rest")
+    max_time: PositiveFloat | None = Field(
+        None, description="with settle: give up after this long (s); default 2.0")
+    ke_per_particle: PositiveFloat | None = Field(
+        None, description="with settle: 'at rest' threshold on the mean kinetic energy per "
+                          "particle (J); default 1e-6 m g d of the lightest species")
+    snapshot_interval: PositiveFloat = Field(0.02, description="time between snapshots (s)")
+    dt: PositiveFloat | None = Field(None, description="time step (s); default t_c/20")
+    seed: Annotated[int, Field(ge=0)] = Field(0, description="random seed of the insertion")
+
+    @model_validator(mode="after")
+    def _one_stop_criterion(self) -> RunSection:
+        if self.settle and self.end_time is not None:
+            raise ValueError("give either end_time or settle = true, not both")
+        if not self.settle and self.end_time is None:
+            raise ValueError("give end_time (s) or settle = true")
+        if not self.settle:
+            for name in ("max_time", "ke_per_particle"):
+                if getattr(self, name) is not None:
+                    raise ValueError(f"{name} applies only with settle = true")
+        return self
+
+    @property
+    def target_time(self) -> float:
+        """The simulated time the run will not exceed (s)."""
+        if self.settle:
+            return self.max_time if self.max_time is not None else 2.0
+        assert self.end_time is not None
+        return self.end_time
+
+
+class OutputSection(_Section):
+    """``[output]``: where the results go."""
+
+    dir: Annotated[str, Field(min_length=1)] | None = Field(
+        None, description="output directory, relative to the working directory "
+                          "(default: runs/<case.name>)")
+
+
+class CaseSpec(_Section):
+    """A whole, field-by-field valid case file (cross-field checks: :func:`check_case`)."""
+
+    case: CaseSection
+    geometry: GeometrySection = GeometrySection()
+    species: Annotated[list[SpeciesSection], Field(min_length=1, max_length=64)]
+    contact: ContactSection
+    run: RunSection
+    output: OutputSection = OutputSection()
+
+    @property
+    def n_particles(self) -> int:
+        return sum(s.count for s in self.species)
+
+    def physics(self) -> dict[str, Any]:
+        """The fields that make two runs 'the same case' (everything but where and how wide)."""
+        data = self.model_dump(mode="json")
+        data.pop("output")
+        data["run"].pop("ranks")
+        return data
+
+
+# ---------------------------------------------------------------------- cross-field checks
+def default_ranks() -> int:
+    """2 ranks, or fewer on a machine with fewer cores."""
+    return max(1, min(2, os.cpu_count() or 1))
+
+
+def contact_range(spec: CaseSpec) -> float:
+    """Largest diameter plus the default Verlet skin (m): the ghost layer width per side.
+
+    Mirrors DemSystem's rule (skin 0.25 x smallest diameter) so that a decomposition it
+    would refuse is refused here, before anything is written.
+    """
+    dmax = max(s.diameter for s in spec.species)
+    dmin = min(s.diameter for s in spec.species)
+    return dmax + 0.25 * dmin
+
+
+def check_case(spec: CaseSpec, ranks: int | None = None) -> list[tuple[str, str]]:
+    """Problems that involve more than one field, as (dotted path, message) pairs."""
+    problems: list[tuple[str, str]] = []
+    names = [s.name for s in spec.species]
+    for i, name in enumerate(names):
+        if name in names[:i]:
+            problems.append((f"species[{i}].name", f"duplicate species name {name!r}"))
+    radius = 0.5 * spec.geometry.pipe_diameter
+    for i, s in enumerate(spec.species):
+        if s.diameter >= spec.geometry.pipe_diameter:
+            problems.append((f"species[{i}].diameter",
+                             f"{s.diameter:g} m is not smaller than the pipe diameter "
+                             f"{spec.geometry.pipe_diameter:g} m"))
+    if spec.n_particles == 0:
+        problems.append(("species", "every count is 0: there is nothing to simulate"))
+    v_solid = sum(s.count * math.pi / 6.0 * s.diameter**3 for s in spec.species)
+    v_pipe = math.pi * radius**2 * spec.geometry.pipe_length
+    if v_solid > RANDOM_PACKING_LIMIT * v_pipe:
+        problems.append(("species",
+                         f"the {spec.n_particles} particles fill {v_solid / v_pipe:.0%} of the "
+                         f"pipe volume; no random packing exceeds "
+                         f"{RANDOM_PACKING_LIMIT:.0%}: lower the counts or enlarge the pipe"))
+    n = ranks if ranks is not None else (spec.run.ranks or default_ranks())
+    # The axis is periodic, so even one rank needs a slab twice the contact range wide
+    # (its ghosts are images of itself across the seam).
+    width = spec.geometry.pipe_length / n
+    need = 2.0 * contact_range(spec)
+    if width < need:
+        where = "run.ranks" if ranks is None else "--ranks"
+        fit = int(spec.geometry.pipe_length // need)
+        advice = f"use at most {fit} rank(s)" if fit >= 1 else "use a longer pipe"
+        problems.append((where, f"{n} rank(s) cut the {spec.geometry.pipe_length:g} m pipe "
+                                f"into slabs {width:.4g} m wide, less than twice the contact "
+                                f"range ({need:.4g} m): {advice}"))
+    if spec.run.dt is not None and spec.run.dt > spec.run.snapshot_interval:
+        problems.append(("run.dt", f"{spec.run.dt:g} s is longer than snapshot_interval "
+                                   f"{spec.run.snapshot_interval:g} s"))
+    return problems
+
+
+# ---------------------------------------------------------------------- messages
+def _model_at(loc: tuple[int | str, ...]) -> type[BaseModel] | None:
+    """The pydantic model that holds the field at ``loc`` (for 'allowed fields' hints)."""
+    model: type[BaseModel] | None = CaseSpec
+    for part in loc[:-1]:
+        if isinstance(part, int) or model is None:
+            continue
+        field = model.model_fields.get(part)
+        if field is None:
+            return None
+        ann = field.annotation
+        # list[X] / X | None / Annotated: find the BaseModel inside.
+        model = None
+        stack = [ann]
+        while stack:
+            t = stack.pop()
+            if isinstance(t, type) and issubclass(t, BaseModel):
+                model = t
+                break
+            stack.extend(getattr(t, "__args__", ()))
+            origin = getattr(t, "__origin__", None)
+            if origin is not None:
+                stack.append(origin)
+    return model
+
+
+def dotted(loc: tuple[int | str, ...]) -> str:
+    """('species', 1, 'diameter') -> 'species[1].diameter'."""
+    out = ""
+    for part in loc:
+        if isinstance(part, int):
+            out += f"[{part}]"
+        else:
+            out += ("." if out else "") + str(part)
+    return out or "(top level)"
+
+
+def _describe(err: dict[str, Any]) -> str:
+    kind, ctx, value = err["type"], err.get("ctx") or {}, err.get("input")
+    got = f" (got {value!r})"
+    if kind == "greater_than":
+        return f"must be > {ctx['gt']:g}{got}"
+    if kind == "greater_than_equal":
+        return f"must be >= {ctx['ge']:g}{got}"
+    if kind == "less_than_equal":
+        return f"must be <= {ctx['le']:g}{got}"
+    if kind == "less_than":
+        return f"must be < {ctx['lt']:g}{got}"
+    if kind == "finite_number":
+        return f"must be a finite number{got}"
+    if kind in ("float_type", "float_parsing"):
+        return f"must be a number{got}"
+    if kind in ("int_type", "int_parsing", "int_from_float"):
+        return f"must be an integer{got}"
+    if kind in ("bool_type", "bool_parsing"):
+        return f"must be true or false{got}"
+    if kind == "string_type":
+        return f"must be a string{got}"
+    if kind == "string_pattern_mismatch":
+        return f"must be letters, digits, '_', '-' or '.', starting with a letter or digit{got}"
+    if kind == "literal_error":
+        return f"must be {ctx.get('expected')}{got}"
+    if kind == "missing":
+        return "required field is missing"
+    if kind in ("model_type", "model_attributes_type", "dict_type"):
+        return f"must be a table{got}"
+    if kind == "list_type":
+        return f"must be an array of tables ([[...]]){got}"
+    if kind == "too_short":
+        return f"needs at least {ctx.get('min_length')} entr(y/ies)"
+    if kind == "extra_forbidden":
+        model = _model_at(err["loc"])
+        allowed = sorted(model.model_fields) if model is not None else []
+        name = str(err["loc"][-1])
+        close = difflib.get_close_matches(name, allowed, n=1)
+        hint = f"; did you mean {close[0]!r}?" if close else ""
+        return f"unknown field{hint} (allowed: {', '.join(allowed)})"
+    if kind == "value_error":
+        return str(ctx.get("error", err["msg"]))
+    return err["msg"]
+
+
+def format_errors(source: str, problems: list[tuple[str, str]]) -> str:
+    """One message listing every problem, each on a line starting with the file name."""
+    return "\n".join(f"{source}: {path}: {msg}" for path, msg in problems)
+
+
+def _problems(exc: ValidationError) -> list[tuple[str, str]]:
+    return [(dotted(tuple(e["loc"])), _describe(e)) for e in exc.errors()]
+
+
+# ---------------------------------------------------------------------- loading
+def parse_case(data: dict[str, Any], source: str = "<case>", ranks: int | None = None
+               ) -> CaseSpec:
+    """Validate an already-parsed case (a dict as TOML gives it).
+
+    Parameters
+    ----------
+    data : the case as nested dicts and lists
+    source : file name used in error messages
+    ranks : a rank count that overrides ``run.ranks`` (the ``--ranks`` option), checked too
+
+    Raises
+    ------
+    CaseError
+        naming ``source`` and the dotted path of every offending field.
+    """
+    try:
+        spec = CaseSpec.model_validate(data)
+    except ValidationError as exc:
+        raise CaseError(format_errors(source, _problems(exc))) from None
+    if ranks is not None and ranks < 1:
+        raise CaseError(f"{source}: --ranks: must be >= 1 (got {ranks})")
+    problems = check_case(spec, ranks)
+    if problems:
+        raise CaseError(format_errors(source, problems))
+    return spec
+
+
+def load_case(path: str | os.PathLike[str], ranks: int | None = None) -> CaseSpec:
+    """Read and validate a TOML case file.
+
+    Parameters
+    ----------
+    path : the ``CASE.toml`` file
+    ranks : optional override of ``run.ranks``, validated against the geometry
+
+    Raises
+    ------
+    CaseError
+        for a missing or unreadable file, TOML syntax errors (with line and column) and
+        every schema violation (with the dotted field path).
+    """
+    p = Path(path)
+    try:
+        text = p.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise CaseError(f"{p}: no such case file") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise CaseError(f"{p}: cannot read the case file: {exc}") from None
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise CaseError(f"{p}: invalid TOML: {exc}") from None
+    return parse_case(data, str(p), ranks)
+
+
+# ---------------------------------------------------------------------- to the solver
+def to_species(spec: CaseSpec) -> list[Species]:
+    """The solver's :class:`~solver.dem.contact.Species`, in case-file order."""
+    # Imported here so that validating a case does not pay for numba's import.
+    from solver.dem.contact import Species
+
+    return [Species(diameter=s.diameter, density=s.density, name=s.name) for s in spec.species]
+
+
+def to_contact(spec: CaseSpec) -> ContactModel:
+    """The solver's :class:`~solver.dem.contact.ContactModel`."""
+    from solver.dem.contact import ContactModel
+
+    c = spec.contact
+    return ContactModel(k_n=c.k_n, k_t_ratio=c.k_t_ratio, restitution=c.restitution,
+                        restitution_wall=c.restitution_wall, friction=c.friction,
+                        friction_wall=c.friction_wall)
+
+
+def to_walls(spec: CaseSpec) -> WallMesh:
+    """The pipe's inner surface as a :class:`~solver.dem.walls.WallMesh` (axis y = z = 0)."""
+    from solver.dem.walls import cylinder_walls
+
+    g = spec.geometry
+    return cylinder_walls(0.5 * g.pipe_diameter, g.pipe_length, g.wall_faces_around,
+                          g.wall_faces_along, x0=0.0)

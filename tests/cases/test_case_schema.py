@@ -1,0 +1,192 @@
+"""Case-file schema: valid cases load, and every bad field is reported by its dotted path."""
+
+from __future__ import annotations
+
+import copy
+import tomllib
+from importlib import resources
+from pathlib import Path
+
+import pytest
+
+from solver.cases.schema import CaseError, CaseSpec, load_case, parse_case, to_contact, to_species
+
+BASE = """
+[case]
+name = "tiny"
+
+[[species]]
+name = "S"
+diameter = 0.002
+density = 2000.0
+count = 10
+
+[[species]]
+name = "L"
+diameter = 0.003
+density = 2000.0
+count = 5
+
+[contact]
+k_n = 5000.0
+restitution = 0.5
+friction = 0.5
+
+[run]
+end_time = 0.01
+"""
+
+
+def base() -> dict:
+    return copy.deepcopy(tomllib.loads(BASE))
+
+
+def error_of(data: dict, **kw) -> str:
+    with pytest.raises(CaseError) as info:
+        parse_case(data, "case.toml", **kw)
+    return str(info.value)
+
+
+def test_demo_case_is_valid_and_converts():
+    path = resources.files("solver.cases") / "settling_bed.toml"
+    spec = load_case(Path(str(path)))
+    assert spec.case.kind == "dem-settling"
+    assert [(s.name, s.diameter, s.count) for s in spec.species] == [
+        ("S", 0.002, 1067), ("L", 0.003, 533)]
+    assert spec.run.settle and spec.geometry.pipe_diameter == 0.05
+    species = to_species(spec)
+    assert species[1].density == pytest.approx(2 * 998.2)
+    assert to_contact(spec).restitution == spec.contact.restitution
+
+
+def test_defaults():
+    spec = parse_case(base())
+    assert isinstance(spec, CaseSpec)
+    assert spec.geometry.pipe_diameter == 0.05 and spec.geometry.pipe_length == 0.09
+    assert spec.run.ranks is None and spec.run.snapshot_interval > 0
+    assert spec.output.dir is None
+    assert to_contact(spec).restitution_wall is None   # the solver falls back to restitution
+
+
+def test_case_error_is_a_value_error():
+    assert issubclass(CaseError, ValueError)
+
+
+def test_negative_diameter_names_the_field():
+    d = base()
+    d["species"][1]["diameter"] = -0.003
+    msg = error_of(d)
+    assert msg.startswith("case.toml: species[1].diameter: must be > 0")
+    assert "-0.003" in msg
+
+
+def test_unknown_field_is_an_error_with_a_suggestion():
+    d = base()
+    d["geometry"] = {"pipe_diametre": 0.05}
+    msg = error_of(d)
+    assert "geometry.pipe_diametre: unknown field" in msg
+    assert "'pipe_diameter'" in msg
+
+
+def test_unknown_section_and_species_field():
+    d = base()
+    d["fluid"] = {"density": 998.2}
+    d["species"][0]["colour"] = "red"
+    msg = error_of(d)
+    assert "fluid: unknown field" in msg
+    assert "species[0].colour: unknown field" in msg
+
+
+def test_restitution_above_one():
+    d = base()
+    d["contact"]["restitution"] = 1.5
+    assert "contact.restitution: must be <= 1 (got 1.5)" in error_of(d)
+    d = base()
+    d["contact"]["restitution_wall"] = 0.0
+    assert "contact.restitution_wall: must be > 0" in error_of(d)
+
+
+@pytest.mark.parametrize(("section", "field", "value", "expected"), [
+    ("species", "density", 0.0, "species[0].density: must be > 0"),
+    ("species", "count", -1, "species[0].count: must be >= 0"),
+    ("species", "count", 2.5, "species[0].count: must be an integer"),
+    ("species", "diameter", "2mm", "species[0].diameter: must be a number"),
+    ("contact", "k_n", 0, "contact.k_n: must be > 0"),
+    ("contact", "friction", -0.1, "contact.friction: must be >= 0"),
+    ("run", "end_time", float("inf"), "run.end_time: must be a finite number"),
+    ("run", "ranks", 0, "run.ranks: must be >= 1"),
+    ("run", "snapshot_interval", -1.0, "run.snapshot_interval: must be > 0"),
+])
+def test_physical_bounds(section, field, value, expected):
+    d = base()
+    target = d[section][0] if section == "species" else d[section]
+    target[field] = value
+    assert expected in error_of(d)
+
+
+def test_missing_field():
+    d = base()
+    del d["contact"]["k_n"]
+    assert "contact.k_n: required field is missing" in error_of(d)
+
+
+def test_every_problem_is_reported_at_once():
+    d = base()
+    d["species"][0]["diameter"] = -1.0
+    d["contact"]["restitution"] = 2.0
+    msg = error_of(d)
+    assert len(msg.splitlines()) == 2
+
+
+def test_stop_criterion_is_required_and_exclusive():
+    d = base()
+    d["run"]["settle"] = True
+    assert "run: give either end_time or settle = true, not both" in error_of(d)
+    d = base()
+    del d["run"]["end_time"]
+    assert "run: give end_time" in error_of(d)
+    d = base()
+    d["run"]["max_time"] = 1.0
+    assert "max_time applies only with settle = true" in error_of(d)
+
+
+def test_too_many_particles_names_species():
+    d = base()
+    d["species"][0]["count"] = 50_000   # 2 mm spheres: 119% of the pipe volume
+    msg = error_of(d)
+    assert "case.toml: species: " in msg and "pipe volume" in msg
+
+
+def test_particle_wider_than_pipe():
+    d = base()
+    d["geometry"] = {"pipe_diameter": 0.0025}
+    assert "species[1].diameter: 0.003 m is not smaller than the pipe" in error_of(d)
+
+
+def test_duplicate_species_names():
+    d = base()
+    d["species"][1]["name"] = "S"
+    assert "species[1].name: duplicate species name 'S'" in error_of(d)
+
+
+def test_too_many_ranks_for_the_pipe():
+    d = base()
+    d["run"]["ranks"] = 64
+    assert "run.ranks: 64 rank(s)" in error_of(d)
+    assert "--ranks: 32 rank(s)" in error_of(base(), ranks=32)
+    assert "--ranks: must be >= 1" in error_of(base(), ranks=0)
+
+
+def test_bad_toml_names_file_and_line(tmp_path):
+    path = tmp_path / "broken.toml"
+    path.write_text('[case]\nname = "x"\n[contact\nk_n = 1\n')
+    with pytest.raises(CaseError) as info:
+        load_case(path)
+    msg = str(info.value)
+    assert msg.startswith(f"{path}: invalid TOML")
+    assert "line 3" in msg
+
+
+def test_missing_file(tmp_path):
+    with pytest.raises(CaseError, match="no such case file"):
+        load_case(tmp_path / "nope.toml")
