@@ -1,0 +1,130 @@
+"""``segsim run CASE.toml [--ranks N] [--out DIR]``: validate a case, then run it under MPI.
+
+The case is validated completely (schema, cross-field checks, output directory policy)
+before anything is written; an invalid case prints one error naming the file and the field,
+and returns 2 with nothing created. A valid case is run by ``python -m solver.cases.worker``
+on N ranks (always through ``mpiexec``, also for N = 1, so that there is one code path); the
+workers' stderr, where rank 0 draws the progress bar, is passed straight through.
+
+Output directory policy
+-----------------------
+The directory may not exist yet (it is created), may be empty, or may hold a previous run
+of *the same case* — its ``case.toml`` describes the same physics (every field but
+``[output]`` and ``run.ranks``). A previous run is replaced: its ``particles.h5``,
+``particles.h5.partial`` and ``summary.json`` are removed when the new run starts, and a
+note says so. Any other non-empty directory is refused (exit 2), so results of another case
+or unrelated files are never overwritten. Other files in a previous run's directory are left
+alone.
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+from pathlib import Path
+
+from solver.cases.schema import CaseError, CaseSpec, default_ranks, load_case
+from solver.io import snapshots as snap
+
+EXIT_OK, EXIT_FAILED, EXIT_INVALID = 0, 1, 2
+
+
+def resolve_output_dir(spec: CaseSpec, out: str | os.PathLike[str] | None) -> Path:
+    """``--out``, else ``[output] dir``, else ``runs/<case.name>``; relative to the cwd."""
+    if out is not None:
+        return Path(out).absolute()
+    if spec.output.dir is not None:
+        return Path(spec.output.dir).absolute()
+    return (Path("runs") / spec.case.name).absolute()
+
+
+def check_output_dir(out_dir: Path, spec: CaseSpec, source: str) -> str:
+    """Apply the output directory policy (module docstring) without writing anything.
+
+    Returns
+    -------
+    "new" (does not exist), "empty", or "rerun" (a previous run of the same case).
+
+    Raises
+    ------
+    CaseError
+        if ``out_dir`` is a file, or a non-empty directory that is not a run of this case.
+    """
+    if not out_dir.exists():
+        return "new"
+    if not out_dir.is_dir():
+        raise CaseError(f"{source}: output: {out_dir} exists and is not a directory")
+    if not any(out_dir.iterdir()):
+        return "empty"
+    previous = out_dir / snap.CASE_COPY
+    if previous.is_file():
+        try:
+            same = load_case(previous).physics() == spec.physics()
+        except CaseError:
+            same = False
+        if same:
+            return "rerun"
+        why = f"holds a run of a different case ({previous} differs from {source})"
+    else:
+        why = f"has no {snap.CASE_COPY}, so it is not a segsim run"
+    raise CaseError(f"{source}: output: {out_dir} is not empty and {why}; give another --out "
+                    "or remove it (only a previous run of the same case is replaced)")
+
+
+def prepare_output_dir(out_dir: Path, case_path: str | os.PathLike[str]) -> None:
+    """Create ``out_dir``, remove a previous run's outputs, copy the case file in.
+
+    Call only after :func:`check_output_dir` accepted the directory.
+    """
+    out_dir.mkdir(parents=True, exist_ok=True)
+    for name in (snap.PARTICLES, snap.PARTICLES + snap.PARTIAL_SUFFIX, snap.SUMMARY):
+        (out_dir / name).unlink(missing_ok=True)
+    target = out_dir / snap.CASE_COPY
+    src = Path(case_path)
+    if not (target.exists() and os.path.samefile(src, target)):
+        snap.write_text_atomic(target, src.read_text(encoding="utf-8"))
+
+
+def run_case_file(path: str | os.PathLike[str], ranks: int | None = None,
+                  out: str | os.PathLike[str] | None = None) -> int:
+    """Validate a case file, then run it on ``ranks`` MPI ranks.
+
+    Parameters
+    ----------
+    path : the ``CASE.toml``
+    ranks : MPI ranks; default ``run.ranks`` of the case, else 2 capped at the core count
+    out : output directory; default ``[output] dir``, else ``runs/<case.name>``
+
+    Returns
+    -------
+    Exit code: 0 done, 2 invalid case or options (nothing written), 1 the run failed (a
+    ``particles.h5.partial`` may remain, readable up to its last snapshot).
+    """
+    try:
+        spec = load_case(path, ranks=ranks)
+        n = ranks if ranks is not None else (spec.run.ranks or default_ranks())
+        out_dir = resolve_output_dir(spec, out)
+        status = check_output_dir(out_dir, spec, str(path))
+    except CaseError as exc:
+        print(exc, file=sys.stderr)
+        return EXIT_INVALID
+    if status == "rerun":
+        print(f"segsim: {out_dir} holds a previous run of case {spec.case.name!r}: "
+              "replacing its results", file=sys.stderr)
+    print(f"segsim: case {spec.case.name!r} ({spec.n_particles} particles) on {n} rank(s) "
+          f"-> {out_dir}", file=sys.stderr, flush=True)
+
+    from solver.parallel.launch import run_mpi
+
+    try:
+        proc = run_mpi(["solver.cases.worker", str(Path(path).absolute()), "--out",
+                        str(out_dir)], n, check=False, capture=False)
+    except FileNotFoundError as exc:   # no mpiexec beside the interpreter
+        print(f"segsim: {exc}", file=sys.stderr)
+        return EXIT_FAILED
+    if proc.returncode in (EXIT_OK, EXIT_INVALID):
+        return proc.returncode
+    partial = out_dir / (snap.PARTICLES + snap.PARTIAL_SUFFIX)
+    kept = f"; unfinished output kept as {partial}" if partial.exists() else ""
+    print(f"segsim: the run failed (mpiexec exit {proc.returncode}){kept}", file=sys.stderr)
+    return EXIT_FAILED

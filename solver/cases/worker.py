@@ -1,0 +1,246 @@
+"""MPI entry of a case run: ``python -m solver.cases.worker CASE.toml --out DIR``.
+
+Started on every rank by :func:`solver.cases.run.run_case_file` (through
+:func:`solver.parallel.launch.run_mpi`); not meant to be called by hand, though it works.
+
+Order of work, chosen so that a bad case writes nothing:
+1. every rank validates the case (cheap, deterministic, so all ranks agree);
+2. rank 0 inserts the bed (random, seeded) and broadcasts it; an insertion that does not fit
+   is a case error (exit 2) before the output directory is touched;
+3. rank 0 prepares the output directory (``case.toml``, ``particles.h5.partial``);
+4. all ranks run; at every snapshot time the particles are gathered to rank 0, which writes;
+5. on success rank 0 renames the HDF5 file and writes ``summary.json``.
+
+Exit codes: 0 done, 2 invalid case, 1 anything else (a traceback is printed, and the run is
+aborted on every rank so that no rank waits forever in a collective).
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+import time
+import traceback
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+import solver
+from solver.cases.schema import CaseError, CaseSpec, load_case, to_contact, to_species, to_walls
+
+EXIT_OK, EXIT_FAILED, EXIT_INVALID = 0, 1, 2
+
+# How often (s of simulated time, at most) the kinetic energy is checked and the bar redrawn.
+CHECK_INTERVAL = 0.005
+
+
+def default_ke_threshold(spec: CaseSpec) -> float:
+    """'At rest' threshold on the mean kinetic energy per particle (J): 1e-6 m g d.
+
+    m and d of the lightest species: the bed then drifts by less than about a thousandth of
+    a diameter per second. The same rule as :func:`solver.dem.insertion.settle`'s default,
+    given explicitly so that the progress bar and summary can show it.
+    """
+    light = min(spec.species, key=lambda s: s.density * s.diameter**3)
+    mass = light.density * math.pi / 6.0 * light.diameter**3
+    return 1e-6 * mass * 9.81 * light.diameter
+
+
+class _Progress:
+    """tqdm bar on rank 0 (to stderr): simulated time / target, and KE per particle."""
+
+    def __init__(self, enabled: bool, target: float, threshold: float | None):
+        self.bar = None
+        self.threshold = threshold
+        if enabled:
+            from tqdm import tqdm
+
+            self.bar = tqdm(total=target, file=sys.stderr, unit="s", mininterval=0.5,
+                            dynamic_ncols=True,
+                            bar_format="{l_bar}{bar}| t {n:.3f}/{total:.3f} s "
+                                       "[{elapsed}<{remaining}{postfix}]")
+
+    def update(self, t: float, ke: float) -> None:
+        if self.bar is None:
+            return
+        post = f"KE/particle {ke:.2e} J"
+        if self.threshold is not None:
+            post += f" (at rest < {self.threshold:.1e})"
+        self.bar.set_postfix_str(post, refresh=False)
+        self.bar.update(min(t, self.bar.total) - self.bar.n)
+
+    def close(self) -> None:
+        if self.bar is not None:
+            self.bar.close()
+
+
+def _rank0_print(comm, *args: Any) -> None:
+    if comm.Get_rank() == 0:
+        print(*args, file=sys.stderr, flush=True)
+
+
+def run_worker(case_path: str, out: str, comm) -> int:
+    """Run one case on the ranks of ``comm``; see the module docstring for the order."""
+    from solver.cases import run as run_mod
+    from solver.dem.insertion import pipe_bed, settle
+    from solver.dem.system import DemSystem, Domain
+    from solver.io import snapshots as snap
+
+    rank = comm.Get_rank()
+    wall_start = time.perf_counter()
+    try:
+        spec = load_case(case_path, ranks=comm.Get_size())
+    except CaseError as exc:
+        _rank0_print(comm, exc)
+        return EXIT_INVALID
+    species = to_species(spec)
+    g = spec.geometry
+    radius = 0.5 * g.pipe_diameter
+
+    # Rank 0 checks the output directory (read-only) and inserts the bed; the result is
+    # broadcast, so every rank adds the same global set and all agree on failing.
+    out_dir = Path(out)
+    payload: tuple[str, Any]
+    if rank == 0:
+        try:
+            run_mod.check_output_dir(out_dir, spec, case_path)
+            rng = np.random.default_rng(spec.run.seed)
+            pos, idx = pipe_bed(species, [s.count for s in spec.species], radius,
+                                g.pipe_length, rng, x0=0.0)
+            payload = ("ok", (pos, idx))
+        except CaseError as exc:
+            payload = ("invalid", str(exc))
+        except ValueError as exc:   # the mix does not fit: pipe_bed names "species counts"
+            payload = ("invalid", f"{case_path}: species: {exc}")
+    else:
+        payload = ("", None)
+    payload = comm.bcast(payload, root=0)
+    if payload[0] == "invalid":
+        _rank0_print(comm, payload[1])
+        return EXIT_INVALID
+    pos, idx = payload[1]
+
+    try:
+        system = DemSystem(species, to_contact(spec), Domain(0.0, g.pipe_length, periodic=True),
+                           walls=to_walls(spec), gravity=(0.0, 0.0, -9.81), dt=spec.run.dt,
+                           comm=comm)
+    except ValueError as exc:   # the same on every rank: the set-up is deterministic
+        _rank0_print(comm, f"{case_path}: {exc}")
+        return EXIT_INVALID
+    system.add_particles(pos, idx)
+
+    writer = None
+    if rank == 0:
+        run_mod.prepare_output_dir(out_dir, case_path)
+        writer = snap.SnapshotWriter(out_dir, {
+            "case_name": spec.case.name, "case_kind": spec.case.kind,
+            "description": spec.case.description,
+            "species_names": [s.name for s in spec.species],
+            "species_diameter": [s.diameter for s in spec.species],
+            "species_density": [s.density for s in spec.species],
+            "n_particles": spec.n_particles, "dt": system.dt, "ranks": comm.Get_size(),
+        })
+
+    last_snap = [math.nan]
+
+    def snapshot() -> None:
+        data = system.gather()   # collective
+        last_snap[0] = system.time
+        if writer is not None:
+            writer.write(system.time, system.step_count, data)
+
+    threshold = ((spec.run.ke_per_particle or default_ke_threshold(spec))
+                 if spec.run.settle else None)
+    target = spec.run.target_time
+    interval = spec.run.snapshot_interval
+    # Checks divide the snapshot interval, so snapshots fall on its multiples (to within dt).
+    n_checks = max(1, math.ceil(interval / CHECK_INTERVAL - 1e-9))
+    check_every = max(interval / n_checks, system.dt)
+    next_snap = [interval]
+    bar = _Progress(rank == 0, target, threshold)
+
+    def on_check(t: float, ke: float) -> None:
+        bar.update(t, ke)
+        if t >= next_snap[0] - 0.5 * system.dt:
+            snapshot()
+            while next_snap[0] <= t + 0.5 * system.dt:
+                next_snap[0] += interval
+
+    try:
+        snapshot()   # t = 0: the inserted state
+        loop_start = time.perf_counter()
+        # settle() stops when KE/particle < threshold or at max_time; a fixed-time run is
+        # the same loop with a threshold that no kinetic energy is below.
+        simulated = settle(system, ke_per_particle=threshold if threshold is not None else 0.0,
+                           max_time=target, check_every=check_every, progress=on_check)
+        loop_time = time.perf_counter() - loop_start
+        if abs(system.time - last_snap[0]) > 0.5 * system.dt:
+            snapshot()   # the final state, unless it was just written
+        # Collectives: every rank takes part before rank 0 goes on alone.
+        n_total = system.n_particles
+        final_ke = system.kinetic_energy() / max(1, n_total)
+    except BaseException:
+        if writer is not None:
+            writer.close(complete=False)   # keeps the .partial name: clearly unfinished
+        raise
+    finally:
+        bar.close()
+    if writer is None:   # ranks > 0 are done; rank 0 writes the summary
+        return EXIT_OK
+    writer.close(complete=True)
+    settled = threshold is not None and final_ke < threshold
+    summary = {
+        "case": spec.case.name,
+        "kind": spec.case.kind,
+        "segsim_version": solver.__version__,
+        "ranks": comm.Get_size(),
+        "n_particles": n_total,
+        "species_counts": {s.name: s.count for s in spec.species},
+        "time_simulated_s": system.time,
+        "steps": system.step_count,
+        "dt_s": system.dt,
+        "settle": spec.run.settle,
+        "settled": settled if spec.run.settle else None,
+        "settling_time_s": simulated if settled else None,
+        "ke_threshold_per_particle_J": threshold,
+        "final_kinetic_energy_J": final_ke * n_total,
+        "n_snapshots": writer.count,
+        "wall_time_s": time.perf_counter() - wall_start,
+        "us_per_particle_step": (1e6 * loop_time / max(1, system.step_count * n_total)),
+    }
+    snap.write_json_atomic(out_dir / snap.SUMMARY, summary)
+    print(f"segsim: {spec.case.name}: {n_total} particles, {system.time:.4g} s "
+          f"simulated in {summary['wall_time_s']:.1f} s on {comm.Get_size()} rank(s); "
+          f"wrote {writer.count} snapshots to {out_dir / snap.PARTICLES}",
+          file=sys.stderr, flush=True)
+    if spec.run.settle and not settled:
+        print(f"segsim: warning: the bed did not come to rest within max_time {target:g} s "
+              f"(KE/particle {final_ke:.2e} J, threshold {threshold:.1e} J)",
+              file=sys.stderr, flush=True)
+    return EXIT_OK
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Parse ``CASE --out DIR`` and run on MPI.COMM_WORLD; abort all ranks on a crash."""
+    p = argparse.ArgumentParser(prog="python -m solver.cases.worker")
+    p.add_argument("case")
+    p.add_argument("--out", required=True)
+    args = p.parse_args(argv)
+    from mpi4py import MPI
+
+    comm = MPI.COMM_WORLD
+    try:
+        return run_worker(args.case, args.out, comm)
+    except BaseException:
+        # One rank failing would leave the others blocked in a collective: abort them all.
+        print(f"segsim: rank {comm.Get_rank()} failed:", file=sys.stderr)
+        traceback.print_exc()
+        sys.stderr.flush()
+        comm.Abort(EXIT_FAILED)
+        return EXIT_FAILED
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,160 @@
+"""``segsim run`` end to end, through the real CLI in a subprocess.
+
+Bad cases must fail with exit code 2, name the field, and create nothing; a tiny real run on
+1 and 2 ranks must leave a complete, readable particles.h5 with the right particle count.
+"""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import h5py
+import numpy as np
+import pytest
+
+from solver.io.snapshots import read_snapshot, snapshot_times
+
+TINY = """
+[case]
+name = "tiny"
+
+[[species]]
+name = "S"
+diameter = 0.002
+density = 2000.0
+count = {n_s}
+
+[[species]]
+name = "L"
+diameter = 0.003
+density = 2000.0
+count = {n_l}
+
+[contact]
+k_n = 5000.0
+restitution = {e}
+friction = 0.5
+
+[run]
+end_time = 0.01
+snapshot_interval = 0.0025
+seed = 3
+"""
+
+
+def write_case(path: Path, n_s: int = 24, n_l: int = 12, e: float = 0.5, extra: str = ""
+               ) -> Path:
+    path.write_text(TINY.format(n_s=n_s, n_l=n_l, e=e) + extra)
+    return path
+
+
+def segsim_run(*args: str, cwd: Path, timeout: float = 120) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "solver.cli", "run", *args], cwd=cwd,
+                          capture_output=True, text=True, timeout=timeout)
+
+
+@pytest.mark.parametrize(("kw", "extra", "expected"), [
+    ({"e": 1.5}, "", "contact.restitution: must be <= 1"),
+    ({"n_s": 60_000}, "", "species: "),
+    ({}, "\n[output]\ndirectory = 'x'\n", "output.directory: unknown field"),
+])
+def test_bad_case_exits_2_names_field_and_writes_nothing(tmp_path, kw, extra, expected):
+    case = write_case(tmp_path / "bad.toml", extra=extra, **kw)
+    before = sorted(p.name for p in tmp_path.iterdir())
+    proc = segsim_run(str(case), "--out", "out", cwd=tmp_path)
+    assert proc.returncode == 2, proc.stderr
+    assert expected in proc.stderr
+    assert str(case) in proc.stderr
+    assert sorted(p.name for p in tmp_path.iterdir()) == before   # no out/, no runs/
+
+
+def test_bad_toml_exits_2(tmp_path):
+    case = tmp_path / "broken.toml"
+    case.write_text("[case\nname = 'x'\n")
+    proc = segsim_run(str(case), cwd=tmp_path)
+    assert proc.returncode == 2 and "invalid TOML" in proc.stderr
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["broken.toml"]
+
+
+def test_foreign_output_dir_is_refused(tmp_path):
+    case = write_case(tmp_path / "case.toml")
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / "notes.txt").write_text("mine")
+    proc = segsim_run(str(case), "--out", str(out), cwd=tmp_path)
+    assert proc.returncode == 2 and "is not empty" in proc.stderr
+    assert sorted(p.name for p in out.iterdir()) == ["notes.txt"]
+
+
+@pytest.mark.mpi
+def test_mix_that_cannot_be_inserted_exits_2_and_writes_nothing(tmp_path):
+    # 2 mm spheres at 45% of a small pipe: below the 64% schema bound, so the case passes
+    # validation, but random sequential insertion jams (~38%): the worker must say
+    # "species" and create nothing.
+    extra = "\n[geometry]\npipe_diameter = 0.02\npipe_length = 0.02\n"
+    case = write_case(tmp_path / "dense.toml", n_s=675, n_l=0, extra=extra)
+    proc = segsim_run(str(case), "--ranks", "1", "--out", "out", cwd=tmp_path)
+    assert proc.returncode == 2, proc.stderr
+    assert "species" in proc.stderr
+    assert not (tmp_path / "out").exists()
+
+
+def check_run(out: Path, n: int, ranks: int) -> None:
+    assert sorted(p.name for p in out.iterdir()) == ["case.toml", "particles.h5",
+                                                     "summary.json"]
+    times = snapshot_times(out / "particles.h5")
+    assert times[0] == 0.0 and np.all(np.diff(times) > 0)
+    assert len(times) == 5 and times[-1] == pytest.approx(0.01, abs=1e-4)
+    with h5py.File(out / "particles.h5") as f:
+        assert f.attrs["case_name"] == "tiny" and bool(f.attrs["complete"])
+        assert f.attrs["ranks"] == ranks
+        assert list(f.attrs["species_names"]) == ["S", "L"]
+        for key in f["snapshots"]:
+            g = f["snapshots"][key]
+            assert g["pos"].shape == (n, 3) and g["vel"].shape == (n, 3)
+            assert g["omega"].shape == (n, 3) and g["gid"].shape == (n,)
+            assert g["pos"].attrs["units"] == "m"
+    last = read_snapshot(out / "particles.h5")
+    assert np.array_equal(last["gid"], np.arange(n))
+    assert np.all(np.isfinite(last["pos"]))
+    assert set(np.unique(last["diameter"])) == {0.002, 0.003}
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["n_particles"] == n and summary["ranks"] == ranks
+    assert summary["time_simulated_s"] == pytest.approx(0.01, abs=1e-4)
+    assert summary["n_snapshots"] == 5 and summary["final_kinetic_energy_J"] > 0
+
+
+@pytest.mark.mpi
+def test_tiny_run_on_1_then_2_ranks(tmp_path):
+    case = write_case(tmp_path / "case.toml")
+    out = tmp_path / "out"
+    proc = segsim_run(str(case), "--ranks", "1", "--out", str(out), cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr
+    assert "t 0.010/0.010 s" in proc.stderr   # the progress bar reached the end
+    check_run(out, 36, 1)
+    assert (out / "case.toml").read_text() == case.read_text()
+    first = read_snapshot(out / "particles.h5", 0)
+
+    # The same case again into the same directory: a rerun, said so, and replaced.
+    proc = segsim_run(str(case), "--ranks", "2", "--out", str(out), cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr
+    assert "previous run" in proc.stderr
+    check_run(out, 36, 2)
+    # Same seed, same insertion, whatever the rank count.
+    assert np.array_equal(read_snapshot(out / "particles.h5", 0)["pos"], first["pos"])
+
+
+@pytest.mark.mpi
+def test_default_output_dir_is_runs_case_name(tmp_path):
+    case = write_case(tmp_path / "case.toml")
+    proc = segsim_run(str(case), "--ranks", "1", cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr
+    assert (tmp_path / "runs" / "tiny" / "particles.h5").is_file()
+    # Another case into that directory is refused, and the run is left as it was.
+    other = write_case(tmp_path / "other.toml", e=0.9)
+    proc = segsim_run(str(other), "--out", str(tmp_path / "runs" / "tiny"), cwd=tmp_path)
+    assert proc.returncode == 2 and "different case" in proc.stderr
+    assert (tmp_path / "runs" / "tiny" / "particles.h5").is_file()
