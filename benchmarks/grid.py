@@ -82,7 +82,8 @@ def main() -> None:
         "repeats": args.repeats,
         "found_fraction_min": min(found),
         "grid_nodes": list(nodes.shape[:3]),
-        "elliptic_sweeps": int(grid.info["residual"].size - 1),
+        "elliptic_refreshes": int(grid.info["residual"].size - 1),
+        "elliptic_passes_per_refresh": 4,
         "numba_threads": int(os.environ["NUMBA_NUM_THREADS"]),
     }))
 

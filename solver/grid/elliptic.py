@@ -21,7 +21,13 @@ Discretisation (unit computational spacing):
 Boundary nodes are fixed (Dirichlet) except along a periodic ξ¹ axis, where the lattice
 holds the n distinct planes and plane i + n is plane i shifted by the period vector.
 
-Solver: point SOR, the g^{mn}, spline slopes and cross terms lagged one sweep. The
+Solver: point Gauss–Seidel/SOR; the g^{mn}, spline slopes and cross terms are refreshed
+every ``lag`` passes once the residual has dropped by 100 (default 4: the same converged
+grid to 1e-14 m as refreshing every pass, at a fraction of the cost, since the spline
+solves dominate a pass; refreshing every pass early avoids folding). Over-
+relaxation with the lagged spline terms diverged for ω >= 1.2 on the pipe section (and a
+deferred-correction variant, central in-place plus lagged spline−central, stagnated),
+hence ω = 1 by default. The
 residual reported is max over nodes of |R|/(2 Σ g^{mm}) — the size in metres of the
 correction the node would receive — evaluated on the current iterate with fresh
 derivatives, so ``residual[-1] / residual[0]`` is the true drop of the discrete system.
@@ -44,7 +50,7 @@ class EllipticResult:
     Attributes
     ----------
     nodes : (ni, nj, nk, 3) relaxed coordinates, m.
-    residual : (iterations + 1,) max correction size (m) per sweep; [0] is the start.
+    residual : (iterations + 1,) max correction size (m) per refresh; [0] is the start.
     converged : ``residual[-1] <= tol * residual[0]``.
     """
 
@@ -153,7 +159,7 @@ def _sweep(x, phi, periodic, period, omega, update, D0, D1, D2, C01, C02, C12):
 
 
 @njit(cache=True)
-def _solve(x, phi, periodic, period, scheme, omega, tol, max_iter, residual):
+def _solve(x, phi, periodic, period, scheme, omega, tol, max_iter, lag, residual):
     D0 = np.empty_like(x)
     D1 = np.empty_like(x)
     D2 = np.empty_like(x)
@@ -169,14 +175,20 @@ def _solve(x, phi, periodic, period, scheme, omega, tol, max_iter, residual):
         if not np.isfinite(residual[it]) or residual[it] <= tol * residual[0] \
                 or it >= max_iter:
             return it
-        _sweep(x, phi, periodic, period, omega, True, D0, D1, D2, C01, C02, C12)
+        # the spline slopes and cross terms are the costly part; reuse them for a few
+        # in-place passes (the pure second differences always use the current iterate)
+        # early corrections are large and stale terms can fold corner cells: refresh
+        # every pass until the residual has dropped by 100
+        passes = 1 if residual[it] > 1e-2 * residual[0] else lag
+        for _ in range(passes):
+            _sweep(x, phi, periodic, period, omega, True, D0, D1, D2, C01, C02, C12)
         it += 1
 
 
 def solve_elliptic(nodes: np.ndarray, phi: np.ndarray | None = None, *,
                    periodic: bool = False, period: np.ndarray | None = None,
                    scheme: str = "spline", omega: float = 1.0, tol: float = 1e-10,
-                   max_iter: int = 20000) -> EllipticResult:
+                   max_iter: int = 20000, lag: int = 4) -> EllipticResult:
     """Relax a block by the inverted TTM Poisson system.
 
     Parameters
@@ -189,7 +201,8 @@ def solve_elliptic(nodes: np.ndarray, phi: np.ndarray | None = None, *,
     scheme : ``"spline"`` (cubic-spline slopes and cross terms) or ``"central"``.
     omega : SOR relaxation factor, 0 < ω < 2.
     tol : stop when the residual has dropped by this factor.
-    max_iter : sweep limit.
+    max_iter : limit of residual evaluations (each followed by ``lag`` passes).
+    lag : relaxation passes per refresh of the spline terms.
 
     Returns
     -------
@@ -208,7 +221,7 @@ def solve_elliptic(nodes: np.ndarray, phi: np.ndarray | None = None, *,
         raise ValueError("each lattice direction needs at least 4 nodes")
     res = np.zeros(max_iter + 1)
     it = _solve(x, phi, periodic, per, 1 if scheme == "spline" else 0, float(omega),
-                float(tol), int(max_iter), res)
+                float(tol), int(max_iter), int(lag), res)
     res = res[: it + 1]
     ok = bool(np.isfinite(res[-1]) and res[-1] <= tol * res[0])
     return EllipticResult(x, res, ok)
