@@ -347,6 +347,12 @@ def wall_pass(n_own, pos, vel_c, omega_c, radius, species, force, torque,
         # scratch_f[c] = (n, overlap, q), scratch_i[c] = (is_face, accepted)
         for q in range(wall_start[i], wall_start[i + 1]):
             t = wall_tri[q]
+            # The distance to a triangle is at least the distance to its plane: most
+            # candidates are rejected here without the closest-point search.
+            sd = ((px - tri_pts[t, 0, 0]) * tri_nrm[t, 0] + (py - tri_pts[t, 0, 1]) * tri_nrm[t, 1]
+                  + (pz - tri_pts[t, 0, 2]) * tri_nrm[t, 2])
+            if sd >= ri or sd <= -ri:
+                continue
             qx, qy, qz, feat = closest_point_triangle(
                 px, py, pz, tri_pts[t, 0, 0], tri_pts[t, 0, 1], tri_pts[t, 0, 2],
                 tri_pts[t, 1, 0], tri_pts[t, 1, 1], tri_pts[t, 1, 2],
@@ -355,9 +361,6 @@ def wall_pass(n_own, pos, vel_c, omega_c, radius, species, force, torque,
             if feat == 0:
                 # Face interior: signed distance along the inward normal, so a centre that has
                 # crossed the face is still pushed back into the domain.
-                sd = dx * tri_nrm[t, 0] + dy * tri_nrm[t, 1] + dz * tri_nrm[t, 2]
-                if sd >= ri or sd <= -ri:
-                    continue
                 nx, ny, nz, ov = tri_nrm[t, 0], tri_nrm[t, 1], tri_nrm[t, 2], ri - sd
             else:
                 d2 = dx * dx + dy * dy + dz * dz
@@ -395,7 +398,9 @@ def wall_pass(n_own, pos, vel_c, omega_c, radius, species, force, torque,
                 ncand += 1
         # Accept faces first, then the rest; a closest point already taken counts once.
         same = (1e-7 * ri) ** 2
-        for sweep in range(2):
+        if ncand == 1:
+            scratch_i[0, 1] = 1
+        for sweep in range(2 if ncand > 1 else 0):
             for c in range(ncand):
                 if scratch_i[c, 0] != 1 - sweep:
                     continue

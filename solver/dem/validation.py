@@ -254,7 +254,9 @@ def packing(particles: int) -> list[Measurement]:
     rng = np.random.default_rng(11)
     d = S_GRAIN.diameter
     lx, ly = 0.03, 0.03
-    contact = ContactModel(k_n=5000.0, restitution=0.3, friction=0.5)
+    # k_n = 1000 N/m keeps overlaps below 1e-3 d under the bed's weight (the packing does
+    # not depend on the stiffness then) and settles √5 times faster than 5000 N/m
+    contact = ContactModel(k_n=1000.0, restitution=0.3, friction=0.5)
     system = DemSystem([S_GRAIN], contact, Domain(0.0, lx, True),
                        walls=box_walls(lx, ly, None, 0.005))
     # insert loosely (solid fraction 0.15) so that random placement always succeeds
