@@ -131,6 +131,7 @@ class FluidSolver:
         self._phi_version = 0
         self._diff_cache = None
         self.wall_tau: list[np.ndarray] = []
+        self.wall_drag: np.ndarray | None = None
 
     # -- helpers --------------------------------------------------------------------------
     def fill(self, *arrays: np.ndarray) -> None:
@@ -214,9 +215,13 @@ class FluidSolver:
         mu_f = np.zeros((3,) + g.shape)
         face_average(phi * nu_eff, i0, i1, mu_f)
         if self.turbulent:
-            prod_w, eps_w, self.wall_tau = self.walls.apply(ustar, kstar, mu_f, phi_f)
+            drag, prod_w, eps_w, self.wall_tau = self.walls.apply(ustar, kstar, mu_f, phi_f)
+            self.wall_drag = drag
+        else:
+            drag = None
         phivol = phi * self.vol
-        diff = self._momentum_diffusion(mu_f, phivol, dt)
+        mvol = phivol if drag is None else self.walls.lumped_volume(phivol)
+        diff = self._momentum_diffusion(mu_f, mvol, dt, drag)
         du = np.zeros((3, 3) + g.shape)
         velocity_gradients(ustar, i0 - 1, i1 + 1, du)
         trans = np.zeros_like(self.u)
@@ -228,7 +233,7 @@ class FluidSolver:
         unew = ustar.copy()
         for a in range(3):
             # explicit: the transpose-gradient part of the stress, body force, source R
-            src = trans[a] + phivol * force[a] + self.vol * self.source[a] / cfg.rho
+            src = trans[a] + mvol * force[a] + self.vol * self.source[a] / cfg.rho
             unew[a, i0:i1] = diff.solve(ustar[a], src)
         self._zero_walls(unew)
         self.fill(unew)
@@ -285,13 +290,14 @@ class FluidSolver:
         return num / den if den > 0 else num
 
     def _momentum_diffusion(self, mu_f: np.ndarray, phivol: np.ndarray,
-                            dt: float) -> ImplicitDiffusion:
+                            dt: float, drag: np.ndarray | None) -> ImplicitDiffusion:
         """The momentum diffusion solver; reused while dt, Phi and nu_eff are unchanged."""
         key = (dt, self._phi_version)
         if (not self.turbulent and self._diff_cache is not None
                 and self._diff_cache[0] == key):
             return self._diff_cache[1]
-        diff = ImplicitDiffusion(self.g, self.ex, self.cg, mu_f, phivol, self.cfg.theta, dt)
+        diff = ImplicitDiffusion(self.g, self.ex, self.cg, mu_f, phivol, self.cfg.theta, dt,
+                                 drag=drag)
         self._diff_cache = (key, diff)
         return diff
 
@@ -307,8 +313,10 @@ class FluidSolver:
         self.walls.k_wall_faces(mu_k)
         self.walls.k_wall_faces(mu_e)
         fields = []
-        for f, mu in ((kstar, mu_k), (estar, mu_e)):
-            solver = ImplicitDiffusion(g, self.ex, self.cg, mu, phivol, self.cfg.theta_turb, dt)
+        # k at P stands for the wall layer as P's momentum does (wall half cell lumped)
+        kvol = self.walls.lumped_volume(phivol)
+        for f, mu, vol in ((kstar, mu_k, kvol), (estar, mu_e, phivol)):
+            solver = ImplicitDiffusion(g, self.ex, self.cg, mu, vol, self.cfg.theta_turb, dt)
             v = f.copy()
             v[i0:i1] = solver.solve(f)
             fields.append(v)

@@ -246,3 +246,164 @@ def continuity(n_cross: int, n_axial: int, steps: int, blob_speed: float,
         Measurement("continuity_vs_dphi", worst2, 0.0, 1e-8, p, absolute=True),
         Measurement("liquid_volume", drift, 0.0, 1e-10, p, absolute=True),
     ]
+
+
+# -- turbulent pipe -----------------------------------------------------------------------
+def run_turbulent_pipe(re_target: float, n_cross: int, n_axial: int = 4, nu: float = 1.004e-6,
+                       t_max_relax: float = 8.0, cfl: float = 1.4, tol: float = 2e-4,
+                       first_cell: float | None = None):
+    """Fully developed turbulent pipe flow with k-epsilon and wall functions.
+
+    The body force is fixed from Blasius at ``re_target``; the flow starts from a 1/7
+    power-law profile and marches in time until the bulk velocity changes by less than
+    ``tol`` over one friction relaxation time tau = D / (f U_b) (or ``t_max_relax``
+    tau). Returns (solver, force, history of (t, U_b)).
+    """
+    d = 2 * RADIUS
+    ub_guess = re_target * nu / d
+    force = analytic.blasius_friction(re_target) * ub_guess**2 / (2 * d)
+    grid = pipe_grid(n_cross, n_axial, first_cell=first_cell)
+    cfg = FluidConfig(nu=nu, turbulence="k-epsilon", cfl=cfl, theta=1.0)
+    s = single_block(grid, cfg, uniform_drive(lambda t: force))
+    r = np.minimum(_radius(grid), RADIUS)
+    u0 = np.zeros((3,) + grid.shape)
+    u0[0] = ub_guess * 60.0 / 49.0 * (1.0 - r / RADIUS) ** (1.0 / 7.0)
+    s.set_velocity(u0)
+    c = cfg.kepsilon
+    s.k[:] = 1.5 * (0.05 * ub_guess) ** 2
+    s.eps[:] = c.c_mu**0.75 * s.k**1.5 / (0.07 * RADIUS)
+    w = section_weights(grid)
+    area = float(w.sum())
+    tau = d / (analytic.blasius_friction(re_target) * ub_guess)
+    hist = []
+    last_check = (0.0, None)
+    while s.t < t_max_relax * tau:
+        s.step()
+        ub = float((w * s.u[0, s.i0]).sum()) / area
+        hist.append((s.t, ub))
+        if s.t - last_check[0] >= tau:
+            if last_check[1] is not None and abs(ub - last_check[1]) < tol * ub:
+                break
+            last_check = (s.t, ub)
+    return s, force, hist
+
+
+def wall_layer_mean(u_tau: np.ndarray, delta: np.ndarray, nu: float,
+                    kappa: float = 0.41, e_wall: float = 9.8) -> np.ndarray:
+    """Mean velocity [m/s] over 0 < y < delta of the two-layer wall law.
+
+    u+ = y+ for y+ < 11.225, ln(E y+)/kappa above (the profile the wall functions
+    assume), integrated analytically.
+    """
+    from .wall_functions import Y_STAR_LAMINAR as yl
+
+    dp = np.maximum(delta * u_tau / nu, 1e-12)
+    lin = 0.5 * np.minimum(dp, yl) ** 2
+    y2 = np.maximum(dp, yl)
+    log = (y2 * (np.log(e_wall * y2) - 1.0) - yl * (np.log(e_wall * yl) - 1.0)) / kappa
+    return u_tau * (lin + log) / dp
+
+
+def bulk_velocity(s: FluidSolver) -> float:
+    """Bulk velocity [m/s] of a wall-function solution on the first owned plane.
+
+    Interior nodes contribute u times their dual area (trapezoidal rule); the wall nodes'
+    half cells (0 < y < y_P / 2), where the grid holds u = 0 but the modelled flow follows
+    the wall law, contribute the wall-law mean velocity with the local u_tau = sqrt(tau_w).
+    """
+    g = s.g
+    i = s.i0
+    area = g.s_x[0, 0, i] * g.wj[:, None] * g.wk[None, :]
+    inner = g.interior_mask()
+    q = float((area * s.u[0, i])[inner].sum())
+    for side, tau in zip(s.walls.sides, s.wall_tau, strict=True):
+        a_w = area[side.wall, :] if side.m == 1 else area[:, side.wall]
+        um = wall_layer_mean(np.sqrt(tau[i]), 0.5 * side.y[i], s.cfg.nu)
+        q += float((a_w * um)[side.inner].sum())
+    return q / float(area.sum())
+
+
+def log_law_deviation(s: FluidSolver, u_tau: float, nu: float,
+                      y_plus_range: tuple[float, float] = (30.0, 300.0),
+                      y_over_r_max: float = 0.3) -> tuple[float, int]:
+    """Mean |u+ - ln(E y+)/kappa| / (ln(E y+)/kappa) over nodes in the log layer.
+
+    Nodes of the first owned plane with 30 < y+ < 300 (or the range given) and
+    y < 0.3 R (the log layer of pipe flow), y = R - r; returns (deviation, n_points).
+    """
+    r = _radius(s.g)[s.i0]
+    y = RADIUS - r
+    yp = y * u_tau / nu
+    sel = (yp > y_plus_range[0]) & (yp < y_plus_range[1]) & (y < y_over_r_max * RADIUS)
+    sel &= s.g.interior_mask()
+    up = s.u[0, s.i0][sel] / u_tau
+    ll = analytic.log_law(yp[sel])
+    return float(np.mean(np.abs(up - ll) / ll)), int(sel.sum())
+
+
+@validation_case("turbulent-pipe", reduced={"n_cross": 16, "t_max_relax": 6.0},
+                 reynolds=(2e4, 1e5), n_cross=20, t_max_relax=10.0)
+def turbulent_pipe(reynolds: tuple[float, ...], n_cross: int,
+                   t_max_relax: float) -> list[Measurement]:
+    """Steady turbulent pipe flow, k-epsilon + wall functions, vs Colebrook/Blasius.
+
+    Friction factor f = 2 F D / U_b^2 at the measured Re within 10% of Colebrook (and of
+    Blasius, valid to 1e5); mean deviation of u+ from the log law within 10% over the
+    log-layer nodes (u_tau from the force balance u_tau^2 = F R / 2).
+    """
+    out = []
+    nu = 1.004e-6
+    d = 2 * RADIUS
+    for re in reynolds:
+        s, force, hist = run_turbulent_pipe(re, n_cross, t_max_relax=t_max_relax, nu=nu)
+        ub = bulk_velocity(s)
+        re_m = ub * d / nu
+        f = 2.0 * force * d / ub**2
+        u_tau = np.sqrt(force * RADIUS / 2.0)
+        dev, npts = log_law_deviation(s, u_tau, nu)
+        ystar = u_tau * float(s.walls.sides[0].y[s.i0, 1:-1].mean()) / nu
+        p = {"Re_target": re, "Re": re_m, "n_cross": n_cross, "t": s.t,
+             "y+_first_node_mean": ystar, "log_points": npts,
+             "U_b_simpson_zero_wall": hist[-1][1]}
+        out.append(Measurement(f"f_colebrook_Re{re:.0e}", f,
+                               analytic.colebrook_friction(re_m), 0.10, p))
+        out.append(Measurement(f"f_blasius_Re{re:.0e}", f,
+                               analytic.blasius_friction(re_m), 0.10, p))
+        out.append(Measurement(f"loglaw_Re{re:.0e}", dev, 0.0, 0.10, p, absolute=True))
+    return out
+
+
+# -- domain decomposition -----------------------------------------------------------------
+@validation_case("decomposition-fluid", reduced={"ranks": (2, 4)}, ranks=(1, 2, 4),
+                 steps=100, n_cross=8, n_axial=16, turbulence="laminar")
+def decomposition_fluid(ranks: tuple[int, ...], steps: int, n_cross: int, n_axial: int,
+                        turbulence: str) -> list[Measurement]:
+    """1, 2 and 4 axial blocks over MPI give the serial flow field after 100 steps.
+
+    The problem is the moving low-Phi blob (3D velocity and pressure). Measured:
+    max |u_R - u_serial| / max |u_serial| and the same for p, limit 1e-8 (issue). The
+    preconditioner is global and the reductions differ only in summation order, so
+    round-off level (~1e-15) is expected.
+    """
+    import tempfile
+    from pathlib import Path
+
+    from solver.parallel.launch import run_mpi
+
+    from .mpi_check import run
+
+    ref = run(n_cross, n_axial, steps, turbulence)
+    out = []
+    with tempfile.TemporaryDirectory() as tmp:
+        for nr in ranks:
+            path = Path(tmp) / f"r{nr}.npz"
+            run_mpi(["solver.fluid.mpi_check", str(path), "--steps", str(steps),
+                     "--n-cross", str(n_cross), "--n-axial", str(n_axial),
+                     "--turbulence", turbulence], nr, timeout=900)
+            got = np.load(path)
+            p = {"ranks": nr, "steps": steps, "n_cross": n_cross, "n_axial": n_axial,
+                 "turbulence": turbulence}
+            for key in ("u", "p"):
+                err = float(np.abs(got[key] - ref[key]).max() / np.abs(ref[key]).max())
+                out.append(Measurement(f"{key}_ranks{nr}", err, 0.0, 1e-8, p, absolute=True))
+    return out

@@ -194,12 +194,14 @@ class ImplicitDiffusion:
     cg : (3, 3, NI, nj, nk) face metric coefficients (weights included).
     mu_f : (3, NI, nj, nk) face diffusivities Phi_f nu_f [m^2/s].
     phivol : (NI, nj, nk) Phi V [m^3].
+    drag : optional (NI, nj, nk) implicit linear drag coefficient [m^3/s].
     theta : implicitness (1/2 Crank-Nicolson, 1 backward Euler).
     dt : time step [s].
     """
 
     def __init__(self, grid, exchange, cg: np.ndarray, mu_f: np.ndarray, phivol: np.ndarray,
-                 theta: float, dt: float, tol: float = 1e-10, maxiter: int = 100):
+                 theta: float, dt: float, tol: float = 1e-10, maxiter: int = 100,
+                 drag: np.ndarray | None = None):
         from .krylov import AxialOperator
 
         self.grid = grid
@@ -212,7 +214,10 @@ class ImplicitDiffusion:
         self.maxiter = maxiter
         cfm = np.ascontiguousarray(-theta * dt * cg * mu_f[:, None])
         wall = ~grid.interior_mask()
-        self.op = AxialOperator(grid, exchange, cfm, diag=phivol, dirichlet=wall)
+        # ``drag`` (NI, nj, nk) [m^3/s]: implicit linear friction (wall functions), taken
+        # fully implicitly: (Phi V + dt drag - theta dt L) f^{new} = ...
+        diag = phivol if drag is None else phivol + dt * drag
+        self.op = AxialOperator(grid, exchange, cfm, diag=diag, dirichlet=wall)
         self.wall = wall
         self._lap = np.zeros(grid.shape)
         self.iterations = 0

@@ -7,9 +7,13 @@ u_k = C_mu^{1/4} k_P^{1/2} and y* = u_k y_P / nu:
     tau_w / rho = nu_w |u_t,P| / y_P,     nu_w = kappa u_k y_P / ln(E y*)   (y* > 11.225)
                                           nu_w = nu                          (otherwise),
 
-imposed as the face viscosity of the dual face between the wall node and P, so the wall
-stress enters P's momentum balance through that face with the direction of the tangential
-velocity. In P's k equation the wall face is adiabatic and the production is
+imposed on P as an implicit wall drag: the dual face between the wall node and P carries
+no viscous flux (its face viscosity is set to zero) and P's momentum balance gets the
+linear friction term -Phi_f nu_w A_w u_P / y_P (A_w the dual wall-face area), i.e. the
+wall shear with the direction of the velocity at P. Imposing it through the face
+viscosity instead would give the stress nu_w u_P |grad xi|_face, which differs from
+nu_w u_P / y_P by the metric of the stretched first cell.
+In P's k equation the wall face is adiabatic and the production is
 P_k = (tau_w/rho) u_k / (kappa y_P); epsilon at P is fixed to C_mu^{3/4} k_P^{3/2} /
 (kappa y_P). A node next to two walls (square corner) takes P_k and epsilon from the
 nearer wall and the shear of each wall through its own face.
@@ -41,6 +45,7 @@ class WallSide:
     wall: int        # index of the wall nodes
     p: int           # index of the first interior nodes
     y: np.ndarray    # (NI, n_other) wall distance of P [m]
+    area: np.ndarray  # (NI, n_other) dual wall-face area [m^2]
     n: np.ndarray    # (3, NI, n_other) unit normal into the fluid
     inner: np.ndarray  # (n_other,) True where P is an interior node along the wall
 
@@ -59,10 +64,14 @@ class WallFunctions:
                 nrm = sign * grad / np.linalg.norm(grad, axis=0)
                 dx = _strip(grid.x, m, p) - _strip(grid.x, m, wall)
                 y = np.abs((dx * nrm).sum(axis=0))
+                # dual face area: face-averaged |J grad xi^m| times the face weight
+                sf = 0.5 * (_strip(grid.s_x[m], m, wall) + _strip(grid.s_x[m], m, p))
+                wgt = grid.wk if m == 1 else grid.wj
+                area = np.linalg.norm(sf, axis=0) * wgt[None, :]
                 n_other = y.shape[1]
                 inner = np.zeros(n_other, bool)
                 inner[1:-1] = True
-                self.sides.append(WallSide(m, face, wall, p, y, nrm, inner))
+                self.sides.append(WallSide(m, face, wall, p, y, area, nrm, inner))
         # nearest wall of every first-interior node
         shape = grid.shape
         self.ymin = np.full(shape, np.inf)
@@ -76,23 +85,25 @@ class WallFunctions:
         self.is_p = self.owner >= 0
 
     def apply(self, u: np.ndarray, k: np.ndarray, phi_f_mu: np.ndarray,
-              phi_face: np.ndarray) -> tuple[np.ndarray, np.ndarray, list[np.ndarray]]:
-        """Wall-face viscosities, P-node production and epsilon.
+              phi_face: np.ndarray):
+        """Wall drag coefficients, P-node production and epsilon.
 
         Parameters
         ----------
         u : (3, NI, nj, nk) velocity; k : (NI, nj, nk) turbulent kinetic energy.
-        phi_f_mu : (3, NI, nj, nk) face values of Phi nu_eff, overwritten on wall faces.
+        phi_f_mu : (3, NI, nj, nk) face values of Phi nu_eff; set to zero on wall faces.
         phi_face : (3, NI, nj, nk) face values of Phi.
 
         Returns
         -------
-        prod, eps_p : (NI, nj, nk) production [m^2/s^3] and epsilon [m^2/s^3] on P nodes
-        (zero elsewhere); tau : per side (NI, n_other) wall shear stress / rho [m^2/s^2].
+        drag : (NI, nj, nk) sum over walls of Phi_f nu_w A_w / y_P [m^3/s] on P nodes;
+        prod, eps_p : (NI, nj, nk) production and epsilon [m^2/s^3] on P nodes;
+        tau : per side (NI, n_other) wall shear stress / rho [m^2/s^2].
         """
         c = self.c
         prod = np.zeros(k.shape)
         eps_p = np.zeros(k.shape)
+        drag = np.zeros(k.shape)
         taus = []
         cmu4 = c.c_mu**0.25
         for s_id, s in enumerate(self.sides):
@@ -106,7 +117,9 @@ class WallFunctions:
             nu_w = np.where(turb, c.kappa * uk * s.y / np.log(c.e_wall * np.maximum(ystar, 1.0)),
                             self.nu)
             face_mu = _strip(phi_f_mu[s.m], s.m, s.face)
-            face_mu[:, s.inner] = (_strip(phi_face[s.m], s.m, s.face) * nu_w)[:, s.inner]
+            face_mu[:, s.inner] = 0.0
+            coef = _strip(phi_face[s.m], s.m, s.face) * nu_w * s.area / s.y
+            _strip(drag, s.m, s.p)[:, s.inner] += coef[:, s.inner]
             tau = nu_w * ut / s.y
             taus.append(tau)
             mine = _strip(self.owner, s.m, s.p) == s_id
@@ -114,7 +127,22 @@ class WallFunctions:
             ep = c.c_mu**0.75 * kp**1.5 / (c.kappa * s.y)
             _strip(prod, s.m, s.p)[mine] = pk[mine]
             _strip(eps_p, s.m, s.p)[mine] = ep[mine]
-        return prod, eps_p, taus
+        return drag, prod, eps_p, taus
+
+    def lumped_volume(self, phivol: np.ndarray) -> np.ndarray:
+        """Phi V with the wall nodes' half cells lumped onto their P nodes.
+
+        With wall functions the first interior node stands for the fluid from the wall to
+        its upper dual face: the wall half cell (which holds u = 0 on this grid) would
+        otherwise receive the body force without transmitting it, and the steady wall
+        friction would balance only F times the volume off the wall layer.
+        """
+        out = phivol.copy()
+        for s in self.sides:
+            dst = _strip(out, s.m, s.p)
+            src = _strip(phivol, s.m, s.wall)
+            dst[:, s.inner] += src[:, s.inner]
+        return out
 
     def k_wall_faces(self, mu_k: np.ndarray) -> None:
         """Make the wall faces adiabatic for k (zero flux) in place on ``mu_k``."""

@@ -129,3 +129,10 @@ def _mpi_double():
     from mpi4py import MPI
 
     return MPI.DOUBLE
+
+
+def world_comm():
+    """``MPI.COMM_WORLD`` (kept here so that only solver.parallel imports mpi4py)."""
+    from mpi4py import MPI
+
+    return MPI.COMM_WORLD

@@ -1,0 +1,94 @@
+"""Benchmark of the liquid phase; prints one JSON object.
+
+    .venv/bin/python benchmarks/fluid.py [--steps 10] [--quick]
+
+- ``us_per_cell_step``: wall time per grid node per step [us] on the reference pipe grid
+  (``solver.grid.pipe.make_pipe`` defaults: 48 axial x 24 x 24 section cells, i.e.
+  48 x 25 x 25 = 30,000 nodes, the unknowns of the vertex-centred scheme), k-epsilon on,
+  water, oscillating drive of the reference case, dt = 1 ms, one process;
+- ``pressure_iterations``: mean BiCGSTAB iterations per pressure solve at the base
+  resolution and at twice it in each direction, with a bed-like liquid fraction (Phi from
+  0.45 in a bottom layer to 1, with an axial undulation that moves every step, so the
+  operator changes each step);
+- ``speedup_2_ranks``: time of the same k-epsilon steps on 1 MPI rank over 2 ranks
+  (axial blocks), with 1 numba thread per rank.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+
+def bed_phi(grid, t: float) -> np.ndarray:
+    """A bed-like liquid fraction: 0.45 below z ~ -R/3, smooth transition, axial wave."""
+    x, _, z = grid.x
+    r = 0.025
+    surface = -r / 3 + 0.002 * np.sin(2 * np.pi * (x - 0.02 * t) / 0.045)
+    return 1.0 - 0.55 / (1.0 + np.exp((z - surface) / 0.002))
+
+
+def pressure_iterations(n_cross: int, n_axial: int, steps: int) -> float:
+    """Mean pressure iterations with the moving bed-like Phi (laminar, water)."""
+    from solver.fluid.geometry import from_periodic_grid
+    from solver.fluid.solver import FluidConfig, FluidSolver, uniform_drive
+    from solver.grid.pipe import make_pipe
+    from solver.parallel.halo import PeriodicExchange
+
+    pg = make_pipe(n_axial=n_axial, n_cross=n_cross,
+                   first_cell=1e-3 * 24 / n_cross)
+    g = from_periodic_grid(pg, 3)
+    omega = 2 * np.pi / 0.18
+    s = FluidSolver(g, PeriodicExchange(g.ni, 3), FluidConfig(),
+                    uniform_drive(lambda t: 0.15 * omega * np.cos(omega * t)))
+    dt = 1e-3
+    s.phi[:] = bed_phi(g, 0.0)
+    s.pressure.set_phi(s.phi)
+    s._phi_set = s.phi.copy()
+    its = []
+    for _ in range(steps):
+        its.append(s.step(dt, phi_new=bed_phi(g, s.t + dt)).pressure_iterations)
+    return float(np.mean(its))
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--steps", type=int, default=10)
+    ap.add_argument("--quick", action="store_true", help="smaller grids (smoke test)")
+    a = ap.parse_args()
+    from solver.parallel.launch import run_mpi
+
+    n_cross, n_axial = (12, 24) if a.quick else (24, 48)
+    t0 = time.perf_counter()
+    res: dict = {"grid": {"n_axial": n_axial, "n_cross": n_cross,
+                          "nodes": n_axial * (n_cross + 1) ** 2},
+                 "turbulence": "k-epsilon", "dt_s": 1e-3, "steps": a.steps}
+    timings = {}
+    with tempfile.TemporaryDirectory() as tmp:
+        for ranks in (1, 2):
+            out = Path(tmp) / f"b{ranks}.json"
+            run_mpi(["solver.fluid.mpi_check", str(out), "--bench", "--steps", str(a.steps),
+                     "--n-cross", str(n_cross), "--n-axial", str(n_axial),
+                     "--turbulence", "k-epsilon"], ranks, threads_per_rank=1, timeout=3600)
+            timings[ranks] = json.loads(out.read_text())
+    res["us_per_cell_step"] = timings[1]["us_per_node_step"]
+    res["wall_s_per_step_1_rank"] = timings[1]["wall_s"] / a.steps
+    res["wall_s_per_step_2_ranks"] = timings[2]["wall_s"] / a.steps
+    res["speedup_2_ranks"] = timings[1]["wall_s"] / timings[2]["wall_s"]
+    res["pressure_iterations_single_phase"] = timings[1]["pressure_iterations_mean"]
+    res["pressure_iterations"] = [pressure_iterations(n_cross, n_axial, 5),
+                                  pressure_iterations(2 * n_cross, 2 * n_axial, 5)]
+    res["pressure_iterations_grids"] = [[n_axial, n_cross], [2 * n_axial, 2 * n_cross]]
+    res["benchmark_wall_s"] = time.perf_counter() - t0
+    print(json.dumps(res))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
