@@ -32,7 +32,7 @@ N_CROSS = 32
 #: m/s), inside the log layer the wall functions assume.
 FIRST_CELL = 1.0e-3
 #: Share λ of the equal-angle wall distribution blended into the conformal one.
-CORNER_BLEND = 0.03
+CORNER_BLEND = 0.01
 
 
 def section_distribution(n_cross: int, diameter: float = DIAMETER,

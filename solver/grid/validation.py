@@ -3,8 +3,8 @@
 pipe-volume
     total volume of the default pipe grid against πR²L (0.2 %), observed order of the
     volume error under refinement at fixed stretching (2 ± 0.2), J > 0, elliptic residual
-    drop (<= 1e-8) and wall orthogonality (<= 5° outside the corner points and their
-    wall neighbours, see docs/grid.md).
+    drop (<= 1e-8) and wall orthogonality (<= 5° at every wall node except the four
+    corner-derived points).
 free-stream
     discrete divergence of a uniform field on the pipe and on the constricted duct,
     relative to the size of the flux differences it sums (<= 1e-12).
@@ -80,8 +80,9 @@ def pipe_volume(refine: tuple[int, ...], beta: float, n_cross: int) -> list[Meas
                     passed_override=bool(m.jacobian.min() > 0)),
         Measurement("residual_drop", float(res[-1] / res[0]), 0.0, 1e-8, params=p,
                     absolute=True),
-        Measurement("wall_angle_deg", float(dev[:, 1:-1].max()), 0.0, 5.0, absolute=True,
-                    params={**p, "corner_neighbour_deg": float(dev.max())}),
+        Measurement("wall_angle_deg", float(dev.max()), 0.0, 5.0, absolute=True,
+                    params={**p, "corner_neighbour_deg": float(max(dev[:, 0].max(),
+                                                                   dev[:, -1].max()))}),
     ]
 
 

@@ -48,11 +48,9 @@ def test_elliptic_converges_and_removes_tfi_kinks(pipe24):
     s = section_distribution(24)
     tfi_angles = wall_angles(section_tfi(s, R))
     angles = wall_angles(pipe24.nodes[0])
-    # outside the corner points (index 0/−1 here are the corner-adjacent nodes, see
-    # docs/grid.md for why those cannot reach 5° at this resolution)
-    assert angles[1:-1].max() < 5.0
+    # every wall node except the corner points themselves (not in `angles`)
+    assert angles.max() < 5.0
     assert tfi_angles.max() > 60.0           # the start really was non-orthogonal
-    assert angles.max() < 10.0
 
 
 @pytest.fixture(scope="module")
@@ -62,10 +60,9 @@ def default_section():
 
 def test_default_grid_orthogonality_and_volume(default_section):
     a = wall_angles(default_section.nodes[0])
-    # corner points excluded (not in `a`); their wall neighbours (a[0], a[-1]) are the
-    # only nodes above 5° — the blended corner distribution, see docs/grid.md
-    assert a[1:-1].max() < 5.0
-    assert a.max() < 15.0
+    # corner points excluded (not in `a`); measured 1.36° at their neighbours, 0.26°
+    # elsewhere, so 5° is far from marginal
+    assert a.max() < 5.0
     exact = np.pi * R**2 * 0.09
     # issue: within 0.2 % at the default resolution
     assert abs(cell_volumes(default_section.nodes).sum() / exact - 1) < 2e-3
