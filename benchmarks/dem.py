@@ -38,7 +38,7 @@ def load_bed(name: str, bench_dir: Path) -> dict[str, np.ndarray]:
     return {header[k]: data[:, c] for c, k in enumerate(numeric)}
 
 
-def run_once(bed: str, bench_dir: Path, comm) -> dict:
+def run_once(bed: str, bench_dir: Path, comm, wall_face: float) -> dict:
     from solver.dem.contact import ContactModel, Species
     from solver.dem.system import DemSystem, Domain
     from solver.dem.walls import box_walls
@@ -51,7 +51,7 @@ def run_once(bed: str, bench_dir: Path, comm) -> dict:
     sp = np.searchsorted(diam, data["diameter_m"])
     contact = ContactModel(k_n=5000.0, k_t_ratio=2.0 / 7.0, restitution=None, gamma_n=6000.0,
                            eta_t_ratio=0.5, friction=0.5)
-    walls = box_walls(cfg["lx"], cfg["ly"], None, 0.005)
+    walls = box_walls(cfg["lx"], cfg["ly"], None, wall_face)
     system = DemSystem(species, contact, Domain(0.0, cfg["lx"], True), walls=walls,
                        gravity=(0.0, 0.0, -9.81), dt=1e-5, skin=0.0005, comm=comm)
     pos = np.stack([data["x_m"], data["y_m"], data["z_m"]], axis=1)
@@ -77,14 +77,19 @@ def main() -> None:
     ap.add_argument("--ranks", type=int, default=1)
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--bench-dir", type=Path, default=BENCH_DIR)
+    ap.add_argument("--wall-face", type=float, default=None,
+                    help="wall quad size (m); default: half the box length, since the "
+                         "bench walls are flat planes")
     ap.add_argument("--_worker", action="store_true", help=argparse.SUPPRESS)
     a = ap.parse_args()
+    if a.wall_face is None:
+        a.wall_face = 0.5 * BEDS[a.bed]["lx"]
     if a.ranks > 1 and not a._worker:
         from solver.parallel.launch import mpi_env, mpiexec_path
 
         cmd = [mpiexec_path(), "-n", str(a.ranks), sys.executable, __file__, "--bed", a.bed,
                "--ranks", str(a.ranks), "--repeats", str(a.repeats), "--bench-dir",
-               str(a.bench_dir), "--_worker"]
+               str(a.bench_dir), "--wall-face", str(a.wall_face), "--_worker"]
         sys.exit(subprocess.run(cmd, env=mpi_env(a.ranks, 1)).returncode)
     comm = None
     if a._worker:
@@ -93,7 +98,7 @@ def main() -> None:
         comm = MPI.COMM_WORLD
     else:
         os.environ.setdefault("NUMBA_NUM_THREADS", "1")
-    runs = [run_once(a.bed, a.bench_dir, comm) for _ in range(a.repeats)]
+    runs = [run_once(a.bed, a.bench_dir, comm, a.wall_face) for _ in range(a.repeats)]
     if comm is None or comm.Get_rank() == 0:
         per = [r["us_per_particle_step"] for r in runs]
         print(json.dumps({
@@ -101,7 +106,7 @@ def main() -> None:
             "us_per_particle_step": statistics.median(per), "runs_us_per_particle_step": per,
             "particles": runs[0]["particles"], "timed_steps": runs[0]["steps"],
             "rebuilds_per_run": [r["rebuilds"] for r in runs], "dt_s": 1e-5, "skin_m": 5e-4,
-            "k_n": 5000.0, "gamma_n": 6000.0, "mu": 0.5,
+            "k_n": 5000.0, "gamma_n": 6000.0, "mu": 0.5, "wall_face_m": a.wall_face,
         }))
 
 

@@ -146,10 +146,10 @@ class DemSystem:
         self.contact = contact
         self.domain = domain
         self.tables: PairTables = pair_tables(self.species, contact)
-        self.dt = (float(dt) if dt is not None
-                   else default_time_step(self.tables, 1.0 / steps_per_contact))
-        if not self.dt > 0.0:
-            raise ValueError(f"time step must be > 0, got {self.dt}")
+        self._dt = (float(dt) if dt is not None
+                    else default_time_step(self.tables, 1.0 / steps_per_contact))
+        if not self._dt > 0.0:
+            raise ValueError(f"time step must be > 0, got {self._dt}")
         dmin = min(s.diameter for s in self.species)
         dmax = max(s.diameter for s in self.species)
         self.skin = float(skin) if skin is not None else 0.25 * dmin
@@ -182,6 +182,19 @@ class DemSystem:
         self.wall_start = np.zeros(1, dtype=np.int64)
         self.wall_tri = np.zeros(0, dtype=np.int64)
         self._built = False
+
+    @property
+    def dt(self) -> float:
+        """Time step (s)."""
+        return self._dt
+
+    @dt.setter
+    def dt(self, value: float) -> None:
+        if not value > 0.0:
+            raise ValueError(f"time step must be > 0, got {value}")
+        self._dt = float(value)
+        if self._built:
+            self._args = self._kernel_args()
 
     # ------------------------------------------------------------------ set-up
     def add_particles(self, pos, species, vel=None, omega=None, gid=None) -> None:
@@ -294,6 +307,7 @@ class DemSystem:
         p.slot_n[far] = 0.0
         p.pos_ref[: p.n_own] = p.pos[: p.n_own]
         self._built = True
+        self._args = self._kernel_args()   # arrays and counts are fixed until the next rebuild
         self.rebuilds += 1
 
     def _select_ghosts(self) -> None:
@@ -367,7 +381,7 @@ class DemSystem:
             done = 0
             while done < n_steps:
                 k = K.run_serial(n_steps - done, half_skin2, self.local_src, self.local_shift,
-                                 *self._kernel_args())
+                                 *self._args)
                 done += k
                 self.step_count += k
                 self.time += k * self.dt
@@ -376,7 +390,7 @@ class DemSystem:
             return
         for _ in range(n_steps):
             self._update_ghosts()
-            disp2 = K.step(*self._kernel_args())
+            disp2 = K.step(*self._args)
             self.step_count += 1
             self.time += self.dt
             if self.topo.max(disp2) > half_skin2:

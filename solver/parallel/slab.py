@@ -43,6 +43,7 @@ class SlabTopology:
         # A particle sent left from the first slab reappears one period further on.
         self.shift_left = self.length if (self.periodic and r == 0) else 0.0
         self.shift_right = -self.length if (self.periodic and r == n - 1) else 0.0
+        self._one = np.zeros(1)
 
     @property
     def parallel(self) -> bool:
@@ -104,9 +105,9 @@ class SlabTopology:
             return value
         from mpi4py import MPI
 
-        buf = np.array([value])
-        self.comm.Allreduce(MPI.IN_PLACE, buf, op=MPI.MAX)
-        return float(buf[0])
+        self._one[0] = value      # a preallocated buffer: this runs every step
+        self.comm.Allreduce(MPI.IN_PLACE, self._one, op=MPI.MAX)
+        return float(self._one[0])
 
     def sum(self, values: np.ndarray) -> np.ndarray:
         values = np.ascontiguousarray(values, dtype=np.float64)
