@@ -28,3 +28,7 @@ def test_womersley():
 
 def test_continuity():
     _check("continuity")
+
+
+def test_turbulent_pipe():
+    _check("turbulent-pipe")
