@@ -21,12 +21,26 @@ from __future__ import annotations
 
 import os
 import sys
+from importlib import resources
 from pathlib import Path
 
 from solver.cases.schema import CaseError, CaseSpec, default_ranks, load_case
 from solver.io import snapshots as snap
 
 EXIT_OK, EXIT_FAILED, EXIT_INVALID = 0, 1, 2
+
+
+def resolve_case_path(path: str | os.PathLike[str]) -> Path:
+    """The case file: ``path`` itself, or for a bare name a case shipped with segsim.
+
+    ``segsim run settling_bed`` (or ``settling_bed.toml``) finds
+    ``solver/cases/settling_bed.toml`` when no such file is in the working directory.
+    """
+    p = Path(path)
+    if p.exists() or len(p.parts) != 1 or p.suffix not in ("", ".toml"):
+        return p
+    packaged = resources.files("solver.cases") / f"{p.stem}.toml"
+    return Path(str(packaged)) if packaged.is_file() else p
 
 
 def resolve_output_dir(spec: CaseSpec, out: str | os.PathLike[str] | None) -> Path:
@@ -91,7 +105,7 @@ def run_case_file(path: str | os.PathLike[str], ranks: int | None = None,
 
     Parameters
     ----------
-    path : the ``CASE.toml``
+    path : the ``CASE.toml``, or the bare name of a case shipped with segsim
     ranks : MPI ranks; default ``run.ranks`` of the case, else 2 capped at the core count
     out : output directory; default ``[output] dir``, else ``runs/<case.name>``
 
@@ -100,6 +114,7 @@ def run_case_file(path: str | os.PathLike[str], ranks: int | None = None,
     Exit code: 0 done, 2 invalid case or options (nothing written), 1 the run failed (a
     ``particles.h5.partial`` may remain, readable up to its last snapshot).
     """
+    path = resolve_case_path(path)
     try:
         spec = load_case(path, ranks=ranks)
         n = ranks if ranks is not None else (spec.run.ranks or default_ranks())
@@ -111,8 +126,8 @@ def run_case_file(path: str | os.PathLike[str], ranks: int | None = None,
     if status == "rerun":
         print(f"segsim: {out_dir} holds a previous run of case {spec.case.name!r}: "
               "replacing its results", file=sys.stderr)
-    print(f"segsim: case {spec.case.name!r} ({spec.n_particles} particles) on {n} rank(s) "
-          f"-> {out_dir}", file=sys.stderr, flush=True)
+    print(f"segsim: case {spec.case.name!r} from {path} ({spec.n_particles} particles) on "
+          f"{n} rank(s) -> {out_dir}", file=sys.stderr, flush=True)
 
     from solver.parallel.launch import run_mpi
 

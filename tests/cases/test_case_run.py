@@ -158,3 +158,54 @@ def test_default_output_dir_is_runs_case_name(tmp_path):
     proc = segsim_run(str(other), "--out", str(tmp_path / "runs" / "tiny"), cwd=tmp_path)
     assert proc.returncode == 2 and "different case" in proc.stderr
     assert (tmp_path / "runs" / "tiny" / "particles.h5").is_file()
+
+
+CRASH = """
+# Test-only fault injection, loaded by every rank through PYTHONPATH: the writer rank
+# fails in its {after}th call of DemSystem.run, after some snapshots were written.
+from solver.dem import system as _system
+
+_run = _system.DemSystem.run
+_calls = [0]
+
+
+def _failing_run(self, n_steps):
+    _calls[0] += 1
+    if _calls[0] >= {after} and self.topo.rank == 0:
+        raise RuntimeError("injected failure")
+    return _run(self, n_steps)
+
+
+_system.DemSystem.run = _failing_run
+"""
+
+
+@pytest.mark.mpi
+def test_crash_keeps_a_readable_partial_file(tmp_path, monkeypatch):
+    hook = tmp_path / "hook"
+    hook.mkdir()
+    (hook / "sitecustomize.py").write_text(CRASH.format(after=3))
+    monkeypatch.setenv("PYTHONPATH", str(hook))
+    case = write_case(tmp_path / "case.toml")
+    out = tmp_path / "out"
+    proc = segsim_run(str(case), "--ranks", "2", "--out", str(out), cwd=tmp_path)
+    assert proc.returncode == 1, proc.stderr
+    assert "injected failure" in proc.stderr and "particles.h5.partial" in proc.stderr
+    assert sorted(p.name for p in out.iterdir()) == ["case.toml", "particles.h5.partial"]
+    partial = out / "particles.h5.partial"
+    times = snapshot_times(partial)
+    assert len(times) == 3 and np.all(np.diff(times) > 0)   # t = 0 and two checks
+    with h5py.File(partial) as f:
+        assert not bool(f.attrs["complete"])
+
+
+def test_bare_name_finds_the_shipped_case(tmp_path, monkeypatch):
+    from solver.cases.run import resolve_case_path
+
+    monkeypatch.chdir(tmp_path)
+    found = resolve_case_path("settling_bed")
+    assert found.name == "settling_bed.toml" and found.is_file()
+    assert resolve_case_path("settling_bed.toml") == found
+    (tmp_path / "settling_bed.toml").write_text("# mine")
+    assert resolve_case_path("settling_bed.toml") == Path("settling_bed.toml")   # cwd first
+    assert resolve_case_path("nope") == Path("nope")
