@@ -28,6 +28,7 @@ from solver.grid.locate import (
 )
 from solver.grid.metrics import (
     BlockMetrics,
+    cell_metrics,
     cell_volumes,
     compute_metrics,
     divergence,
@@ -45,6 +46,7 @@ __all__ = [
     "EllipticResult",
     "FaceInterpolator",
     "PeriodicGrid",
+    "cell_metrics",
     "cell_volumes",
     "compute_metrics",
     "conservative_scale",

@@ -202,6 +202,31 @@ def divergence(metrics: BlockMetrics, u: np.ndarray) -> np.ndarray:
     return out
 
 
+def cell_metrics(nodes: np.ndarray) -> BlockMetrics:
+    """Metrics at cell centres from the trilinear map of each cell, (ni−1, nj−1, nk−1).
+
+    ``dx_dxi`` is the exact derivative of the trilinear map at the centre (the mean of
+    the four edge vectors per direction), ``jacobian`` the exact cell volume (not the
+    centre determinant: the two differ at O(h²) on curved cells), ``dxi_dx``, ``g_contra``
+    the pointwise inverse quantities, and ``j_dxi_dx`` = jacobian · dxi_dx. For finite-
+    volume fluxes use face areas of the bilinear faces, not these.
+    """
+    x = np.asarray(nodes, dtype=np.float64)
+    e0 = 0.25 * (x[1:, :-1, :-1] + x[1:, 1:, :-1] + x[1:, :-1, 1:] + x[1:, 1:, 1:]
+                 - x[:-1, :-1, :-1] - x[:-1, 1:, :-1] - x[:-1, :-1, 1:] - x[:-1, 1:, 1:])
+    e1 = 0.25 * (x[:-1, 1:, :-1] + x[1:, 1:, :-1] + x[:-1, 1:, 1:] + x[1:, 1:, 1:]
+                 - x[:-1, :-1, :-1] - x[1:, :-1, :-1] - x[:-1, :-1, 1:] - x[1:, :-1, 1:])
+    e2 = 0.25 * (x[:-1, :-1, 1:] + x[1:, :-1, 1:] + x[:-1, 1:, 1:] + x[1:, 1:, 1:]
+                 - x[:-1, :-1, :-1] - x[1:, :-1, :-1] - x[:-1, 1:, :-1] - x[1:, 1:, :-1])
+    dx = np.stack([e0, e1, e2], axis=-1)
+    dxi = np.linalg.inv(dx)
+    g = np.einsum("...ma,...na->...mn", dxi, dxi)
+    vol = cell_volumes(x)
+    return BlockMetrics(np.ascontiguousarray(vol), np.ascontiguousarray(dx),
+                        np.ascontiguousarray(dxi), np.ascontiguousarray(g),
+                        np.ascontiguousarray(vol[..., None, None] * dxi), 0)
+
+
 def cell_volumes(nodes: np.ndarray) -> np.ndarray:
     """Exact volumes of the trilinear hexahedral cells, (ni−1, nj−1, nk−1), m³.
 

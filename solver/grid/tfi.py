@@ -41,6 +41,19 @@ def tanh_two_sided(n: int, beta: float) -> np.ndarray:
     return s
 
 
+def tanh_one_sided(n: int, beta: float) -> np.ndarray:
+    """Parameters on [0, 1] clustered toward s = 0 only (flip with ``1 - s[::-1]``).
+
+    s_j = 1 + tanh(β (j/(n-1) − 1)) / tanh β; β → 0 gives uniform spacing.
+    """
+    t = np.linspace(0.0, 1.0, n)
+    if beta < 1e-8:
+        return t
+    s = 1.0 + np.tanh(beta * (t - 1.0)) / np.tanh(beta)
+    s[0], s[-1] = 0.0, 1.0
+    return s
+
+
 def beta_for_first_cell(n: int, first: float) -> float:
     """Stretching β of :func:`tanh_two_sided` whose first interval is ``first`` (fraction).
 

@@ -176,3 +176,41 @@ def test_locate_in_blocks_matches_global_location():
     b2, c2, _, s2 = locate_in_blocks(blocks, p, g.length, b, flat_cells(c, 9, 9))
     np.testing.assert_array_equal(b2[ok], b[ok])
     np.testing.assert_array_equal(c2[ok], c[ok])
+
+
+def test_cell_metrics_affine_and_volume(pipe):
+    from solver.grid.metrics import cell_metrics, cell_volumes
+
+    rng = np.random.default_rng(4)
+    A = np.eye(3) + 0.2 * rng.normal(size=(3, 3))
+    idx = np.stack(np.meshgrid(*(np.arange(n) for n in (4, 5, 6)), indexing="ij"), -1)
+    c = cell_metrics(idx @ A.T)
+    np.testing.assert_allclose(c.jacobian, np.linalg.det(A), rtol=1e-12)
+    np.testing.assert_allclose(c.dx_dxi, np.broadcast_to(A, c.dx_dxi.shape), atol=1e-12)
+    cp = cell_metrics(pipe.nodes)
+    assert cp.jacobian.shape == (8, 12, 12)
+    np.testing.assert_array_equal(cp.jacobian, cell_volumes(pipe.nodes))
+    assert cp.jacobian.min() > 0
+
+
+def test_one_sided_clustering_is_reproduced_by_the_elliptic_solver():
+    # a box block clustered toward the k = 0 face only: the TTM solution with φ from
+    # the distribution is the algebraic grid itself, so the chosen first cell survives
+    from solver.grid.elliptic import control_from_distribution, solve_elliptic
+    from solver.grid.tfi import beta_for_first_cell, tanh_one_sided, tfi_3d
+
+    n = 16
+    t = tanh_one_sided(n, 3.0)
+    s = np.linspace(0, 1, n)
+    S, T, U = np.meshgrid(s, s, t, indexing="ij")
+    x = np.stack([S, T, 0.5 * U], -1)
+    # disturb the interior tangentially (vanishes on the faces, keeps cells unfolded)
+    x[..., 0] += 0.01 * np.sin(np.pi * S) * np.sin(np.pi * T) * np.sin(np.pi * U)
+    phi = np.zeros_like(x)
+    phi[..., 2] = control_from_distribution(t)[None, None, :]
+    r = solve_elliptic(x, phi, tol=1e-12)
+    assert r.converged
+    exact = tfi_3d(x, s, s, t)      # boundary faces untouched: the undisturbed box
+    np.testing.assert_allclose(r.nodes, exact, atol=1e-10)
+    assert r.nodes[5, 5, 1, 2] == pytest.approx(0.5 * t[1], rel=1e-8)
+    assert beta_for_first_cell(n, 0.01) > 0
