@@ -127,6 +127,31 @@ def _identity_rows(mat: sp.csr_matrix, rows: np.ndarray, col_of_row: np.ndarray)
     return (sp.diags(keep) @ mat + unit).tocsr()
 
 
+def build_fft_preconditioner(exchange, cfm: np.ndarray, i0: int, i1: int,
+                             diag: np.ndarray | None, dirichlet: np.ndarray | None,
+                             singular: bool) -> FFTModePreconditioner:
+    """FFT-mode preconditioner of D G(C) + diag(d) with C, d averaged along the axis.
+
+    The averaged coefficients are assembled on a 5-slice periodic mini-block (3 owned
+    slices and one halo slice each side); the middle slice's couplings to its three
+    neighbours give C_{-1}, C_0, C_{+1}.
+    """
+    nj, nk = cfm.shape[3:]
+    avg = exchange.sum(cfm[:, :, i0:i1].sum(axis=2)) / exchange.ni_global
+    mini = np.ascontiguousarray(np.repeat(avg[:, :, None], 5, axis=2))
+    mdiag = None
+    if diag is not None:
+        dav = exchange.sum(diag[i0:i1].sum(axis=0)) / exchange.ni_global
+        mdiag = np.repeat(dav[None], 5, axis=0)
+    gm = assemble_face_gradient(mini, 1, 4)
+    km = AxialOperator._assemble((5, nj, nk), gm, 1, 4, mdiag, dirichlet)
+    m = nj * nk
+    mid = km[m:2 * m]  # rows of the middle owned slice (array slice 2)
+    blocks = [mid[:, s * m:(s + 1) * m] for s in (1, 2, 3)]
+    return FFTModePreconditioner(blocks[0], blocks[1], blocks[2], exchange.ni_global,
+                                 singular)
+
+
 class AxialOperator:
     """K = D G(C) + diag(d) on one axial block, Dirichlet rows optional.
 
@@ -138,11 +163,12 @@ class AxialOperator:
     diag : optional (NI, nj, nk) diagonal added on owned rows.
     dirichlet : optional (nj, nk) bool mask of section nodes whose rows are identity.
     singular : the operator has constant null vectors (mode 0 bordered).
+    precond : optional preconditioner to reuse instead of factorizing a new one.
     """
 
     def __init__(self, grid: FluidGrid, exchange, cfm: np.ndarray,
                  diag: np.ndarray | None = None, dirichlet: np.ndarray | None = None,
-                 singular: bool = False):
+                 singular: bool = False, precond: FFTModePreconditioner | None = None):
         self.grid = grid
         self.ex = exchange
         self.shape = grid.shape
@@ -150,7 +176,9 @@ class AxialOperator:
         self.nown = grid.ni * self.shape[1] * self.shape[2]
         self.G = assemble_face_gradient(cfm, self.i0, self.i1)
         self.K = self._assemble(self.shape, self.G, self.i0, self.i1, diag, dirichlet)
-        self.precond = self._build_precond(cfm, diag, dirichlet, singular)
+        # a preconditioner of an earlier, similar operator may be reused (the Krylov
+        # iteration absorbs the difference); None builds the exact one for these C, d
+        self.precond = precond or self._build_precond(cfm, diag, dirichlet, singular)
         self._work = np.zeros(self.shape)
 
     @staticmethod
@@ -169,21 +197,8 @@ class AxialOperator:
         return k
 
     def _build_precond(self, cfm, diag, dirichlet, singular) -> FFTModePreconditioner:
-        nj, nk = self.shape[1:]
-        i0, i1 = self.i0, self.i1
-        avg = self.ex.sum(cfm[:, :, i0:i1].sum(axis=2)) / self.ex.ni_global
-        mini = np.ascontiguousarray(np.repeat(avg[:, :, None], 5, axis=2))
-        mdiag = None
-        if diag is not None:
-            dav = self.ex.sum(diag[i0:i1].sum(axis=0)) / self.ex.ni_global
-            mdiag = np.repeat(dav[None], 5, axis=0)
-        gm = assemble_face_gradient(mini, 1, 4)
-        km = self._assemble((5, nj, nk), gm, 1, 4, mdiag, dirichlet)
-        m = nj * nk
-        mid = km[m:2 * m]  # rows of the middle owned slice (array slice 2)
-        blocks = [mid[:, s * m:(s + 1) * m] for s in (1, 2, 3)]
-        return FFTModePreconditioner(blocks[0], blocks[1], blocks[2], self.ex.ni_global,
-                                     singular)
+        return build_fft_preconditioner(self.ex, cfm, self.i0, self.i1, diag, dirichlet,
+                                        singular)
 
     def full(self, x: np.ndarray) -> np.ndarray:
         """Owned values (flat) placed in a halo-filled work array (NI, nj, nk)."""
@@ -205,8 +220,12 @@ class AxialOperator:
         return np.ascontiguousarray(y[off:off + self.grid.ni]).ravel()
 
     def dot(self, a: np.ndarray, b: np.ndarray) -> float:
-        """Global dot product."""
-        return float(self.ex.sum(float(a @ b)))
+        """Global dot product.
+
+        Summed by numpy's pairwise reduction rather than BLAS ddot: a threaded BLAS on
+        a shared, oversubscribed machine spin-waits (measured 20 ms per 30k-element dot).
+        """
+        return float(self.ex.sum(float(np.multiply(a, b).sum())))
 
     def solve(self, b: np.ndarray, tol: float, maxiter: int,
               x0: np.ndarray | None = None) -> tuple[np.ndarray, int, float]:

@@ -87,9 +87,9 @@ class PressureSolver:
                     cfm)
         every = self.cfg.refactor_every
         old = self.op
-        self.op = AxialOperator(g, self.ex, cfm, singular=True)
-        if old is not None and not (every > 0 and self._nset % every == 0):
-            self.op.precond = old.precond  # keep the earlier factorization
+        keep = old is not None and not (every > 0 and self._nset % every == 0)
+        self.op = AxialOperator(g, self.ex, cfm, singular=True,
+                                precond=old.precond if keep else None)
         self._nset += 1
 
     @property

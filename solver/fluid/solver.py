@@ -54,6 +54,7 @@ class FluidConfig:
     dt_max: float = np.inf
     theta: float = 0.5
     theta_turb: float = 1.0
+    diffusion_refactor_every: int = 10
     trajectory_iterations: int = 2
     bounded_velocity: bool = False
     pressure: PressureConfig = field(default_factory=PressureConfig)
@@ -130,6 +131,9 @@ class FluidSolver:
         self._phi_set = self.phi.copy()
         self._phi_version = 0
         self._diff_cache = None
+        self._precs: dict = {}
+        self._prec_dt = None
+        self._nstep = 0
         self.wall_tau: list[np.ndarray] = []
         self.wall_drag: np.ndarray | None = None
 
@@ -269,6 +273,8 @@ class FluidSolver:
             self._turbulence(kstar, estar, nu_eff, phi_f, phivol, dt, prod_w, eps_w, du)
 
         self.t += dt
+        self._prec_dt = dt
+        self._nstep += 1
         return StepInfo(self.t, dt, info.iterations, info.residual, cont,
                         diff.iterations)
 
@@ -297,9 +303,18 @@ class FluidSolver:
                 and self._diff_cache[0] == key):
             return self._diff_cache[1]
         diff = ImplicitDiffusion(self.g, self.ex, self.cg, mu_f, phivol, self.cfg.theta, dt,
-                                 drag=drag)
+                                 drag=drag, precond=self._reuse_precond("u", dt))
+        self._precs["u"] = diff.op.precond
         self._diff_cache = (key, diff)
         return diff
+
+    def _reuse_precond(self, name: str, dt: float):
+        """A stored diffusion preconditioner if it is young enough and dt is unchanged."""
+        every = self.cfg.diffusion_refactor_every
+        if (not self.turbulent or every <= 0 or name not in self._precs
+                or self._prec_dt != dt or self._nstep % every == 0):
+            return None
+        return self._precs[name]
 
     def _turbulence(self, kstar, estar, nu_eff, phi_f, phivol, dt, prod_w, eps_w, du):
         g, c = self.g, self.cfg.kepsilon
@@ -316,7 +331,10 @@ class FluidSolver:
         # k at P stands for the wall layer as P's momentum does (wall half cell lumped)
         kvol = self.walls.lumped_volume(phivol)
         for f, mu, vol in ((kstar, mu_k, kvol), (estar, mu_e, phivol)):
-            solver = ImplicitDiffusion(g, self.ex, self.cg, mu, vol, self.cfg.theta_turb, dt)
+            name = "k" if f is kstar else "eps"
+            solver = ImplicitDiffusion(g, self.ex, self.cg, mu, vol, self.cfg.theta_turb, dt,
+                                       precond=self._reuse_precond(name, dt))
+            self._precs[name] = solver.op.precond
             v = f.copy()
             v[i0:i1] = solver.solve(f)
             fields.append(v)

@@ -179,14 +179,16 @@ def diffusion_stable_dt(cg: np.ndarray, mu_f: np.ndarray, phi_vol: np.ndarray) -
 
 
 class ImplicitDiffusion:
-    """Theta-scheme diffusion solve for one diffusivity field.
+    """Theta-scheme diffusion solve for one diffusivity field (matrix-free).
 
-        (Phi V - theta dt L) f^{new} = Phi V f* + (1 - theta) dt L f* + dt S,
+        (Phi V + dt c_d - theta dt L) f^{new} = Phi V f* + (1 - theta) dt L f* + dt S,
 
     L the integrated Laplacian part (``scalar_diffusion``) with face diffusivities
-    ``mu_f``; wall nodes are Dirichlet rows (f^{new} = the given wall value). Solved by
-    BiCGSTAB with the FFT-mode preconditioner (``krylov.AxialOperator``), which is exact
-    when the coefficients do not vary along the axis.
+    ``mu_f``, c_d an optional implicit linear drag (wall functions); wall nodes are
+    Dirichlet rows (f^{new} = the given wall value). Solved by BiCGSTAB whose products
+    call the ``scalar_diffusion`` kernel directly (no matrix is assembled), with the
+    FFT-mode preconditioner of the axially averaged operator (``krylov``), exact when the
+    coefficients do not vary along the axis.
 
     Parameters
     ----------
@@ -194,46 +196,76 @@ class ImplicitDiffusion:
     cg : (3, 3, NI, nj, nk) face metric coefficients (weights included).
     mu_f : (3, NI, nj, nk) face diffusivities Phi_f nu_f [m^2/s].
     phivol : (NI, nj, nk) Phi V [m^3].
-    drag : optional (NI, nj, nk) implicit linear drag coefficient [m^3/s].
     theta : implicitness (1/2 Crank-Nicolson, 1 backward Euler).
     dt : time step [s].
+    drag : optional (NI, nj, nk) implicit linear drag coefficient [m^3/s].
+    precond : optional FFT-mode preconditioner of an earlier operator to reuse.
     """
 
     def __init__(self, grid, exchange, cg: np.ndarray, mu_f: np.ndarray, phivol: np.ndarray,
                  theta: float, dt: float, tol: float = 1e-10, maxiter: int = 100,
-                 drag: np.ndarray | None = None):
-        from .krylov import AxialOperator
+                 drag: np.ndarray | None = None, precond=None):
+        from .krylov import build_fft_preconditioner
 
         self.grid = grid
+        self.ex = exchange
         self.cg = cg
-        self.mu_f = mu_f
+        self.mu_f = np.ascontiguousarray(mu_f)
         self.phivol = phivol
         self.theta = theta
         self.dt = dt
         self.tol = tol
         self.maxiter = maxiter
-        cfm = np.ascontiguousarray(-theta * dt * cg * mu_f[:, None])
-        wall = ~grid.interior_mask()
-        # ``drag`` (NI, nj, nk) [m^3/s]: implicit linear friction (wall functions), taken
-        # fully implicitly: (Phi V + dt drag - theta dt L) f^{new} = ...
-        diag = phivol if drag is None else phivol + dt * drag
-        self.op = AxialOperator(grid, exchange, cfm, diag=diag, dirichlet=wall)
-        self.wall = wall
+        self.diag = phivol if drag is None else phivol + dt * drag
+        self.wall = ~grid.interior_mask()
+        self.i0, self.i1 = grid.halo, grid.halo + grid.ni
+        if precond is None:
+            cfm = np.ascontiguousarray(-theta * dt * cg * self.mu_f[:, None])
+            precond = build_fft_preconditioner(exchange, cfm, self.i0, self.i1, self.diag,
+                                               self.wall, False)
+        self.precond = precond
+        self._work = np.zeros(grid.shape)
         self._lap = np.zeros(grid.shape)
         self.iterations = 0
 
+    @property
+    def op(self):
+        """Self, for callers that look for ``.op.precond``."""
+        return self
+
     def laplacian(self, f: np.ndarray) -> np.ndarray:
         """Integrated L f (NI, nj, nk) of a halo-filled field; zero on wall nodes."""
-        i0, i1 = self.grid.halo, self.grid.halo + self.grid.ni
         out = np.zeros(self.grid.shape)
-        scalar_diffusion(np.ascontiguousarray(f), self.cg, self.mu_f, i0, i1, out)
+        scalar_diffusion(np.ascontiguousarray(f), self.cg, self.mu_f, self.i0, self.i1, out)
         return out
+
+    def _matvec(self, x: np.ndarray) -> np.ndarray:
+        g = self.grid
+        w = self._work
+        w[self.i0:self.i1] = x.reshape((g.ni,) + g.shape[1:])
+        self.ex.fill(w)
+        scalar_diffusion(w, self.cg, self.mu_f, self.i0, self.i1, self._lap)
+        y = (self.diag * w - self.theta * self.dt * self._lap)[self.i0:self.i1]
+        y[:, self.wall] = w[self.i0:self.i1][:, self.wall]
+        return y.ravel()
+
+    def _prec(self, r: np.ndarray) -> np.ndarray:
+        nj, nk = self.grid.shape[1:]
+        glob = self.ex.gather(r.reshape(self.grid.ni, nj * nk))
+        y = self.precond.apply(glob)
+        off = self.ex.i_offset
+        return np.ascontiguousarray(y[off:off + self.grid.ni]).ravel()
+
+    def _dot(self, a: np.ndarray, b: np.ndarray) -> float:
+        return float(self.ex.sum(float(np.multiply(a, b).sum())))
 
     def solve(self, f: np.ndarray, source: np.ndarray | None = None) -> np.ndarray:
         """New owned values (ni, nj, nk) from the halo-filled field ``f`` and the
         integrated explicit source ``source`` (NI, nj, nk) [f m^3 / s]."""
+        from .krylov import bicgstab
+
         g = self.grid
-        i0, i1 = g.halo, g.halo + g.ni
+        i0, i1 = self.i0, self.i1
         rhs = self.phivol * f
         if self.theta < 1.0:
             rhs += (1.0 - self.theta) * self.dt * self.laplacian(f)
@@ -242,7 +274,8 @@ class ImplicitDiffusion:
         rhs = rhs[i0:i1]
         rhs[:, self.wall] = f[i0:i1][:, self.wall]
         x0 = np.ascontiguousarray(f[i0:i1]).ravel()
-        x, it, _ = self.op.solve(rhs.ravel(), self.tol, self.maxiter, x0)
+        x, it, _ = bicgstab(self._matvec, self._prec, rhs.ravel(), self._dot, self.tol,
+                            self.maxiter, x0)
         self.iterations = max(self.iterations, it)
         return x.reshape((g.ni,) + g.shape[1:])
 
