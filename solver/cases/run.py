@@ -27,7 +27,7 @@ from pathlib import Path
 from solver.cases.schema import CaseError, CaseSpec, default_ranks, load_case
 from solver.io import snapshots as snap
 
-EXIT_OK, EXIT_FAILED, EXIT_INVALID = 0, 1, 2
+EXIT_OK, EXIT_FAILED, EXIT_INVALID, EXIT_INTERRUPTED = 0, 1, 2, 130
 
 
 def resolve_case_path(path: str | os.PathLike[str]) -> Path:
@@ -112,7 +112,7 @@ def run_case_file(path: str | os.PathLike[str], ranks: int | None = None,
     Returns
     -------
     Exit code: 0 done, 2 invalid case or options (nothing written), 1 the run failed (a
-    ``particles.h5.partial`` may remain, readable up to its last snapshot).
+    ``particles.h5.partial`` may remain, readable up to its last snapshot), 130 interrupted.
     """
     path = resolve_case_path(path)
     try:
@@ -137,6 +137,10 @@ def run_case_file(path: str | os.PathLike[str], ranks: int | None = None,
     except FileNotFoundError as exc:   # no mpiexec beside the interpreter
         print(f"segsim: {exc}", file=sys.stderr)
         return EXIT_FAILED
+    except KeyboardInterrupt:   # mpiexec got the Ctrl-C too and stops the ranks
+        print(f"\nsegsim: interrupted; unfinished output (if any) is in {out_dir}",
+              file=sys.stderr)
+        return EXIT_INTERRUPTED
     if proc.returncode in (EXIT_OK, EXIT_INVALID):
         return proc.returncode
     partial = out_dir / (snap.PARTICLES + snap.PARTIAL_SUFFIX)

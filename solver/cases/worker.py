@@ -215,6 +215,9 @@ def run_worker(case_path: str, out: str, comm) -> int:
           f"simulated in {summary['wall_time_s']:.1f} s on {comm.Get_size()} rank(s); "
           f"wrote {writer.count} snapshots to {out_dir / snap.PARTICLES}",
           file=sys.stderr, flush=True)
+    if n_total != spec.n_particles:   # particles escaped through a wall gap, say
+        print(f"segsim: warning: {n_total} particles at the end, {spec.n_particles} inserted",
+              file=sys.stderr, flush=True)
     if spec.run.settle and not settled:
         print(f"segsim: warning: the bed did not come to rest within max_time {target:g} s "
               f"(KE/particle {final_ke:.2e} J, threshold {threshold:.1e} J)",
