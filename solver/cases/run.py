@@ -10,11 +10,11 @@ Output directory policy
 -----------------------
 The directory may not exist yet (it is created), may be empty, or may hold a previous run
 of *the same case* — its ``case.toml`` describes the same physics (every field but
-``[output]`` and ``run.ranks``). A previous run is replaced: its ``particles.h5``,
-``particles.h5.partial`` and ``summary.json`` are removed when the new run starts, and a
-note says so. Any other non-empty directory is refused (exit 2), so results of another case
-or unrelated files are never overwritten. Other files in a previous run's directory are left
-alone.
+``[output]``, ``run.ranks`` and ``case.description``). A previous run is replaced: its
+``particles.h5``, ``particles.h5.partial`` and ``summary.json`` are removed when the new
+run starts, and a note says so. Any other non-empty directory is refused (exit 2), so
+results of another case or unrelated files are never overwritten. Other files in a previous
+run's directory are left alone.
 """
 
 from __future__ import annotations

@@ -150,10 +150,11 @@ class CaseSpec(_Section):
         return sum(s.count for s in self.species)
 
     def physics(self) -> dict[str, Any]:
-        """The fields that make two runs 'the same case' (everything but where and how wide)."""
+        """The fields that make two runs 'the same case': all but output, ranks, description."""
         data = self.model_dump(mode="json")
         data.pop("output")
         data["run"].pop("ranks")
+        data["case"].pop("description")
         return data
 
 

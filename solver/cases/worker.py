@@ -76,13 +76,16 @@ class _Progress:
             self.bar.close()
 
 
-def _rank0_print(comm, *args: Any) -> None:
+def _rank0_print(comm: Any, *args: Any) -> None:
     if comm.Get_rank() == 0:
         print(*args, file=sys.stderr, flush=True)
 
 
-def run_worker(case_path: str, out: str, comm) -> int:
-    """Run one case on the ranks of ``comm``; see the module docstring for the order."""
+def run_worker(case_path: str, out: str, comm: Any) -> int:
+    """Run one case on the ranks of ``comm`` (an mpi4py communicator); returns the exit code.
+
+    See the module docstring for the order of work.
+    """
     from solver.cases import run as run_mod
     from solver.dem.insertion import pipe_bed, settle
     from solver.dem.system import DemSystem, Domain
