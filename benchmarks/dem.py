@@ -60,6 +60,7 @@ def run_once(bed: str, bench_dir: Path, comm, wall_face: float) -> dict:
     if comm is not None:
         comm.Barrier()
     rebuilds0 = system.rebuilds
+    system.timers = dict.fromkeys(system.timers, 0.0)
     t0 = time.perf_counter()
     system.run(cfg["timed"])
     if comm is not None:
@@ -68,7 +69,28 @@ def run_once(bed: str, bench_dir: Path, comm, wall_face: float) -> dict:
     n = system.n_particles
     return {"wall_s": wall, "particles": n, "steps": cfg["timed"],
             "rebuilds": system.rebuilds - rebuilds0,
+            "profile_s": dict(system.timers),
+            "wall_pass_us_per_particle_step": _wall_pass_cost(system),
             "us_per_particle_step": wall / (cfg["timed"] * n) * 1e6}
+
+
+def _wall_pass_cost(system) -> float:
+    """The wall-contact part of a step alone (µs per particle-step), from 200 extra calls."""
+    from solver.dem import kernels as K
+
+    p, w, t = system.p, system.walls, system.tables
+    args = (p.n_own, p.pos, p.vel_c, p.omega_c, p.radius, p.species, p.force, p.torque,
+            system.wall_start, system.wall_tri, w.points, w.normals, w.corner_vertex,
+            w.edge_neighbour_dir, w.vertex_start, w.vertex_dir, p.slot_n.copy(),
+            p.slot_hist.copy(), t.k_n, t.k_t, t.eta_n, t.eta_t, t.friction, system.dt,
+            system._scratch_f, system._scratch_i)
+    force, torque = p.force.copy(), p.torque.copy()
+    t0 = time.perf_counter()
+    for _ in range(200):
+        K.wall_pass(*args)
+    cost = (time.perf_counter() - t0) / (200 * max(1, p.n_own)) * 1e6
+    p.force[:], p.torque[:] = force, torque     # leave the state as it was
+    return cost
 
 
 def main() -> None:
@@ -107,6 +129,8 @@ def main() -> None:
             "particles": runs[0]["particles"], "timed_steps": runs[0]["steps"],
             "rebuilds_per_run": [r["rebuilds"] for r in runs], "dt_s": 1e-5, "skin_m": 5e-4,
             "k_n": 5000.0, "gamma_n": 6000.0, "mu": 0.5, "wall_face_m": a.wall_face,
+            "profile_s_rank0": runs[0]["profile_s"],
+            "wall_pass_us_per_particle_step_rank0": runs[0]["wall_pass_us_per_particle_step"],
         }))
 
 

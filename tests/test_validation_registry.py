@@ -35,7 +35,10 @@ def test_cli_set_must_name_a_parameter(capsys):
 
 
 def test_json_line_has_required_fields():
-    m = Measurement("restitution", 0.6, 0.6, 0.01, params={"e": 0.6})
+    import numpy as np
+
+    m = Measurement("restitution", np.float64(0.6), 0.6, 0.01, params={"e": 0.6})
     d = json.loads(json.dumps(m.as_json()))
+    assert d["passed"] is True and isinstance(d["measured"], float)
     assert set(d) >= {"name", "measured", "expected", "rel_error", "tolerance", "passed",
                       "params"}

@@ -9,6 +9,7 @@ cell, ghost selection, Verlet and wall lists.
 from __future__ import annotations
 
 import math
+import time
 from dataclasses import dataclass
 
 import numpy as np
@@ -174,6 +175,7 @@ class DemSystem:
         self.step_count = 0
         self.rebuilds = 0
         self.energy_local = np.zeros(4)
+        self.timers = {"contacts": 0.0, "exchange": 0.0, "rebuild": 0.0}
         self._scratch_f = np.zeros((K.MAX_WALL_CANDIDATES, 10))
         self._scratch_i = np.zeros((K.MAX_WALL_CANDIDATES, 2), dtype=np.int64)
         self.nbr_start = np.zeros(1, dtype=np.int64)
@@ -371,30 +373,48 @@ class DemSystem:
                 p.pos_ref, self.energy_local, self._scratch_f, self._scratch_i)
 
     def run(self, n_steps: int) -> None:
-        """Advance ``n_steps`` time steps (collective over the ranks)."""
+        """Advance ``n_steps`` time steps (collective over the ranks).
+
+        ``self.timers`` accumulates wall time (s) by phase: ``contacts`` (the step kernel),
+        ``exchange`` (ghost messages and the rebuild vote), ``rebuild``.
+        """
         if not self._built:
             self.rebuild()
         half_skin2 = (0.5 * self.skin) ** 2
         n_steps = int(n_steps)
+        timers = self.timers
+        clock = time.perf_counter
         if not self.topo.parallel:
             # one rank: the loop stays compiled until a list rebuild is due
             done = 0
             while done < n_steps:
+                t0 = clock()
                 k = K.run_serial(n_steps - done, half_skin2, self.local_src, self.local_shift,
                                  *self._args)
+                t1 = clock()
+                timers["contacts"] += t1 - t0
                 done += k
                 self.step_count += k
                 self.time += k * self.dt
                 if self._moved_too_far(half_skin2):
                     self.rebuild()
+                    timers["rebuild"] += clock() - t1
             return
         for _ in range(n_steps):
+            t0 = clock()
             self._update_ghosts()
+            t1 = clock()
             disp2 = K.step(*self._args)
+            t2 = clock()
             self.step_count += 1
             self.time += self.dt
-            if self.topo.max(disp2) > half_skin2:
+            rebuild = self.topo.max(disp2) > half_skin2
+            t3 = clock()
+            timers["exchange"] += (t1 - t0) + (t3 - t2)
+            timers["contacts"] += t2 - t1
+            if rebuild:
                 self.rebuild()
+                timers["rebuild"] += clock() - t3
 
     def _moved_too_far(self, half_skin2: float) -> bool:
         n = self.p.n_own

@@ -164,15 +164,16 @@ def incline(duration: float, mu: float) -> list[Measurement]:
 
 # --------------------------------------------------------------------------- energy
 @validation_case("energy", reduced={"steps": 20000}, particles=1000, steps=100000,
-                 steps_per_contact=30)
+                 steps_per_contact=40)
 def energy(particles: int, steps: int, steps_per_contact: int) -> list[Measurement]:
     """Without damping and friction, a particle gas in a closed box conserves energy.
 
     Tolerance 1e-4 relative over the run (the issue's bound). Leapfrog is symplectic and
     the kinetic energy is taken as its invariant m v_{n-1/2}·v_{n+1/2}/2, so what remains
     is the error each contact makes where the force switches on and off mid-step,
-    O((ω Δt)²) per contact with random sign. Measured over 10⁵ steps: 1.1e-4 at
-    Δt = t_c/20, so the check runs at t_c/30 (docs/dem.md).
+    O((ω Δt)²) per contact with random sign, so it wanders rather than drifts. Measured
+    over 10⁵ steps: 1.1e-4 at Δt = t_c/20, 8.9e-5 at t_c/30, 1.0e-5 at t_c/40; the check
+    runs at t_c/40 so that it tests conservation, not luck (docs/dem.md).
     """
     from solver.dem.insertion import box_bed
 

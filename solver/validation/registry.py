@@ -58,8 +58,11 @@ class Measurement:
     def as_json(self) -> dict[str, Any]:
         d = asdict(self)
         d.pop("passed_override")
-        d["rel_error"] = self.rel_error
-        d["passed"] = self.passed
+        d["measured"] = float(self.measured)
+        d["expected"] = float(self.expected)
+        d["tolerance"] = float(self.tolerance)
+        d["rel_error"] = float(self.rel_error)
+        d["passed"] = bool(self.passed)
         return d
 
 
