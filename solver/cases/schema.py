@@ -167,12 +167,12 @@ def default_ranks() -> int:
 def contact_range(spec: CaseSpec) -> float:
     """Largest diameter plus the default Verlet skin (m): the ghost layer width per side.
 
-    Mirrors DemSystem's rule (skin 0.25 x smallest diameter) so that a decomposition it
-    would refuse is refused here, before anything is written.
+    DemSystem's own rule, so that a decomposition it would refuse is refused here, before
+    anything is written.
     """
-    dmax = max(s.diameter for s in spec.species)
-    dmin = min(s.diameter for s in spec.species)
-    return dmax + 0.25 * dmin
+    from solver.dem.system import contact_range as dem_contact_range
+
+    return dem_contact_range([s.diameter for s in spec.species])
 
 
 def check_case(spec: CaseSpec, ranks: int | None = None) -> list[tuple[str, str]]:

@@ -37,15 +37,14 @@ CHECK_INTERVAL = 0.005
 
 
 def default_ke_threshold(spec: CaseSpec) -> float:
-    """'At rest' threshold on the mean kinetic energy per particle (J): 1e-6 m g d.
+    """'At rest' threshold on the mean kinetic energy per particle (J).
 
-    m and d of the lightest species: the bed then drifts by less than about a thousandth of
-    a diameter per second. The same rule as :func:`solver.dem.insertion.settle`'s default,
-    given explicitly so that the progress bar and summary can show it.
+    :func:`solver.dem.insertion.rest_threshold`, given explicitly so that the progress bar
+    and summary can show it.
     """
-    light = min(spec.species, key=lambda s: s.density * s.diameter**3)
-    mass = light.density * math.pi / 6.0 * light.diameter**3
-    return 1e-6 * mass * 9.81 * light.diameter
+    from solver.dem.insertion import rest_threshold
+
+    return rest_threshold(to_species(spec))
 
 
 class _Progress:

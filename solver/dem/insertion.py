@@ -177,17 +177,25 @@ def box_bed(species: list[Species], counts: list[int], lx: float, ly: float, hei
     return pos, idx
 
 
+def rest_threshold(species: list[Species]) -> float:
+    """'At rest' mean kinetic energy per particle (J): 1e-6 m g d of the lightest species.
+
+    The bed then drifts by less than about a thousandth of a diameter per second.
+    """
+    light = min(species, key=lambda sp: sp.mass)
+    return 1e-6 * light.mass * 9.81 * light.diameter
+
+
 def settle(system, *, ke_per_particle: float | None = None, max_time: float = 2.0,
            check_every: float = 0.005, progress: Callable[[float, float], None] | None = None
            ) -> float:
     """Run until the mean kinetic energy per particle falls below a threshold.
 
-    The default threshold is 1e-6 m g d of the smallest species: the bed is then at rest to
-    within a thousandth of a diameter per second of drift. Returns the settling time (s).
+    The default threshold is :func:`rest_threshold`. ``progress(t, ke)`` is called on every
+    rank after each check (so it may make collective calls). Returns the settling time (s).
     """
     if ke_per_particle is None:
-        s = min(system.species, key=lambda sp: sp.mass)
-        ke_per_particle = 1e-6 * s.mass * 9.81 * s.diameter
+        ke_per_particle = rest_threshold(system.species)
     n = max(1, system.n_particles)
     steps = max(1, round(check_every / system.dt))
     t0 = system.time

@@ -46,6 +46,19 @@ GHOST_FLOAT = ("pos", "vel_c", "omega_c", "radius")
 GHOST_INT = ("species", "gid")
 
 
+def default_skin(diameters) -> float:
+    """Verlet skin (m) when none is given: a quarter of the smallest diameter."""
+    return 0.25 * min(diameters)
+
+
+def contact_range(diameters, skin: float | None = None) -> float:
+    """Width (m) of the ghost layer on each slab face: largest diameter plus the skin.
+
+    A slab must be at least twice this wide.
+    """
+    return max(diameters) + (default_skin(diameters) if skin is None else skin)
+
+
 @dataclass(frozen=True)
 class Domain:
     """The box the particles live in: x from x0 over ``length`` (periodic or walled)."""
@@ -151,12 +164,12 @@ class DemSystem:
                     else default_time_step(self.tables, 1.0 / steps_per_contact))
         if not self._dt > 0.0:
             raise ValueError(f"time step must be > 0, got {self._dt}")
-        dmin = min(s.diameter for s in self.species)
-        dmax = max(s.diameter for s in self.species)
-        self.skin = float(skin) if skin is not None else 0.25 * dmin
+        diameters = [s.diameter for s in self.species]
+        dmax = max(diameters)
+        self.skin = float(skin) if skin is not None else default_skin(diameters)
         self.gravity = np.asarray(gravity, dtype=np.float64)
         self.topo = SlabTopology(domain.x0, domain.length, domain.periodic, comm)
-        self.ghost_cut = dmax + self.skin
+        self.ghost_cut = contact_range(diameters, self.skin)
         if self.topo.width < 2.0 * self.ghost_cut and (self.topo.parallel or domain.periodic):
             raise ValueError(
                 f"slab width {self.topo.width:.4g} m is less than twice the contact range "
