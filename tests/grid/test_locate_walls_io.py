@@ -150,3 +150,24 @@ def test_xdmf_file_describes_the_hdf5_data(tmp_path, pipe):
                 assert h5[dset].shape == dims
             np.testing.assert_array_equal(h5[f"block_{b.index}/XYZ"][...], b.nodes)
             np.testing.assert_array_equal(h5[f"block_{b.index}/u"][...], 3 * b.nodes)
+
+
+def test_location_near_the_degenerate_corner_cells_of_the_default_grid():
+    # the default section has ~40 µm, nearly flat cells at the four corner points, where
+    # a walk could stall or exit wrongly; compare with brute force there
+    from solver.grid.locate import brute_force_cells
+
+    g = make_pipe(n_axial=4)
+    rng = np.random.default_rng(1)
+    n = 20000
+    th = (np.pi / 4 + np.pi / 2 * rng.integers(0, 4, n) + rng.normal(scale=0.03, size=n))
+    r = R - np.abs(rng.normal(scale=1e-3, size=n))
+    p = np.c_[rng.uniform(0, g.length, n), r * np.cos(th), r * np.sin(th)]
+    c, xi, st = locate(g.nodes, p, period=g.length)
+    ref = brute_force_cells(g.nodes, p)
+    assert not np.any(st == -2)
+    np.testing.assert_array_equal(st == 0, ref[:, 0] >= 0)
+    on_face = np.any((xi < 1e-9) | (xi > 1 - 1e-9), axis=1)
+    ok = (st == 0) & ~on_face
+    np.testing.assert_array_equal(c[ok], ref[ok])
+    assert ok.sum() > 0.95 * n
