@@ -100,9 +100,13 @@ def free_stream(n_cross: int, n_axial: int, depth: float) -> list[Measurement]:
         u = np.broadcast_to(u0, m.jacobian.shape + (3,))
         rel = normalised_divergence(m, u)
         raw = np.abs(divergence(m, u))
+        off_corner = np.ones(raw.shape[1:], dtype=bool)
+        off_corner[0, 0] = off_corner[0, -1] = off_corner[-1, 0] = off_corner[-1, -1] = False
         out.append(Measurement(f"div_{name}", float(rel.max()), 0.0, 1e-12, absolute=True,
                                params={"n_cross": n_cross, "n_axial": n_axial,
                                        "raw_max_per_s": float(raw.max()),
+                                       "raw_max_off_corner_lines_per_s":
+                                           float(raw[:, off_corner].max()),
                                        "raw_median_per_s": float(np.median(raw))}))
     return out
 
