@@ -33,6 +33,7 @@ from solver.grid.metrics import (
     compute_metrics,
     divergence,
     divergence_kernel,
+    face_area_vectors,
 )
 from solver.grid.pipe import make_pipe
 from solver.grid.shapes import make_constriction
@@ -54,6 +55,7 @@ __all__ = [
     "divergence",
     "divergence_kernel",
     "exchange_halos",
+    "face_area_vectors",
     "flat_cells",
     "halo_nodes",
     "interpolate_cubic",

@@ -227,6 +227,28 @@ def cell_metrics(nodes: np.ndarray) -> BlockMetrics:
                         np.ascontiguousarray(vol[..., None, None] * dxi), 0)
 
 
+def face_area_vectors(nodes: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Area vectors of the bilinear cell faces, for finite-volume fluxes, m².
+
+    A face with corners p00, p10, p11, p01 gets S = ½ (p11 − p00) × (p01 − p10) (exact
+    for the bilinear surface), oriented along +ξ^m. The six faces of every hexahedron
+    then sum to zero identically — the finite-volume form of the GCL.
+
+    Returns
+    -------
+    S0 (ni, nj−1, nk−1, 3), S1 (ni−1, nj, nk−1, 3), S2 (ni−1, nj−1, nk, 3): faces normal
+    to ξ¹, ξ², ξ³ (index = the face's node plane).
+    """
+    x = np.asarray(nodes, dtype=np.float64)
+    # (j, k) faces at every i: diagonals (j+1,k+1)-(j,k) and (j,k+1)-(j+1,k)
+    s0 = 0.5 * np.cross(x[:, 1:, 1:] - x[:, :-1, :-1], x[:, :-1, 1:] - x[:, 1:, :-1])
+    # (k, i) faces at every j
+    s1 = 0.5 * np.cross(x[1:, :, 1:] - x[:-1, :, :-1], x[1:, :, :-1] - x[:-1, :, 1:])
+    # (i, j) faces at every k
+    s2 = 0.5 * np.cross(x[1:, 1:] - x[:-1, :-1], x[:-1, 1:] - x[1:, :-1])
+    return (np.ascontiguousarray(s0), np.ascontiguousarray(s1), np.ascontiguousarray(s2))
+
+
 def cell_volumes(nodes: np.ndarray) -> np.ndarray:
     """Exact volumes of the trilinear hexahedral cells, (ni−1, nj−1, nk−1), m³.
 

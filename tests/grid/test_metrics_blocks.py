@@ -214,3 +214,35 @@ def test_one_sided_clustering_is_reproduced_by_the_elliptic_solver():
     np.testing.assert_allclose(r.nodes, exact, atol=1e-10)
     assert r.nodes[5, 5, 1, 2] == pytest.approx(0.5 * t[1], rel=1e-8)
     assert beta_for_first_cell(n, 0.01) > 0
+
+
+def test_face_area_vectors_close_every_cell(pipe):
+    from solver.grid.metrics import face_area_vectors
+
+    x = pipe.nodes + 1e-4 * np.random.default_rng(7).normal(size=pipe.nodes.shape)
+    s0, s1, s2 = face_area_vectors(x)
+    net = (s0[1:] - s0[:-1]) + (s1[:, 1:] - s1[:, :-1]) + (s2[:, :, 1:] - s2[:, :, :-1])
+    scale = np.abs(s0).max()
+    assert np.abs(net).max() < 1e-13 * scale        # algebraic identity, round-off only
+    # the axial faces of the straight pipe tile the section: Σ |S0| = section area
+    s0p = face_area_vectors(pipe.nodes)[0]
+    np.testing.assert_allclose(s0p[0, ..., 0].sum(), np.pi * 0.025**2, rtol=0.02)
+    assert np.all(s0p[..., 0] > 0)
+
+
+def test_block_divergence_equals_global_divergence(pipe):
+    # the fluid solver computes per block on halo-extended arrays (w = 2): on owned
+    # planes the result must equal the global periodic computation
+    ext = pipe.extended(2)
+    glob_m = compute_metrics(ext, halo=2)
+    u_ext = np.stack([np.sin(2 * np.pi * ext[..., 0] / pipe.length), ext[..., 1] * ext[..., 2],
+                      np.cos(30 * ext[..., 1])], -1)
+    glob = divergence(glob_m, u_ext)
+    blocks = split_axial(pipe, 4)
+    fields = [u_ext[2 + b.i_start: 2 + b.i_start + b.n_cells + 1] for b in blocks]
+    for b, uh in zip(blocks, exchange_halos(fields, blocks, 2), strict=True):
+        mb = compute_metrics(halo_nodes(blocks, b.index, 2), halo=2)
+        db = divergence(mb, uh)
+        s = slice(2 + b.i_start, 2 + b.i_start + b.n_cells + 1)
+        np.testing.assert_allclose(db[mb.owned], glob[s], rtol=1e-10,
+                                   atol=1e-10 * np.abs(glob).max())
