@@ -82,3 +82,17 @@ def test_periodic_spline_derivative_with_shift():
     # Padé truncation ≈ (kh)⁴/180 of the slope amplitude 0.01·kh (kh = 2π/32): 1.6e-8
     np.testing.assert_allclose(d[:, 0, 0, 0], exact, atol=1e-7)
     np.testing.assert_allclose(d[..., 1:], 0.0, atol=1e-15)
+
+
+@pytest.mark.parametrize("scheme,degree", [("spline", 3), ("central", 2)])
+def test_derivatives_exact_for_polynomials_including_line_ends(scheme, degree):
+    # spline: Padé interior exact to degree 4, third-order closure exact to degree 3;
+    # central with second-order one-sided ends: exact to degree 2
+    rng = np.random.default_rng(2)
+    c = rng.normal(size=degree + 1)
+    t = np.arange(9.0)
+    f = np.polynomial.polynomial.polyval(t, c)
+    df = np.polynomial.polynomial.polyval(t, np.polynomial.polynomial.polyder(c))
+    g = np.broadcast_to(f[None, None, :], (4, 5, 9)).copy()
+    d = derivative(g, 2, scheme=scheme)
+    np.testing.assert_allclose(d[0, 0], df, atol=1e-11 * np.abs(f).max())
