@@ -20,7 +20,7 @@ from numba import njit
 from solver.dem.walls import closest_point_triangle
 
 MAX_WALL_SLOTS = 4          # simultaneous wall contacts with tangential history
-MAX_WALL_CANDIDATES = 32    # wall faces in contact with one particle in one step
+MAX_WALL_CANDIDATES = 64    # wall faces touching one particle at once (more are ignored)
 SLOT_MATCH_COS = 0.7        # a wall contact keeps its history while its normal turns < 45°
 
 
@@ -34,26 +34,6 @@ def cell_index(x, y, z, origin, inv_h, dims):
     iy = min(max(iy, 0), dims[1] - 1)
     iz = min(max(iz, 0), dims[2] - 1)
     return ix + dims[0] * (iy + dims[1] * iz)
-
-
-@njit(cache=True)
-def sort_order_by_cell(pos, n, origin, inv_h, dims):
-    """Counting sort of particles 0..n-1 by cell: returns the permutation (new -> old)."""
-    ncell = dims[0] * dims[1] * dims[2]
-    counts = np.zeros(ncell + 1, dtype=np.int64)
-    cells = np.empty(n, dtype=np.int64)
-    for i in range(n):
-        c = cell_index(pos[i, 0], pos[i, 1], pos[i, 2], origin, inv_h, dims)
-        cells[i] = c
-        counts[c + 1] += 1
-    for c in range(ncell):
-        counts[c + 1] += counts[c]
-    order = np.empty(n, dtype=np.int64)
-    for i in range(n):
-        c = cells[i]
-        order[counts[c]] = i
-        counts[c] += 1
-    return order
 
 
 @njit(cache=True)
@@ -74,6 +54,12 @@ def bin_particles(pos, n, origin, inv_h, dims):
         items[fill[cells[i]]] = i
         fill[cells[i]] += 1
     return start, items
+
+
+@njit(cache=True)
+def sort_order_by_cell(pos, n, origin, inv_h, dims):
+    """Counting sort of particles 0..n-1 by cell: the permutation (new -> old)."""
+    return bin_particles(pos, n, origin, inv_h, dims)[1]
 
 
 # --------------------------------------------------------------------------- histories

@@ -4,8 +4,8 @@ Two platform facts shape this (see docs/internals.md):
 - the ``mpiexec`` to use is the one beside ``sys.executable``; a system ``mpiexec`` of
   another MPI fails with these wheels;
 - MPICH busy-polls, so with more ranks than cores every rank must yield
-  (``MPIR_CVAR_ENABLE_HEAVY_YIELD=1``), and numba threads per rank are capped so that
-  ranks x threads <= cores.
+  (``MPIR_CVAR_ENABLE_HEAVY_YIELD=1``; ``SEGSIM_MPI_HEAVY_YIELD=1`` forces it, ``=0``
+  forbids it), and numba threads per rank are capped so that ranks x threads <= cores.
 """
 
 from __future__ import annotations
@@ -37,7 +37,9 @@ def mpi_env(ranks: int, threads_per_rank: int | None = None) -> dict[str, str]:
         threads_per_rank = max(1, cores // ranks)
     env["NUMBA_NUM_THREADS"] = str(threads_per_rank)
     env["OMP_NUM_THREADS"] = str(threads_per_rank)
-    if ranks * threads_per_rank > cores:
+    # SEGSIM_MPI_HEAVY_YIELD=1 forces yielding, e.g. on a machine shared with other jobs.
+    forced = os.environ.get("SEGSIM_MPI_HEAVY_YIELD")
+    if forced == "1" or (forced is None and ranks * threads_per_rank > cores):
         env["MPIR_CVAR_ENABLE_HEAVY_YIELD"] = "1"
     return env
 
