@@ -48,9 +48,7 @@ def pressure_iterations(n_cross: int, n_axial: int, steps: int) -> float:
     s = FluidSolver(g, PeriodicExchange(g.ni, 3), FluidConfig(),
                     uniform_drive(lambda t: 0.15 * omega * np.cos(omega * t)))
     dt = 1e-3
-    s.phi[:] = bed_phi(g, 0.0)
-    s.pressure.set_phi(s.phi)
-    s._phi_set = s.phi.copy()
+    s.set_liquid_fraction(bed_phi(g, 0.0))
     its = []
     for _ in range(steps):
         its.append(s.step(dt, phi_new=bed_phi(g, s.t + dt)).pressure_iterations)

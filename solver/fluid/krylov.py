@@ -16,8 +16,9 @@ each factorized once by sparse LU. A singular operator (pure Neumann pressure) b
 mode 0 with the constraint sum(x) = 0. For operators whose coefficients do not depend on
 i (straight pipe, uniform Phi) this is the exact inverse; for coefficients varying in
 space by a bounded factor it is spectrally equivalent with mesh-independent bounds. The
-residual is gathered along the axis for the FFT (small cross-sections), so each rank
-applies the same preconditioner and the iterations do not depend on the decomposition.
+residual is gathered along the axis for the FFT (small cross-sections); the axial modes
+are shared out over the ranks and summed back, so every rank holds the same result and
+the iterations do not depend on the decomposition.
 """
 
 from __future__ import annotations
@@ -82,31 +83,37 @@ class FFTModePreconditioner:
     """Exact inverse of an axially shift-invariant operator: FFT + one sparse LU per mode."""
 
     def __init__(self, c_minus: sp.csr_matrix, c_zero: sp.csr_matrix, c_plus: sp.csr_matrix,
-                 n_axial: int, singular: bool):
+                 n_axial: int, singular: bool, exchange=None):
         self.n = n_axial
         self.m = c_zero.shape[0]
         self.singular = singular
-        self.lu = []
-        for k in range(n_axial // 2 + 1):
+        # the modes are shared out over the ranks (mode k on rank k mod size); each rank
+        # factorizes and solves only its own, and one sum over ranks assembles the
+        # spectrum (exact: every mode has exactly one non-zero contribution)
+        self.ex = exchange
+        rank, size = (0, 1) if exchange is None else (exchange.rank, exchange.size)
+        self.mine = [k for k in range(n_axial // 2 + 1) if k % size == rank]
+        self.lu = {}
+        for k in self.mine:
             kap = 2.0 * np.pi * k / n_axial
             if k == 0:
                 a0 = (c_minus + c_zero + c_plus).tocsr()
                 if singular:
                     one = sp.csr_matrix(np.ones((self.m, 1)))
                     a0 = sp.bmat([[a0, one], [one.T, None]])
-                self.lu.append(spla.splu(a0.tocsc()))
+                self.lu[k] = spla.splu(a0.tocsc())
             elif 2 * k == n_axial:
-                self.lu.append(spla.splu((c_zero - c_plus - c_minus).tocsc()))
+                self.lu[k] = spla.splu((c_zero - c_plus - c_minus).tocsc())
             else:
                 mk = (c_zero.astype(complex) + np.exp(1j * kap) * c_plus
                       + np.exp(-1j * kap) * c_minus)
-                self.lu.append(spla.splu(mk.tocsc()))
+                self.lu[k] = spla.splu(mk.tocsc())
 
     def apply(self, r: np.ndarray) -> np.ndarray:
-        """M^{-1} r for a global residual ``r`` (n_axial, m)."""
+        """M^{-1} r for a global residual ``r`` (n_axial, m) (collective over ranks)."""
         rh = np.fft.rfft(r, axis=0)
-        yh = np.empty_like(rh)
-        for k, lu in enumerate(self.lu):
+        yh = np.zeros_like(rh)
+        for k, lu in self.lu.items():
             if k == 0:
                 if self.singular:
                     yh[0] = lu.solve(np.concatenate([rh[0].real, [0.0]]))[:-1]
@@ -116,6 +123,8 @@ class FFTModePreconditioner:
                 yh[k] = lu.solve(np.ascontiguousarray(rh[k].real))
             else:
                 yh[k] = lu.solve(rh[k])
+        if self.ex is not None and self.ex.size > 1:
+            yh = self.ex.sum(yh.view(np.float64)).view(np.complex128)
         return np.fft.irfft(yh, n=self.n, axis=0)
 
 
@@ -149,7 +158,7 @@ def build_fft_preconditioner(exchange, cfm: np.ndarray, i0: int, i1: int,
     mid = km[m:2 * m]  # rows of the middle owned slice (array slice 2)
     blocks = [mid[:, s * m:(s + 1) * m] for s in (1, 2, 3)]
     return FFTModePreconditioner(blocks[0], blocks[1], blocks[2], exchange.ni_global,
-                                 singular)
+                                 singular, exchange)
 
 
 class AxialOperator:

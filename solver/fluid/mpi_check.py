@@ -53,9 +53,7 @@ def run(n_cross: int, n_axial: int, steps: int, turbulence: str = "laminar",
         s.k[:] = 1e-4
         s.eps[:] = 0.09**0.75 * 1e-6 / (0.07 * RADIUS)
     speed = 0.02
-    s.phi[:] = blob_phi(grid, 0.0, speed, LENGTH)
-    s.pressure.set_phi(s.phi)
-    s._phi_set = s.phi.copy()
+    s.set_liquid_fraction(blob_phi(grid, 0.0, speed, LENGTH))
     dt = 0.25 * LENGTH / n_axial / speed
     iters = []
     for _ in range(steps):

@@ -150,6 +150,41 @@ class FluidSolver:
         self.fill(self.u)
         self._uc_prev = None
 
+    def set_liquid_fraction(self, phi: np.ndarray) -> None:
+        """Set Phi (NI, nj, nk) at the current time (no continuity source this step)."""
+        self.phi[:] = phi
+        self.fill(self.phi)
+        self.pressure.set_phi(self.phi)
+        self._phi_set = self.phi.copy()
+        self._phi_version += 1
+
+    def momentum_budget(self) -> tuple[float, float]:
+        """Axial momentum budget of the owned block [m^4/s^2]: (drive, loss).
+
+        drive = F_x sum(Phi V) over the momentum-carrying nodes (wall half cells lumped
+        onto P under wall functions); loss = the wall friction: the wall drag under wall
+        functions, else minus the sum of the integrated viscous fluxes (interior faces
+        cancel, so only the faces to the wall nodes remain). Equal at steady state.
+        """
+        i0, i1 = self.i0, self.i1
+        phivol = self.phi * self.vol
+        inner = self.interior
+        fx = float(self.drive(self.t)[0])
+        if self.turbulent and self.wall_drag is not None:
+            vol = self.walls.lumped_volume(phivol)
+            drive = fx * float(vol[inner].sum())
+            loss = float((self.wall_drag * self.u[0])[inner].sum())
+        else:
+            mu_f = np.zeros((3,) + self.g.shape)
+            face_average(self.phi * self.cfg.nu, i0, i1, mu_f)
+            out = np.zeros(self.g.shape)
+            from .viscous import scalar_diffusion
+
+            scalar_diffusion(np.ascontiguousarray(self.u[0]), self.cg, mu_f, i0, i1, out)
+            drive = fx * float(phivol[inner].sum())
+            loss = -float(out[inner].sum())
+        return float(self.ex.sum(drive)), float(self.ex.sum(loss))
+
     @staticmethod
     def _zero_walls(u: np.ndarray) -> None:
         u[..., 0, :] = 0.0

@@ -103,10 +103,17 @@ def poiseuille(n_cross: int, n_axial: int, nu: float, u_centre: float,
     q = float((section_weights(g) * s.u[0, g.halo]).sum())
     q_exact = analytic.poiseuille_flow_rate(RADIUS, force, nu)
     p = {"n_cross": n_cross, "nu": nu, "Re": u_centre * 2 * RADIUS / nu}
+    drive, loss = s.momentum_budget()
+    # mass: the volume flux through every axial plane is the same (periodic, Phi = 1)
+    planes = s.flux[0, s.i0:s.i1].sum(axis=(1, 2))
+    spread = float(np.ptp(planes) / np.abs(planes).mean())
     return [
         Measurement("centreline_u", uc, u_centre, 5e-3, p),
         Measurement("flow_rate", q, q_exact, 5e-3, p),
         Measurement("divergence", worst_div, 0.0, 1e-8, p, absolute=True),
+        # steady state to ~5e-7 of the transient (docstring), so the budget closes to 1e-5
+        Measurement("momentum_budget", loss, drive, 1e-5, p),
+        Measurement("plane_flux_spread", spread, 0.0, 1e-10, p, absolute=True),
     ]
 
 
@@ -218,9 +225,7 @@ def continuity(n_cross: int, n_axial: int, steps: int, blob_speed: float,
     u0 = np.zeros((3,) + grid.shape)
     u0[0] = analytic.poiseuille_velocity(r, RADIUS, force, nu)
     s.set_velocity(u0)
-    s.phi[:] = blob_phi(grid, 0.0, blob_speed, length)
-    s.pressure.set_phi(s.phi)
-    s._phi_set = s.phi.copy()
+    s.set_liquid_fraction(blob_phi(grid, 0.0, blob_speed, length))
     dt = 0.5 * length / n_axial / blob_speed  # blob moves half an axial cell per step
     own = slice(s.i0, s.i1)
     vol0 = float((s.phi * s.vol)[own].sum())
@@ -362,6 +367,7 @@ def turbulent_pipe(reynolds: tuple[float, ...], n_cross: int,
         u_tau = np.sqrt(force * RADIUS / 2.0)
         dev, npts = log_law_deviation(s, u_tau, nu)
         ystar = u_tau * float(s.walls.sides[0].y[s.i0, 1:-1].mean()) / nu
+        drive, loss = s.momentum_budget()
         p = {"Re_target": re, "Re": re_m, "n_cross": n_cross, "t": s.t,
              "y+_first_node_mean": ystar, "log_points": npts,
              "U_b_simpson_zero_wall": hist[-1][1]}
@@ -370,6 +376,8 @@ def turbulent_pipe(reynolds: tuple[float, ...], n_cross: int,
         out.append(Measurement(f"f_blasius_Re{re:.0e}", f,
                                analytic.blasius_friction(re_m), 0.10, p))
         out.append(Measurement(f"loglaw_Re{re:.0e}", dev, 0.0, 0.10, p, absolute=True))
+        # converged to 2e-4 per relaxation time: wall friction balances the drive to 1e-3
+        out.append(Measurement(f"momentum_budget_Re{re:.0e}", loss, drive, 1e-3, p))
     return out
 
 
