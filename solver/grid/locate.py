@@ -7,8 +7,12 @@ Algorithm per point: take the previous cell (or, for −1, the cell whose axial 
 estimated from x and the section centre), solve the trilinear cell map X(ξ) = p for the
 local coordinates ξ ∈ [0, 1]³ by Newton, and if ξ falls outside the cell step to the
 neighbour in that direction (by up to ``max_jump`` cells when ξ says the point is far) and
-repeat. Along a periodic axis the cell index wraps and the point is translated by ∓L
-with it; leaving the lattice through a non-periodic face returns status −1 (outside).
+repeat. If Newton does not converge (far points, the nearly flat corner cells) the step
+direction comes from the map linearised at the cell centre instead; a wall blocks a step
+only as evidence of "outside" when Newton has converged, otherwise the walk goes on
+along the free directions or backs off the wall. Along a periodic axis the cell index
+wraps and the point is translated by ∓L with it; leaving the lattice through a
+non-periodic face returns status −1 (outside).
 
 Outputs: ``cells`` (n, 3) int64 (i, j, k) of the containing cell; ``xi`` (n, 3) local
 coordinates in [0, 1]³ (the computational coordinates are cells + xi); ``status`` (n,)
@@ -107,6 +111,23 @@ def cell_newton(nodes: np.ndarray, i: int, j: int, k: int, p: np.ndarray,
 
 
 @njit(cache=True)
+def _linear_guess(nodes, i, j, k, p, xi):
+    """One Newton step from the cell centre: ξ of p under the map linearised there."""
+    X = np.empty(3)
+    J = np.empty((3, 3))
+    r = np.empty(3)
+    d = np.empty(3)
+    for q in range(3):
+        xi[q] = 0.5
+    _trilinear(nodes, i, j, k, xi, X, J)
+    for q in range(3):
+        r[q] = p[q] - X[q]
+    if _solve3(J, r, d):
+        for q in range(3):
+            xi[q] = 0.5 + d[q]
+
+
+@njit(cache=True)
 def locate_points(nodes: np.ndarray, points: np.ndarray, prev_cells: np.ndarray,
                   period: float, cells: np.ndarray, xi: np.ndarray,
                   max_steps: int = 200, max_jump: int = 4) -> np.ndarray:
@@ -157,9 +178,10 @@ def locate_points(nodes: np.ndarray, points: np.ndarray, prev_cells: np.ndarray,
         k = min(max(k, 0), ck - 1)
         st = -2
         for _ in range(max_steps):
-            # far from the cell Newton on the extrapolated map may not settle, but its
-            # clamped iterate still points the walk the right way
             ok = cell_newton(nodes, i, j, k, p, loc)
+            if not ok:
+                # a wandering Newton iterate is a poor compass; the linearised map is not
+                _linear_guess(nodes, i, j, k, p, loc)
             di = 0
             dj = 0
             dk = 0
@@ -178,15 +200,28 @@ def locate_points(nodes: np.ndarray, points: np.ndarray, prev_cells: np.ndarray,
             if di == 0 and dj == 0 and dk == 0:
                 st = 0 if ok else -2
                 break
-            # a wall or open end in the wanted direction: the point is outside
-            nj_ = j + dj
-            nk_ = k + dk
-            if (nj_ < 0 and j == 0) or (nj_ > cj - 1 and j == cj - 1) or \
-                    (nk_ < 0 and k == 0) or (nk_ > ck - 1 and k == ck - 1):
-                st = -1
-                break
-            j = min(max(nj_, 0), cj - 1)
-            k = min(max(nk_, 0), ck - 1)
+            # a wall in the wanted direction. Only a converged Newton whose other
+            # coordinates lie in the cell proves the point is beyond the wall; near the
+            # degenerate corner cells the extrapolated map can point through a wall
+            # wrongly, so then the blocked direction is dropped (or, if nothing else is
+            # left, the walk backs off the wall by one cell) and the walk goes on.
+            bj = (dj < 0 and j == 0) or (dj > 0 and j == cj - 1)
+            bk = (dk < 0 and k == 0) or (dk > 0 and k == ck - 1)
+            if bj or bk:
+                if bj:
+                    dj = 0
+                if bk:
+                    dk = 0
+                if di == 0 and dj == 0 and dk == 0:
+                    if ok:
+                        st = -1
+                        break
+                    if bj:
+                        dj = 1 if j == 0 else -1
+                    if bk:
+                        dk = 1 if k == 0 else -1
+            j = min(max(j + dj, 0), cj - 1)
+            k = min(max(k + dk, 0), ck - 1)
             ii = i + di
             if period > 0.0:
                 if ii < 0:

@@ -35,18 +35,28 @@ FIRST_CELL = 1.0e-3
 CORNER_BLEND = 0.01
 
 
+#: Wall-normal stretch of the conformal square → disk map at the mid-side points:
+#: |dw/dz| = √2 K(½) disk radii per unit side (Schwarz–Christoffel, z = ∫(1+w⁴)^(−½)dw/K(½)).
+MID_SIDE_STRETCH = float(np.sqrt(2.0) * ellipk(0.5))
+
+
 def section_distribution(n_cross: int, diameter: float = DIAMETER,
                          first_cell: float | None = FIRST_CELL,
                          beta: float | None = None) -> np.ndarray:
     """The parameters s_j (n_cross + 1,) used along both section directions.
 
-    Give either ``first_cell`` (m; the first interval is first_cell/diameter of the
-    unit parameter, i.e. the target wall-normal height across the centre line) or
-    ``beta`` (stretching strength held fixed under refinement, for convergence studies).
+    Give either ``first_cell`` (m: the wall-normal height of the first cell at the middle
+    of each wall side, the widest part of the wall; the parameter interval is
+    first_cell / (√2 K(½) R), the conformal map's stretch there) or ``beta`` (stretching
+    strength held fixed under refinement, for convergence studies). ``first_cell=None``
+    with ``beta=None`` gives uniform parameters.
     """
     n = n_cross + 1
     if beta is None:
-        beta = beta_for_first_cell(n, (first_cell or diameter / n_cross) / diameter)
+        if first_cell is None:
+            beta = 0.0
+        else:
+            beta = beta_for_first_cell(n, first_cell / (MID_SIDE_STRETCH * 0.5 * diameter))
     return tanh_two_sided(n, beta)
 
 

@@ -86,7 +86,7 @@ def pipe_volume(refine: tuple[int, ...], beta: float, n_cross: int) -> list[Meas
     ]
 
 
-@validation_case("free-stream", reduced={"n_cross": 12, "n_axial": 12}, n_cross=32,
+@validation_case("free-stream", reduced={"n_cross": 16, "n_axial": 12}, n_cross=32,
                  n_axial=48, depth=0.2)
 def free_stream(n_cross: int, n_axial: int, depth: float) -> list[Measurement]:
     """Uniform flow has zero discrete divergence on the pipe and the constricted duct."""

@@ -10,7 +10,7 @@ from solver.grid.pipe import make_pipe
 
 @pytest.fixture(scope="module")
 def pipe():
-    return make_pipe(n_cross=12, n_axial=8)
+    return make_pipe(n_cross=12, n_axial=8, beta=0.9)
 
 
 def normalised_divergence(m, u):

@@ -42,26 +42,32 @@ def test_product_grid_is_a_fixed_point():
     assert r.residual[0] < 1e-15
 
 
-def test_elliptic_converges_and_removes_tfi_kinks(pipe24):
-    res = pipe24.info["residual"]
-    assert res[-1] / res[0] <= 1e-8           # issue: residual drop >= 1e-8
-    s = section_distribution(24)
-    tfi_angles = wall_angles(section_tfi(s, R))
-    angles = wall_angles(pipe24.nodes[0])
-    # every wall node except the corner points themselves (not in `angles`)
-    assert angles.max() < 5.0
-    assert tfi_angles.max() > 60.0           # the start really was non-orthogonal
-
-
 @pytest.fixture(scope="module")
 def default_section():
     return make_pipe(n_axial=1)
 
 
+def test_elliptic_converges_and_removes_tfi_kinks(default_section):
+    res = default_section.info["residual"]
+    assert res[-1] / res[0] <= 1e-8           # issue: residual drop >= 1e-8
+    tfi_angles = wall_angles(section_tfi(section_distribution(32), R))
+    assert tfi_angles.max() > 60.0           # the start really was non-orthogonal
+
+
+def test_first_cell_height_is_the_parameter(default_section):
+    x = default_section.nodes[0]
+    # wall-normal first cell at the four mid-side nodes; the calibration uses the
+    # continuous conformal stretch, the discrete grid and tanh curvature leave ~2 %
+    mid = [x[16, 1] - x[16, 0], x[16, -2] - x[16, -1], x[1, 16] - x[0, 16],
+           x[-2, 16] - x[-1, 16]]
+    h = np.linalg.norm(mid, axis=1)
+    np.testing.assert_allclose(h, 1e-3, rtol=0.05)
+
+
 def test_default_grid_orthogonality_and_volume(default_section):
     a = wall_angles(default_section.nodes[0])
-    # corner points excluded (not in `a`); measured 1.36° at their neighbours, 0.26°
-    # elsewhere, so 5° is far from marginal
+    # corner points excluded (not in `a`); measured 0.51° max (at the corner
+    # neighbours), so 5° is far from marginal
     assert a.max() < 5.0
     exact = np.pi * R**2 * 0.09
     # issue: within 0.2 % at the default resolution
