@@ -33,50 +33,79 @@ from .geometry import FluidGrid
 from .operators import assemble_divergence, assemble_face_gradient
 
 
+def global_dots(exchange) -> Callable[[list[tuple[np.ndarray, np.ndarray]]], np.ndarray]:
+    """Batched global dot products: pairs of (nsys, n) arrays -> (npairs, nsys), one sum.
+
+    Summed by numpy's pairwise reduction rather than BLAS ddot: a threaded BLAS on a
+    shared, oversubscribed machine spin-waits (measured 20 ms per 30k-element dot), and
+    one reduction per batch keeps the number of collectives (latency-bound on a loaded
+    machine) at three per BiCGSTAB iteration.
+    """
+    def dots(pairs):
+        loc = np.array([np.multiply(a, b).sum(axis=-1) for a, b in pairs])
+        return np.asarray(exchange.sum(loc))
+
+    return dots
+
+
 def bicgstab(matvec: Callable[[np.ndarray], np.ndarray],
              prec: Callable[[np.ndarray], np.ndarray], b: np.ndarray,
-             dot: Callable[[np.ndarray, np.ndarray], float], tol: float, maxiter: int,
-             x0: np.ndarray | None = None) -> tuple[np.ndarray, int, float]:
-    """Right-preconditioned BiCGSTAB (van der Vorst 1992) with global dot products.
+             dots: Callable[[list[tuple[np.ndarray, np.ndarray]]], np.ndarray], tol: float,
+             maxiter: int, x0: np.ndarray | None = None) -> tuple[np.ndarray, int, float]:
+    """Right-preconditioned BiCGSTAB (van der Vorst 1992) for one or several systems.
 
-    Stops when ||b - K x|| <= tol ||b|| and returns (x, iterations, relative residual).
-    Raises if ``maxiter`` iterations do not reach ``tol``.
+    ``b`` is (n,) or (nsys, n) (independent systems with the same operator, solved in
+    lockstep so that they share the collectives); ``matvec`` and ``prec`` act on
+    (nsys, n) arrays; ``dots`` is :func:`global_dots`. A system stops updating once
+    ||b - K x|| <= tol ||b||; returns (x, iterations, largest relative residual) and
+    raises if ``maxiter`` iterations do not reach ``tol``.
     """
-    bn = np.sqrt(dot(b, b))
-    x = np.zeros_like(b) if x0 is None else np.array(x0, float)
-    if bn == 0.0:
-        return np.zeros_like(b), 0, 0.0
-    r = b - matvec(x) if x0 is not None else b.copy()
-    rn = np.sqrt(dot(r, r))
-    if rn <= tol * bn:
-        return x, 0, rn / bn
+    one = b.ndim == 1
+    b2 = np.atleast_2d(np.asarray(b, float))
+    x = np.zeros_like(b2) if x0 is None else np.array(np.atleast_2d(x0), float)
+    r = b2 - matvec(x) if x0 is not None else b2.copy()
+    rr, bb = dots([(r, r), (b2, b2)])
+    bn = np.sqrt(bb)
+    conv = np.sqrt(rr) <= tol * bn
+    zero = bn == 0.0
+    x[zero] = 0.0
+
+    def done(it):
+        res = float(np.max(np.where(zero, 0.0, np.sqrt(rr) / np.where(zero, 1.0, bn))))
+        return (x[0] if one else x), it, res
+
+    if np.all(conv):
+        return done(0)
     rhat = r.copy()
-    rho = alpha = omega = 1.0
-    v = np.zeros_like(b)
-    p = np.zeros_like(b)
-    for it in range(1, maxiter + 1):
-        rho_new = dot(rhat, r)
-        beta = (rho_new / rho) * (alpha / omega)
-        p = r + beta * (p - omega * v)
-        ph = prec(p)
-        v = matvec(ph)
-        alpha = rho_new / dot(rhat, v)
-        s = r - alpha * v
-        sn = np.sqrt(dot(s, s))
-        if sn <= tol * bn:
-            x += alpha * ph
-            return x, it, sn / bn
-        sh = prec(s)
-        t = matvec(sh)
-        omega = dot(t, s) / dot(t, t)
-        x += alpha * ph + omega * sh
-        r = s - omega * t
-        rho = rho_new
-        rn = np.sqrt(dot(r, r))
-        if rn <= tol * bn:
-            return x, it, rn / bn
+    rho = rr.copy()
+    alpha = np.ones_like(rho)
+    omega = np.ones_like(rho)
+    rho_old = np.ones_like(rho)
+    v = np.zeros_like(b2)
+    p = np.zeros_like(b2)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        for it in range(1, maxiter + 1):
+            act = ~conv
+            beta = np.where(act & (it > 1), (rho / rho_old) * (alpha / omega), 0.0)
+            p = r + beta[:, None] * (p - omega[:, None] * v)
+            ph = prec(p)
+            v = matvec(ph)
+            (rv,) = dots([(rhat, v)])
+            alpha = np.where(act & (rv != 0), rho / rv, 0.0)
+            s = r - alpha[:, None] * v
+            sh = prec(s)
+            t = matvec(sh)
+            ts, tt = dots([(t, s), (t, t)])
+            omega = np.where(act & (tt > 0), ts / tt, 0.0)
+            x += alpha[:, None] * ph + omega[:, None] * sh
+            r = s - omega[:, None] * t
+            rhr, rr = dots([(rhat, r), (r, r)])
+            rho_old, rho = rho, rhr
+            conv |= np.sqrt(rr) <= tol * bn
+            if np.all(conv):
+                return done(it)
     raise RuntimeError(f"BiCGSTAB did not reach {tol:g} in {maxiter} iterations "
-                       f"(relative residual {rn / bn:.3e})")
+                       f"(relative residual {float(np.max(np.sqrt(rr) / bn)):.3e})")
 
 
 class FFTModePreconditioner:
@@ -110,19 +139,22 @@ class FFTModePreconditioner:
                 self.lu[k] = spla.splu(mk.tocsc())
 
     def apply(self, r: np.ndarray) -> np.ndarray:
-        """M^{-1} r for a global residual ``r`` (n_axial, m) (collective over ranks)."""
+        """M^{-1} r for a global residual ``r`` (n_axial, m) or (n_axial, nsys, m)."""
         rh = np.fft.rfft(r, axis=0)
         yh = np.zeros_like(rh)
         for k, lu in self.lu.items():
+            rk = rh[k].T  # (m,) or (m, nsys): several right-hand sides in one solve
             if k == 0:
                 if self.singular:
-                    yh[0] = lu.solve(np.concatenate([rh[0].real, [0.0]]))[:-1]
+                    pad = np.zeros((1,) + rk.shape[1:])
+                    yh[0] = lu.solve(np.ascontiguousarray(
+                        np.concatenate([rk.real, pad]))).T[..., :-1]
                 else:
-                    yh[0] = lu.solve(np.ascontiguousarray(rh[0].real))
+                    yh[0] = lu.solve(np.ascontiguousarray(rk.real)).T
             elif 2 * k == self.n:
-                yh[k] = lu.solve(np.ascontiguousarray(rh[k].real))
+                yh[k] = lu.solve(np.ascontiguousarray(rk.real)).T
             else:
-                yh[k] = lu.solve(rh[k])
+                yh[k] = lu.solve(np.ascontiguousarray(rk)).T
         if self.ex is not None and self.ex.size > 1:
             yh = self.ex.sum(yh.view(np.float64)).view(np.complex128)
         return np.fft.irfft(yh, n=self.n, axis=0)
@@ -217,27 +249,38 @@ class AxialOperator:
         return w
 
     def matvec(self, x: np.ndarray) -> np.ndarray:
-        """K x for owned values ``x`` (flat)."""
+        """K x for owned values ``x`` (flat, or (nsys, n) row by row)."""
+        if x.ndim == 2:
+            return np.stack([self.K @ self.full(xi).ravel() for xi in x])
         return self.K @ self.full(x).ravel()
 
     def prec(self, r: np.ndarray) -> np.ndarray:
-        """Preconditioner applied to owned residual values (flat)."""
-        nj, nk = self.shape[1:]
-        glob = self.ex.gather(r.reshape(self.grid.ni, nj * nk))
-        y = self.precond.apply(glob)
-        off = self.ex.i_offset
-        return np.ascontiguousarray(y[off:off + self.grid.ni]).ravel()
+        """Preconditioner applied to owned residual values (flat or (nsys, n))."""
+        return apply_axial_precond(self.precond, self.ex, self.grid, r)
 
     def dot(self, a: np.ndarray, b: np.ndarray) -> float:
-        """Global dot product.
-
-        Summed by numpy's pairwise reduction rather than BLAS ddot: a threaded BLAS on
-        a shared, oversubscribed machine spin-waits (measured 20 ms per 30k-element dot).
-        """
-        return float(self.ex.sum(float(np.multiply(a, b).sum())))
+        """Global dot product."""
+        return float(global_dots(self.ex)([(a, b)])[0])
 
     def solve(self, b: np.ndarray, tol: float, maxiter: int,
               x0: np.ndarray | None = None) -> tuple[np.ndarray, int, float]:
         """BiCGSTAB on K x = b (owned, flat)."""
-        return bicgstab(self.matvec, self.prec, np.asarray(b, float).ravel(), self.dot, tol,
-                        maxiter, x0)
+        return bicgstab(self.matvec, self.prec, np.asarray(b, float).ravel(),
+                        global_dots(self.ex), tol, maxiter, x0)
+
+
+def apply_axial_precond(precond: FFTModePreconditioner, exchange, grid: FluidGrid,
+                        r: np.ndarray) -> np.ndarray:
+    """Gather owned residuals (flat (n,) or (nsys, n)) along the axis, apply, take own."""
+    nj, nk = grid.shape[1:]
+    m = nj * nk
+    if r.ndim == 1:
+        glob = exchange.gather(r.reshape(grid.ni, m))
+        y = precond.apply(glob)
+        off = exchange.i_offset
+        return np.ascontiguousarray(y[off:off + grid.ni]).ravel()
+    nsys = r.shape[0]
+    loc = np.ascontiguousarray(np.moveaxis(r.reshape(nsys, grid.ni, m), 0, 1))
+    y = precond.apply(exchange.gather(loc))
+    off = exchange.i_offset
+    return np.ascontiguousarray(np.moveaxis(y[off:off + grid.ni], 1, 0)).reshape(nsys, -1)

@@ -270,10 +270,10 @@ class FluidSolver:
             transpose_stress(du, g.xi_x, gmu, self.vol, i0, i1, trans)
         force = self.drive(self.t + 0.5 * dt)
         unew = ustar.copy()
-        for a in range(3):
-            # explicit: the transpose-gradient part of the stress, body force, source R
-            src = trans[a] + mvol * force[a] + self.vol * self.source[a] / cfg.rho
-            unew[a, i0:i1] = diff.solve(ustar[a], src)
+        # explicit: the transpose-gradient part of the stress, body force, source R; the
+        # three components are solved together (one set of collectives)
+        src = trans + mvol[None] * force[:, None, None, None] + self.vol * self.source / cfg.rho
+        unew[:, i0:i1] = diff.solve(ustar, src)
         self._zero_walls(unew)
         self.fill(unew)
         ustar = unew

@@ -224,7 +224,7 @@ class ImplicitDiffusion:
             precond = build_fft_preconditioner(exchange, cfm, self.i0, self.i1, self.diag,
                                                self.wall, False)
         self.precond = precond
-        self._work = np.zeros(grid.shape)
+        self._work = np.zeros((1,) + grid.shape)
         self._lap = np.zeros(grid.shape)
         self.iterations = 0
 
@@ -241,43 +241,50 @@ class ImplicitDiffusion:
 
     def _matvec(self, x: np.ndarray) -> np.ndarray:
         g = self.grid
+        nsys = x.shape[0]
+        if self._work.shape[0] != nsys:
+            self._work = np.zeros((nsys,) + g.shape)
         w = self._work
-        w[self.i0:self.i1] = x.reshape((g.ni,) + g.shape[1:])
-        self.ex.fill(w)
-        scalar_diffusion(w, self.cg, self.mu_f, self.i0, self.i1, self._lap)
-        y = (self.diag * w - self.theta * self.dt * self._lap)[self.i0:self.i1]
-        y[:, self.wall] = w[self.i0:self.i1][:, self.wall]
-        return y.ravel()
+        w[:, self.i0:self.i1] = x.reshape((nsys, g.ni) + g.shape[1:])
+        self.ex.fill(w)  # one exchange for all systems
+        out = np.empty((nsys, g.ni) + g.shape[1:])
+        for n in range(nsys):
+            scalar_diffusion(w[n], self.cg, self.mu_f, self.i0, self.i1, self._lap)
+            y = (self.diag * w[n] - self.theta * self.dt * self._lap)[self.i0:self.i1]
+            y[:, self.wall] = w[n, self.i0:self.i1][:, self.wall]
+            out[n] = y
+        return out.reshape(nsys, -1)
 
     def _prec(self, r: np.ndarray) -> np.ndarray:
-        nj, nk = self.grid.shape[1:]
-        glob = self.ex.gather(r.reshape(self.grid.ni, nj * nk))
-        y = self.precond.apply(glob)
-        off = self.ex.i_offset
-        return np.ascontiguousarray(y[off:off + self.grid.ni]).ravel()
+        from .krylov import apply_axial_precond
 
-    def _dot(self, a: np.ndarray, b: np.ndarray) -> float:
-        return float(self.ex.sum(float(np.multiply(a, b).sum())))
+        return apply_axial_precond(self.precond, self.ex, self.grid, r)
 
     def solve(self, f: np.ndarray, source: np.ndarray | None = None) -> np.ndarray:
-        """New owned values (ni, nj, nk) from the halo-filled field ``f`` and the
-        integrated explicit source ``source`` (NI, nj, nk) [f m^3 / s]."""
-        from .krylov import bicgstab
+        """New owned values (ni, nj, nk) from the halo-filled field ``f`` (NI, nj, nk) and
+        the integrated explicit source ``source`` (NI, nj, nk) [f m^3 / s]; or, with a
+        leading system axis on both, several fields at once (sharing the collectives)."""
+        from .krylov import bicgstab, global_dots
 
         g = self.grid
         i0, i1 = self.i0, self.i1
-        rhs = self.phivol * f
+        many = f.ndim == 4
+        fs = f if many else f[None]
+        src = None if source is None else (source if many else source[None])
+        rhs = self.phivol * fs
         if self.theta < 1.0:
-            rhs += (1.0 - self.theta) * self.dt * self.laplacian(f)
-        if source is not None:
-            rhs += self.dt * source
-        rhs = rhs[i0:i1]
-        rhs[:, self.wall] = f[i0:i1][:, self.wall]
-        x0 = np.ascontiguousarray(f[i0:i1]).ravel()
-        x, it, _ = bicgstab(self._matvec, self._prec, rhs.ravel(), self._dot, self.tol,
-                            self.maxiter, x0)
+            rhs = rhs + (1.0 - self.theta) * self.dt * np.stack([self.laplacian(v) for v in fs])
+        if src is not None:
+            rhs = rhs + self.dt * src
+        rhs = rhs[:, i0:i1]
+        rhs[:, :, self.wall] = fs[:, i0:i1][:, :, self.wall]
+        nsys = fs.shape[0]
+        x0 = np.ascontiguousarray(fs[:, i0:i1]).reshape(nsys, -1)
+        x, it, _ = bicgstab(self._matvec, self._prec, rhs.reshape(nsys, -1),
+                            global_dots(self.ex), self.tol, self.maxiter, x0)
         self.iterations = max(self.iterations, it)
-        return x.reshape((g.ni,) + g.shape[1:])
+        out = x.reshape((nsys, g.ni) + g.shape[1:])
+        return out if many else out[0]
 
 
 @njit(cache=True)
