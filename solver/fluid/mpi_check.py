@@ -57,7 +57,8 @@ def run(n_cross: int, n_axial: int, steps: int, turbulence: str = "laminar",
     dt = 0.25 * LENGTH / n_axial / speed
     iters = []
     for _ in range(steps):
-        info = s.step(dt, phi_new=blob_phi(grid, s.t + dt, speed, LENGTH))
+        h = min(dt, s.stable_dt())  # CFL limit (a global max: same on every decomposition)
+        info = s.step(h, phi_new=blob_phi(grid, s.t + h, speed, LENGTH))
         iters.append(info.pressure_iterations)
     own = slice(s.i0, s.i1)
     out = {

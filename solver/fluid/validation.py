@@ -411,7 +411,8 @@ def decomposition_fluid(ranks: tuple[int, ...], steps: int, n_cross: int, n_axia
             got = np.load(path)
             p = {"ranks": nr, "steps": steps, "n_cross": n_cross, "n_axial": n_axial,
                  "turbulence": turbulence}
-            for key in ("u", "p"):
+            keys = ("u", "p") + (("k", "eps") if turbulence == "k-epsilon" else ())
+            for key in keys:
                 err = float(np.abs(got[key] - ref[key]).max() / np.abs(ref[key]).max())
                 out.append(Measurement(f"{key}_ranks{nr}", err, 0.0, 1e-8, p, absolute=True))
     return out
