@@ -232,7 +232,7 @@ def build_wall_list(n_own, pos, radius, skin, tri_pts, origin, inv_h, dims):
 
 
 # --------------------------------------------------------------------------- contact law
-@njit(cache=True, fastmath=True, inline="always")
+@njit(cache=True, fastmath=True, error_model="numpy", inline="always")
 def spring_dashpot(nx, ny, nz, overlap, vcx, vcy, vcz, hx, hy, hz, kn, kt, etan, etat, mu, dt):
     """Force on the particle, and its new tangential spring, of one contact.
 
@@ -282,7 +282,7 @@ def spring_dashpot(nx, ny, nz, overlap, vcx, vcy, vcz, hx, hy, hz, kn, kt, etan,
 
 
 # --------------------------------------------------------------------------- walls
-@njit(cache=True, fastmath=True)
+@njit(cache=True, fastmath=True, error_model="numpy")
 def _is_local_minimum(px, py, pz, qx, qy, qz, t, feat, edge_nbr_dir, vert_start, vert_dir,
                       tri_vert):
     """Is q (on an edge or vertex of triangle t) the closest point of the whole surface?
@@ -306,7 +306,7 @@ def _is_local_minimum(px, py, pz, qx, qy, qz, t, feat, edge_nbr_dir, vert_start,
     return True
 
 
-@njit(cache=True, fastmath=True)
+@njit(cache=True, fastmath=True, error_model="numpy")
 def wall_pass(n_own, pos, vel_c, omega_c, radius, species, force, torque,
               wall_start, wall_tri, tri_pts, tri_nrm, tri_vert, edge_nbr_dir,
               vert_start, vert_dir, slot_n, slot_hist, k_n, k_t, eta_n, eta_t, mu, dt,
@@ -470,7 +470,7 @@ def wall_pass(n_own, pos, vel_c, omega_c, radius, species, force, torque,
 
 
 # --------------------------------------------------------------------------- the step
-@njit(cache=True, fastmath=True)
+@njit(cache=True, fastmath=True, error_model="numpy")
 def step(n_own, pos, vel, vel_c, omega, omega_c, force, torque, force_out, ext_force,
          ext_torque, radius, species, mass_s, inv_mass_s, inv_inertia_s,
          k_n, k_t, eta_n, eta_t, mu, gravity, dt,

@@ -149,7 +149,7 @@ def cylinder_walls(radius: float, length: float, n_around: int, n_along: int,
     return WallMesh(verts.reshape(-1, 3), quads.reshape(-1, 4))
 
 
-@njit(cache=True, fastmath=True, inline="always")
+@njit(cache=True, fastmath=True, error_model="numpy", inline="always")
 def closest_point_triangle(px, py, pz, ax, ay, az, bx, by, bz, cx, cy, cz):
     """Closest point on triangle abc to p, and its feature (Ericson, RTCD 5.1.5).
 
