@@ -3,9 +3,9 @@
     .venv/bin/python benchmarks/fluid.py [--steps 10] [--quick]
 
 - ``us_per_cell_step``: wall time per grid node per step [us] on the reference pipe grid
-  (``solver.grid.pipe.make_pipe`` defaults: 48 axial x 24 x 24 section cells, i.e.
-  48 x 25 x 25 = 30,000 nodes, the unknowns of the vertex-centred scheme), k-epsilon on,
-  water, oscillating drive of the reference case, dt = 1 ms, one process;
+  (``solver.grid.pipe.make_pipe`` defaults, N_AXIAL x N_CROSS x N_CROSS cells, i.e.
+  N_AXIAL x (N_CROSS + 1)^2 nodes, the unknowns of the vertex-centred scheme), k-epsilon
+  on, water, oscillating drive of the reference case, dt = 1 ms, one process;
 - ``pressure_iterations``: mean BiCGSTAB iterations per pressure solve at the base
   resolution and at twice it in each direction, with a bed-like liquid fraction (Phi from
   0.45 in a bottom layer to 1, with an axial undulation that moves every step, so the
@@ -38,11 +38,11 @@ def pressure_iterations(n_cross: int, n_axial: int, steps: int) -> float:
     """Mean pressure iterations with the moving bed-like Phi (laminar, water)."""
     from solver.fluid.geometry import from_periodic_grid
     from solver.fluid.solver import FluidConfig, FluidSolver, uniform_drive
-    from solver.grid.pipe import make_pipe
+    from solver.grid.pipe import FIRST_CELL, N_CROSS, make_pipe
     from solver.parallel.halo import PeriodicExchange
 
-    pg = make_pipe(n_axial=n_axial, n_cross=n_cross,
-                   first_cell=1e-3 * 24 / n_cross)
+    # the refined grid halves the first cell too (same mapping, twice the resolution)
+    pg = make_pipe(n_axial=n_axial, n_cross=n_cross, first_cell=FIRST_CELL * N_CROSS / n_cross)
     g = from_periodic_grid(pg, 3)
     omega = 2 * np.pi / 0.18
     s = FluidSolver(g, PeriodicExchange(g.ni, 3), FluidConfig(),
@@ -60,9 +60,10 @@ def main() -> int:
     ap.add_argument("--steps", type=int, default=10)
     ap.add_argument("--quick", action="store_true", help="smaller grids (smoke test)")
     a = ap.parse_args()
+    from solver.grid.pipe import N_AXIAL, N_CROSS
     from solver.parallel.launch import run_mpi
 
-    n_cross, n_axial = (12, 24) if a.quick else (24, 48)
+    n_cross, n_axial = (12, 24) if a.quick else (N_CROSS, N_AXIAL)
     t0 = time.perf_counter()
     res: dict = {"grid": {"n_axial": n_axial, "n_cross": n_cross,
                           "nodes": n_axial * (n_cross + 1) ** 2},
