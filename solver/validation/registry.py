@@ -10,8 +10,10 @@ from __future__ import annotations
 import importlib
 import math
 from collections.abc import Callable
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from typing import Any
+
+import numpy as np
 
 # Modules whose import registers cases. Kept as names so that ``segsim validate`` loads
 # only what it runs and the registry has no import cycles with the physics.
@@ -20,6 +22,19 @@ CASE_MODULES = (
     "solver.grid.validation",
     "solver.fluid.validation",
 )
+
+
+def plain(value: Any) -> Any:
+    """numpy scalars and arrays (also inside lists and dicts) as plain Python values."""
+    if isinstance(value, dict):
+        return {k: plain(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [plain(v) for v in value]
+    if isinstance(value, np.ndarray):
+        return plain(value.tolist())
+    if isinstance(value, np.generic):
+        return value.item()
+    return value
 
 
 @dataclass(frozen=True)
@@ -58,6 +73,7 @@ class Measurement:
     def as_json(self) -> dict[str, Any]:
         d = asdict(self)
         d.pop("passed_override")
+        d["params"] = plain(self.params)
         d["measured"] = float(self.measured)
         d["expected"] = float(self.expected)
         d["tolerance"] = float(self.tolerance)
@@ -120,4 +136,10 @@ def run_case(name: str, reduced: bool = False, **overrides: Any) -> list[Measure
         raise KeyError(f"case {name!r} has no parameter(s) {sorted(unknown)}; "
                        f"known: {sorted(params)}")
     params.update(overrides)
-    return case.func(**params)
+    # Every measurement carries the case's name; what it measures goes to "quantity".
+    out = []
+    for m in case.func(**params):
+        if m.name != name:
+            m = replace(m, name=name, params={"quantity": m.name, **m.params})
+        out.append(replace(m, params=plain(m.params)))
+    return out
