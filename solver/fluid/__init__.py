@@ -3,7 +3,7 @@
 Public API (see docs/fluid.md):
 
 - :class:`FluidConfig`, :class:`FluidSolver` (state + ``step``), :class:`StepInfo`,
-  :func:`uniform_drive`;
+  :func:`uniform_drive`, :func:`oscillating_drive`;
 - :class:`FluidGrid` and :func:`from_periodic_grid` (the fluid's view of a
   ``solver.grid`` block with an axial halo);
 - :class:`PressureConfig`, :class:`PressureSolver`;
@@ -12,7 +12,7 @@ Public API (see docs/fluid.md):
 
 from .geometry import FluidGrid, from_periodic_grid
 from .pressure import PressureConfig, PressureSolver
-from .solver import FluidConfig, FluidSolver, StepInfo, uniform_drive
+from .solver import FluidConfig, FluidSolver, StepInfo, oscillating_drive, uniform_drive
 
 __all__ = [
     "FluidConfig",
@@ -22,5 +22,6 @@ __all__ = [
     "PressureSolver",
     "StepInfo",
     "from_periodic_grid",
+    "oscillating_drive",
     "uniform_drive",
 ]

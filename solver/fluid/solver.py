@@ -83,6 +83,16 @@ def uniform_drive(force: Callable[[float], float]) -> Drive:
     return lambda t: np.array([force(t), 0.0, 0.0])
 
 
+def oscillating_drive(u0: float, period: float) -> Drive:
+    """The reference-case drive F(t) = U0 omega cos(omega t) e_x (MODEL.md section 5).
+
+    For a plug flow this gives the bulk velocity U0 sin(omega t); ``u0`` [m/s] is the
+    bulk-velocity amplitude, ``period`` [s] the oscillation period T.
+    """
+    omega = 2.0 * np.pi / period
+    return uniform_drive(lambda t: u0 * omega * np.cos(omega * t))
+
+
 class FluidSolver:
     """Liquid phase on one block: state arrays and :meth:`step`.
 

@@ -48,3 +48,18 @@ def test_projection_removes_divergence_of_a_random_field():
     assert info.pressure_iterations >= 1
     assert info.continuity_residual < 1e-8
     assert info.pressure_residual < 1e-8
+
+
+def test_oscillating_drive_gives_plug_flow_bulk_velocity():
+    # Inviscid limit (nu tiny, a few steps): u = int F dt = U0 sin(omega t) in the core.
+    from solver.fluid.solver import oscillating_drive
+
+    g = affine_box(4, 9, 9, (0.02, 0.02, 0.02), halo=3)
+    s = FluidSolver(g, PeriodicExchange(g.ni, 3), FluidConfig(nu=1e-12),
+                    oscillating_drive(0.15, 0.18))
+    dt = 0.18 / 200
+    for _ in range(25):
+        s.step(dt)
+    w = 2 * np.pi / 0.18
+    # midpoint-rule forcing: error O((w dt)^2) ~ 1e-3 relative
+    assert s.u[0, 4, 4, 4] == pytest.approx(0.15 * np.sin(w * s.t), rel=2e-3)
