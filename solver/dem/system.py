@@ -323,6 +323,7 @@ class DemSystem:
         p.pos_ref[: p.n_own] = p.pos[: p.n_own]
         self._built = True
         self._args = self._kernel_args()   # arrays and counts are fixed until the next rebuild
+        self._disp2 = 0.0
         self.rebuilds += 1
 
     def _select_ghosts(self) -> None:
@@ -360,20 +361,38 @@ class DemSystem:
         # Ghost rows [from left | from right]; on one rank these are images of own rows.
         self.local_src = np.concatenate([send_r, send_l]).astype(np.int64)
         self.local_shift = np.concatenate([self.shift_r, self.shift_l])
-        self._buf_l = np.zeros((len(send_l), 9))
-        self._buf_r = np.zeros((len(send_r), 9))
-        self._recv_l = np.zeros((self.n_from_left, 9))
-        self._recv_r = np.zeros((self.n_from_right, 9))
+        # One send buffer [to left | to right | vote] and one receive buffer
+        # [from right | from left | vote]: with two ranks they travel as one message.
+        nl, nr, fl_n, fr_n = len(send_l), len(send_r), self.n_from_left, self.n_from_right
+        self._send = np.zeros(9 * (nl + nr) + 1)
+        self._recv = np.zeros(9 * (fr_n + fl_n) + 1)
+        self._buf_l = self._send[: 9 * nl].reshape(nl, 9)
+        self._buf_r = self._send[9 * nl: 9 * (nl + nr)].reshape(nr, 9)
+        self._recv_r = self._recv[: 9 * fr_n].reshape(fr_n, 9)
+        self._recv_l = self._recv[9 * fr_n: 9 * (fr_n + fl_n)].reshape(fl_n, 9)
 
     # ------------------------------------------------------------------ stepping
-    def _update_ghosts(self) -> None:
+    def _update_ghosts(self, disp2: float) -> bool:
+        """Refresh the ghosts and vote on a rebuild; True if some rank needs one.
+
+        ``disp2`` is this rank's largest squared displacement since the last list build.
+        With two ranks the vote rides in the ghost message (each rank then knows both
+        values); with more, it is a reduction.
+        """
         p, topo = self.p, self.topo
         K.pack_ghost_state(self.send_l, self.shift_l, p.pos, p.vel_c, p.omega_c, self._buf_l)
         K.pack_ghost_state(self.send_r, self.shift_r, p.pos, p.vel_c, p.omega_c, self._buf_r)
-        topo.sendrecv_fixed(self._buf_l, self._buf_r, self._recv_l, self._recv_r)
+        if topo.size == 2:
+            self._send[-1] = disp2
+            topo.sendrecv_whole(self._send, self._recv)
+            worst = max(disp2, self._recv[-1])
+        else:
+            topo.sendrecv_fixed(self._buf_l, self._buf_r, self._recv_l, self._recv_r)
+            worst = topo.max(disp2)
         K.unpack_ghost_state(p.n_own, self._recv_l, p.pos, p.vel_c, p.omega_c)
         K.unpack_ghost_state(p.n_own + self.n_from_left, self._recv_r, p.pos, p.vel_c,
                              p.omega_c)
+        return worst > (0.5 * self.skin) ** 2
 
     def _kernel_args(self) -> tuple:
         p, t, w = self.p, self.tables, self.walls
@@ -414,20 +433,21 @@ class DemSystem:
                     timers["rebuild"] += clock() - t1
             return
         for _ in range(n_steps):
+            # The vote on the last step's displacement travels with this step's ghosts;
+            # on a rebuild the ghosts come fresh from the rebuild itself.
             t0 = clock()
-            self._update_ghosts()
+            rebuild = self._update_ghosts(self._disp2)
             t1 = clock()
-            disp2 = K.step(*self._args)
-            t2 = clock()
-            self.step_count += 1
-            self.time += self.dt
-            rebuild = self.topo.max(disp2) > half_skin2
-            t3 = clock()
-            timers["exchange"] += (t1 - t0) + (t3 - t2)
-            timers["contacts"] += t2 - t1
+            timers["exchange"] += t1 - t0
             if rebuild:
                 self.rebuild()
-                timers["rebuild"] += clock() - t3
+                t0 = clock()
+                timers["rebuild"] += t0 - t1
+                t1 = t0
+            self._disp2 = K.step(*self._args)
+            timers["contacts"] += clock() - t1
+            self.step_count += 1
+            self.time += self.dt
 
     def _moved_too_far(self, half_skin2: float) -> bool:
         n = self.p.n_own

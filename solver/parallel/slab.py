@@ -100,6 +100,12 @@ class SlabTopology:
         self.comm.Sendrecv(to_right, dest=right, sendtag=RIGHTWARD, recvbuf=from_left,
                            source=left, recvtag=RIGHTWARD)
 
+    def sendrecv_whole(self, send: np.ndarray, recv: np.ndarray) -> None:
+        """Two ranks: swap one buffer with the other rank (its left and right neighbour)."""
+        other = 1 - self.rank
+        self.comm.Sendrecv(send, dest=other, sendtag=LEFTWARD, recvbuf=recv, source=other,
+                           recvtag=LEFTWARD)
+
     def max(self, value: float) -> float:
         if not self.parallel:
             return value
