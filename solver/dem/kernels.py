@@ -283,30 +283,6 @@ def spring_dashpot(nx, ny, nz, overlap, vcx, vcy, vcz, hx, hy, hz, kn, kt, etan,
 
 # --------------------------------------------------------------------------- walls
 @njit(cache=True, fastmath=True, error_model="numpy")
-def _is_local_minimum(px, py, pz, qx, qy, qz, t, feat, edge_nbr_dir, vert_start, vert_dir,
-                      tri_vert):
-    """Is q (on an edge or vertex of triangle t) the closest point of the whole surface?
-
-    An edge point is, unless the face across that edge leans toward p: with u the unit
-    in-plane direction from the edge into the neighbour face, (p - q)·u must be <= 0.
-    A vertex is, unless p projects onto the inside of one of its edges: (p - V)·(W - V)
-    <= 0 for every edge V-W. Without this, the edge of a face two rings away from the
-    true contact would touch a large sphere too and count twice.
-    """
-    dx, dy, dz = px - qx, py - qy, pz - qz
-    tol = 1e-9 * np.sqrt(dx * dx + dy * dy + dz * dz)
-    if feat <= 3:
-        e = feat - 1
-        return (dx * edge_nbr_dir[t, e, 0] + dy * edge_nbr_dir[t, e, 1]
-                + dz * edge_nbr_dir[t, e, 2]) <= tol
-    v = tri_vert[t, feat - 4]
-    for q in range(vert_start[v], vert_start[v + 1]):
-        if dx * vert_dir[q, 0] + dy * vert_dir[q, 1] + dz * vert_dir[q, 2] > tol:
-            return False
-    return True
-
-
-@njit(cache=True, fastmath=True, error_model="numpy")
 def wall_pass(n_own, pos, vel_c, omega_c, radius, species, force, torque,
               wall_start, wall_tri, tri_pts, tri_nrm, tri_vert, edge_nbr_dir,
               vert_start, vert_dir, slot_n, slot_hist, k_n, k_t, eta_n, eta_t, mu, dt,
@@ -314,8 +290,13 @@ def wall_pass(n_own, pos, vel_c, omega_c, radius, species, force, torque,
     """Wall contact forces and torques of all owned particles, added to force/torque.
 
     A face contact (closest point inside a triangle) always counts. An edge or vertex
-    contact counts only if it is the closest point of the surface around it (see
-    _is_local_minimum) and no contact already counted has the same closest point.
+    contact counts only if its point q is the closest point of the surface around it and
+    no contact already counted has the same closest point. An edge point is, unless the
+    face across that edge leans toward p: with u the unit in-plane direction from the
+    edge into the neighbour face, (p - q)·u must be <= 0. A vertex V is, unless p projects
+    onto the inside of one of its edges: (p - V)·(W - V) <= 0 for every edge V-W. Without
+    this, the edge of a face two rings away from the true contact would touch a large
+    sphere too and count twice.
     One loop over the particles that have wall faces within reach (the lists say which),
     so the step pays nothing for the bulk of a bed. Returns the elastic energy (J).
     """
@@ -352,7 +333,7 @@ def wall_pass(n_own, pos, vel_c, omega_c, radius, species, force, torque,
                 d2 = dx * dx + dy * dy + dz * dz
                 if d2 >= ri * ri or d2 == 0.0:
                     continue
-                # Is q the closest point of the surface around it? (see _is_local_minimum;
+                # Is q the closest point of the surface around it? (see the docstring;
                 # written out here because a call passing arrays costs more than the test)
                 tol = 1e-9 * np.sqrt(d2)
                 local_min = True

@@ -189,7 +189,7 @@ class DemSystem:
         self.rebuilds = 0
         self.energy_local = np.zeros(4)
         self.timers = {"contacts": 0.0, "exchange": 0.0, "rebuild": 0.0}
-        self._scratch_f = np.zeros((K.MAX_WALL_CANDIDATES, 10))
+        self._scratch_f = np.zeros((K.MAX_WALL_CANDIDATES, 7))
         self._scratch_i = np.zeros((K.MAX_WALL_CANDIDATES, 2), dtype=np.int64)
         self.nbr_start = np.zeros(1, dtype=np.int64)
         self.nbr_j = np.zeros(0, dtype=np.int64)
