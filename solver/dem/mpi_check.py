@@ -3,6 +3,7 @@
 ``equality``: a mobile bidisperse bed under gravity, 500 steps, the gathered state saved.
 ``crossing``: a drifting gas that crosses slab faces and the periodic seam for many steps;
 the particle census (unique ids) is checked after every rebuild.
+``restart``: checkpoint and restore (:func:`restart`), the state saved.
 """
 
 from __future__ import annotations
@@ -41,6 +42,36 @@ def equality(steps: int, out: str) -> None:
                  rebuilds=system.rebuilds)
 
 
+def restart(comm, n1: int, n2: int) -> dict[str, dict[str, np.ndarray]] | None:
+    """The equality bed three ways, gathered on rank 0 (None elsewhere).
+
+    ``straight``: n1 + n2 steps; ``restored``: n1 steps, the global state gathered and
+    broadcast, restored into a fresh system, n2 steps; ``checkpointed``: n1 steps, the
+    state taken (which schedules a rebuild) and discarded, n2 steps.
+    """
+    rng = np.random.default_rng(2024)
+    pos, idx = box_bed(MIX, [300, 100], LX, LY, 0.012, rng)
+    vel = rng.normal(0.0, 0.05, (len(pos), 3))
+    out = {}
+    for how in ("straight", "restored", "checkpointed"):
+        system = _system(comm, (0.0, 0.0, -9.81))
+        system.add_particles(pos, idx, vel=vel)
+        if how == "straight":
+            system.run(n1 + n2)
+        else:
+            system.run(n1)
+            state = system.gather_state()
+            if how == "restored":
+                state = state if comm is None else comm.bcast(state, root=0)
+                system = _system(comm, (0.0, 0.0, -9.81))
+                system.restore(state)
+            system.run(n2)
+        g = system.gather()
+        if g is not None:
+            out[how] = {**g, "time": np.array(system.time), "step": np.array(system.step_count)}
+    return out or None
+
+
 def crossing(steps: int, out: str) -> None:
     comm = MPI.COMM_WORLD
     rng = np.random.default_rng(5)
@@ -76,10 +107,15 @@ def crossing(steps: int, out: str) -> None:
 
 def main() -> None:
     ap = argparse.ArgumentParser()
-    ap.add_argument("check", choices=["equality", "crossing"])
+    ap.add_argument("check", choices=["equality", "crossing", "restart"])
     ap.add_argument("--steps", type=int, required=True)
     ap.add_argument("--out", required=True)
     a = ap.parse_args()
+    if a.check == "restart":   # --steps n1 + n2, split in halves
+        res = restart(MPI.COMM_WORLD, a.steps // 2, a.steps - a.steps // 2)
+        if res is not None:
+            np.savez(a.out, **{f"{how}/{k}": v for how, d in res.items() for k, v in d.items()})
+        return
     (equality if a.check == "equality" else crossing)(a.steps, a.out)
 
 

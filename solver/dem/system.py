@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -57,6 +57,26 @@ def contact_range(diameters, skin: float | None = None) -> float:
     A slab must be at least twice this wide.
     """
     return max(diameters) + (default_skin(diameters) if skin is None else skin)
+
+
+@dataclass
+class DemState:
+    """Everything a :class:`DemSystem` needs to continue a run (a checkpoint's content).
+
+    ``fields`` holds every per-particle field of :data:`FIELDS`, one row per particle
+    (rows in the ranks' owned order, rank by rank), with the tangential springs folded into
+    the partner tables (``partner_n``, ``partner_gid``, ``partner_hist`` in m) and the wall
+    springs in ``slot_n``/``slot_hist``. Neighbour lists and step scratch are not part of
+    it: a rebuild makes them from these fields.
+    """
+
+    time: float                       # simulated time (s)
+    step_count: int                   # time steps since the start
+    fields: dict[str, np.ndarray] = field(default_factory=dict)
+
+    @property
+    def n_particles(self) -> int:
+        return len(self.fields["gid"])
 
 
 @dataclass(frozen=True)
@@ -197,6 +217,9 @@ class DemSystem:
         self.wall_start = np.zeros(1, dtype=np.int64)
         self.wall_tri = np.zeros(0, dtype=np.int64)
         self._built = False
+        # True after restore()/state(): the next rebuild keeps the partner tables as they
+        # are (they hold the springs) instead of refolding lists that no longer match.
+        self._keep_partners = False
 
     @property
     def dt(self) -> float:
@@ -241,6 +264,69 @@ class DemSystem:
         merged = {k: np.concatenate([current[k], data[k][mine]]) for k in FIELDS}
         self.p.set_owned(merged)
         self._built = False
+
+    # ------------------------------------------------------------------ checkpoints
+    def state(self) -> DemState:
+        """This rank's owned particles and the clock, as a :class:`DemState` (copies).
+
+        The springs of the current neighbour list are folded into the partner tables, and
+        the next step rebuilds the lists from exactly those tables, as a system restored
+        from this state does. Why: a rebuild re-sorts the particles and re-orders the
+        contact sums, so only a run that rebuilds at the same step as the restored one
+        continues bit for bit like it (on one rank; with more, rows can arrive in another
+        order). The extra rebuild per checkpoint costs about one step's worth of work.
+        Collective in the sense that every rank must call it at the same step.
+        """
+        if self._built:
+            self._fold_histories()
+            self._built = False
+            self._keep_partners = True
+        n = self.p.n_own
+        return DemState(self.time, self.step_count, self.p.take_owned(np.arange(n)))
+
+    def gather_state(self) -> DemState | None:
+        """:meth:`state` of every rank, concatenated rank by rank on rank 0 (collective).
+
+        Returns None on the other ranks.
+        """
+        mine = self.state()
+        if not self.topo.parallel:
+            return mine
+        parts = self.topo.comm.gather(mine.fields, root=0)
+        if parts is None:
+            return None
+        return DemState(mine.time, mine.step_count,
+                        {k: np.concatenate([d[k] for d in parts]) for k in FIELDS})
+
+    def restore(self, state: DemState) -> None:
+        """Replace the particles and the clock by a (global) :class:`DemState`.
+
+        Every rank is given the whole state and keeps the particles of its slab, in the
+        state's row order; the rank count may differ from the one that saved it (particles
+        are redistributed by slab, with their gid and every field). The next step rebuilds
+        the lists keeping the partner tables, so the tangential springs carry over.
+        """
+        missing = sorted(set(FIELDS) - set(state.fields))
+        if missing:
+            raise ValueError(f"the state lacks the per-particle field(s) {missing}")
+        n = state.n_particles
+        data = {}
+        for name, (dtype, shape) in FIELDS.items():
+            a = np.asarray(state.fields[name])
+            if a.shape != (n, *shape):
+                raise ValueError(f"state field {name!r} has shape {a.shape}, "
+                                 f"expected {(n, *shape)}")
+            data[name] = a.astype(dtype, copy=False)
+        if n and (data["species"].min() < 0 or data["species"].max() >= len(self.species)):
+            raise ValueError("particle species index out of range")
+        # slab_of clips x outside the domain to the end slabs; the rebuild then wraps and
+        # migrates those particles as it does after any step.
+        mine = np.nonzero(self.topo.slab_of(data["pos"][:, 0]) == self.topo.rank)[0]
+        self.p.set_owned({k: v[mine] for k, v in data.items()})
+        self.time = float(state.time)
+        self.step_count = int(state.step_count)
+        self._built = False
+        self._keep_partners = True
 
     # ------------------------------------------------------------------ rebuild
     def _wrap_and_migrate(self) -> None:
@@ -295,14 +381,10 @@ class DemSystem:
         """Re-sort, migrate and re-list (collective over the ranks)."""
         p = self.p
         if self._built:
-            need = K.histories_to_partners(p.n_own, p.gid, self.nbr_start, self.nbr_j,
-                                           self.nbr_hist, p.partner_n, p.partner_gid,
-                                           p.partner_hist)
-            if need > MAX_PARTNERS:
-                raise RuntimeError(f"a particle has {need} contacts, more than the "
-                                   f"{MAX_PARTNERS} tangential histories it can carry")
-        else:
+            self._fold_histories()
+        elif not self._keep_partners:   # new particles: no springs yet
             p.partner_n[: p.n_own] = 0
+        self._keep_partners = False
         self._wrap_and_migrate()
         p.n_ghost = 0
         origin, inv_h, dims = self._grid()
@@ -325,6 +407,16 @@ class DemSystem:
         self._args = self._kernel_args()   # arrays and counts are fixed until the next rebuild
         self._disp2 = 0.0
         self.rebuilds += 1
+
+    def _fold_histories(self) -> None:
+        """Copy the springs of the neighbour list into the owned partner tables."""
+        p = self.p
+        need = K.histories_to_partners(p.n_own, p.gid, self.nbr_start, self.nbr_j,
+                                       self.nbr_hist, p.partner_n, p.partner_gid,
+                                       p.partner_hist)
+        if need > MAX_PARTNERS:
+            raise RuntimeError(f"a particle has {need} contacts, more than the "
+                               f"{MAX_PARTNERS} tangential histories it can carry")
 
     def _select_ghosts(self) -> None:
         p, topo = self.p, self.topo
