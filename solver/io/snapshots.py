@@ -73,6 +73,41 @@ class SnapshotWriter:
         self._snaps = self._file.create_group("snapshots")
         self._file.flush()
 
+    @classmethod
+    def resume(cls, directory: str | os.PathLike[str], count: int, time: float
+               ) -> SnapshotWriter:
+        """Reopen an unfinished run's ``particles.h5.partial`` to append after snapshot
+        ``count - 1``.
+
+        Snapshots from ``count`` on were written after the checkpoint being resumed from
+        (time ``time``, s) and will be written again: they are deleted, so none is
+        duplicated. The root attribute ``resumed_at`` lists the times (s) resumed from.
+
+        Raises
+        ------
+        ValueError
+            if the file is missing, unreadable, or holds fewer than ``count`` snapshots.
+        """
+        self = cls.__new__(cls)
+        self.final = Path(directory) / PARTICLES
+        self.partial = self.final.with_name(self.final.name + PARTIAL_SUFFIX)
+        try:
+            f = h5py.File(self.partial, "r+")
+        except OSError as exc:   # missing (FileNotFoundError) or not HDF5
+            raise ValueError(f"cannot reopen {self.partial} ({exc})") from None
+        snaps = f["snapshots"]
+        keys = sorted(snaps)
+        if len(keys) < count:
+            f.close()
+            raise ValueError(f"{self.partial} holds {len(keys)} snapshots, fewer than the "
+                             f"{count} the checkpoint was taken after")
+        for key in keys[count:]:
+            del snaps[key]
+        f.attrs["resumed_at"] = np.append(f.attrs.get("resumed_at", np.zeros(0)), time)
+        self._file, self._snaps, self.count = f, snaps, count
+        f.flush()
+        return self
+
     def write(self, time: float, step: int, particles: Mapping[str, np.ndarray]) -> None:
         """Append one snapshot.
 
