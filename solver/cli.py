@@ -62,7 +62,7 @@ def cmd_validate(args: argparse.Namespace) -> int:
 def cmd_run(args: argparse.Namespace) -> int:
     from solver.cases.run import run_case_file
 
-    return run_case_file(args.case, ranks=args.ranks, out=args.out)
+    return run_case_file(args.case, ranks=args.ranks, out=args.out, resume=args.resume)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -82,6 +82,9 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("case", help="path to CASE.toml")
     r.add_argument("--ranks", type=int, default=None, help="MPI ranks (default: from case)")
     r.add_argument("--out", default=None, help="output directory (default: from case)")
+    r.add_argument("--resume", action="store_true",
+                   help="continue the unfinished run in the output directory from its "
+                        "last checkpoint")
     r.set_defaults(func=cmd_run)
     return p
 

@@ -103,6 +103,8 @@ class RunSection(_Section):
         None, description="with settle: 'at rest' threshold on the mean kinetic energy per "
                           "particle (J); default 1e-6 m g d of the lightest species")
     snapshot_interval: PositiveFloat = Field(0.02, description="time between snapshots (s)")
+    checkpoint_interval: PositiveFloat = Field(
+        0.05, description="time between checkpoints (s) that --resume continues from")
     dt: PositiveFloat | None = Field(None, description="time step (s); default t_c/20")
     seed: Annotated[int, Field(ge=0)] = Field(0, description="random seed of the insertion")
 

@@ -1,4 +1,4 @@
-"""MPI entry of a case run: ``python -m solver.cases.worker CASE.toml --out DIR``.
+"""MPI entry of a case run: ``python -m solver.cases.worker CASE.toml --out DIR [--resume]``.
 
 Started on every rank by :func:`solver.cases.run.run_case_file` (through
 :func:`solver.parallel.launch.run_mpi`); not meant to be called by hand, though it works.
@@ -9,7 +9,14 @@ Order of work, chosen so that a bad case writes nothing:
    is a case error (exit 2) before the output directory is touched;
 3. rank 0 prepares the output directory (``case.toml``, ``particles.h5.partial``);
 4. all ranks run; at every snapshot time the particles are gathered to rank 0, which writes;
-5. on success rank 0 renames the HDF5 file and writes ``summary.json``.
+   every ``run.checkpoint_interval`` the whole particle state is gathered to rank 0, which
+   writes ``checkpoint.h5`` (atomically: :mod:`solver.io.checkpoint`);
+5. on success rank 0 renames the HDF5 file, writes ``summary.json`` and removes the
+   checkpoint.
+
+With ``--resume``, steps 2 and 3 become: rank 0 checks the checkpoint (same case) and reads
+it, every rank restores its slab's particles from it (any rank count), and rank 0 reopens
+``particles.h5.partial``, dropping the snapshots written after the checkpoint.
 
 Exit codes: 0 done, 2 invalid case, 1 anything else (a traceback is printed, and the run is
 aborted on every rank so that no rank waits forever in a collective).
@@ -80,14 +87,16 @@ def _rank0_print(comm: Any, *args: Any) -> None:
         print(*args, file=sys.stderr, flush=True)
 
 
-def run_worker(case_path: str, out: str, comm: Any) -> int:
+def run_worker(case_path: str, out: str, comm: Any, resume: bool = False) -> int:
     """Run one case on the ranks of ``comm`` (an mpi4py communicator); returns the exit code.
 
-    See the module docstring for the order of work.
+    ``resume``: continue from ``out/checkpoint.h5`` instead of inserting a new bed. See the
+    module docstring for the order of work.
     """
     from solver.cases import run as run_mod
-    from solver.dem.insertion import pipe_bed, settle
+    from solver.dem.insertion import pipe_bed
     from solver.dem.system import DemSystem, Domain
+    from solver.io import checkpoint as ckpt
     from solver.io import snapshots as snap
 
     rank = comm.Get_rank()
@@ -107,11 +116,15 @@ def run_worker(case_path: str, out: str, comm: Any) -> int:
     payload: tuple[str, Any]
     if rank == 0:
         try:
-            run_mod.check_output_dir(out_dir, spec, case_path)
-            rng = np.random.default_rng(spec.run.seed)
-            pos, idx = pipe_bed(species, [s.count for s in spec.species], radius,
-                                g.pipe_length, rng, x0=0.0)
-            payload = ("ok", (pos, idx))
+            if resume:
+                run_mod.check_resume(out_dir, spec, case_path)
+                payload = ("ok", ckpt.read_checkpoint(out_dir / ckpt.CHECKPOINT))
+            else:
+                run_mod.check_output_dir(out_dir, spec, case_path)
+                rng = np.random.default_rng(spec.run.seed)
+                pos, idx = pipe_bed(species, [s.count for s in spec.species], radius,
+                                    g.pipe_length, rng, x0=0.0)
+                payload = ("ok", (pos, idx))
         except CaseError as exc:
             payload = ("invalid", str(exc))
         except ValueError as exc:   # the mix does not fit: pipe_bed names "species counts"
@@ -122,7 +135,6 @@ def run_worker(case_path: str, out: str, comm: Any) -> int:
     if payload[0] == "invalid":
         _rank0_print(comm, payload[1])
         return EXIT_INVALID
-    pos, idx = payload[1]
 
     try:
         system = DemSystem(species, to_contact(spec), Domain(0.0, g.pipe_length, periodic=True),
@@ -131,10 +143,24 @@ def run_worker(case_path: str, out: str, comm: Any) -> int:
     except ValueError as exc:   # the same on every rank: the set-up is deterministic
         _rank0_print(comm, f"{case_path}: {exc}")
         return EXIT_INVALID
-    system.add_particles(pos, idx)
+    meta: dict[str, Any] = {}
+    if resume:
+        state, meta = payload[1]
+        if meta["dt"] != system.dt:   # e.g. another segsim version's default dt
+            _rank0_print(comm, f"{case_path}: --resume: the checkpoint was run with dt = "
+                               f"{meta['dt']!r} s, this case now gives {system.dt!r} s")
+            return EXIT_INVALID
+        system.restore(state)
+        del state, payload
+    else:
+        pos, idx = payload[1]
+        system.add_particles(pos, idx)
+    physics_json, physics_hash = ckpt.case_identity(spec.physics())
 
     writer = None
-    if rank == 0:
+    if rank == 0 and resume:
+        writer = snap.SnapshotWriter.resume(out_dir, int(meta["n_snapshots"]), system.time)
+    elif rank == 0:
         run_mod.prepare_output_dir(out_dir, case_path)
         writer = snap.SnapshotWriter(out_dir, {
             "case_name": spec.case.name, "case_kind": spec.case.kind,
@@ -145,7 +171,15 @@ def run_worker(case_path: str, out: str, comm: Any) -> int:
             "n_particles": spec.n_particles, "dt": system.dt, "ranks": comm.Get_size(),
         })
 
-    last_snap = [math.nan]
+    # Loop state that a checkpoint carries, so that a resumed run goes on exactly like this.
+    interval = spec.run.snapshot_interval
+    ck_interval = spec.run.checkpoint_interval
+    last_snap = [float(meta.get("last_snapshot", math.nan))]
+    next_snap = [float(meta.get("next_snapshot", interval))]
+    next_ckpt = [float(meta.get("next_checkpoint", ck_interval))]
+    # KE per particle divides by the count at the start, as settle() does.
+    ke_count = int(meta.get("ke_count", max(1, system.n_particles)))
+    step0, system_t0 = system.step_count, system.time
 
     def snapshot() -> None:
         data = system.gather()   # collective
@@ -153,14 +187,30 @@ def run_worker(case_path: str, out: str, comm: Any) -> int:
         if writer is not None:
             writer.write(system.time, system.step_count, data)
 
+    def checkpoint() -> None:
+        state = system.gather_state()   # collective; the next step rebuilds the lists
+        while next_ckpt[0] <= system.time + 0.5 * system.dt:
+            next_ckpt[0] += ck_interval
+        if writer is None:
+            return
+        assert state is not None
+        ckpt.write_checkpoint(out_dir / ckpt.CHECKPOINT, state, {
+            "case_name": spec.case.name, "case_physics": physics_json,
+            "case_hash": physics_hash, "dt": system.dt, "ranks": comm.Get_size(),
+            "n_snapshots": writer.count, "last_snapshot": last_snap[0],
+            "next_snapshot": next_snap[0], "next_checkpoint": next_ckpt[0],
+            "ke_count": ke_count,
+        })
+
     threshold = ((spec.run.ke_per_particle or default_ke_threshold(spec))
                  if spec.run.settle else None)
+    # A fixed-time run is the settling loop with a threshold no kinetic energy is below.
+    rest = threshold if threshold is not None else 0.0
     target = spec.run.target_time
-    interval = spec.run.snapshot_interval
     # Checks divide the snapshot interval, so snapshots fall on its multiples (to within dt).
     n_checks = max(1, math.ceil(interval / CHECK_INTERVAL - 1e-9))
     check_every = max(interval / n_checks, system.dt)
-    next_snap = [interval]
+    steps_per_check = max(1, round(check_every / system.dt))
     bar = _Progress(rank == 0, target, threshold)
 
     def on_check(t: float, ke: float) -> None:
@@ -171,12 +221,22 @@ def run_worker(case_path: str, out: str, comm: Any) -> int:
                 next_snap[0] += interval
 
     try:
-        snapshot()   # t = 0: the inserted state
+        if not resume:
+            snapshot()   # t = 0: the inserted state
         loop_start = time.perf_counter()
-        # settle() stops when KE/particle < threshold or at max_time; a fixed-time run is
-        # the same loop with a threshold that no kinetic energy is below.
-        simulated = settle(system, ke_per_particle=threshold if threshold is not None else 0.0,
-                           max_time=target, check_every=check_every, progress=on_check)
+        # The loop of solver.dem.insertion.settle (stop when KE/particle < threshold, after
+        # at least 5 checks, or at the target time), written on the absolute time so that a
+        # resumed run re-enters it exactly where the checkpoint was taken.
+        while system.time < target:
+            system.run(steps_per_check)
+            ke = system.kinetic_energy() / ke_count
+            on_check(system.time, ke)
+            if ke < rest and system.time > 5 * check_every:
+                break
+            # After the stop test: a checkpoint always means "the loop goes on".
+            if system.time >= next_ckpt[0] - 0.5 * system.dt:
+                checkpoint()
+        simulated = system.time
         loop_time = time.perf_counter() - loop_start
         if abs(system.time - last_snap[0]) > 0.5 * system.dt:
             snapshot()   # the final state, unless it was just written
@@ -209,10 +269,16 @@ def run_worker(case_path: str, out: str, comm: Any) -> int:
         "ke_threshold_per_particle_J": threshold,
         "final_kinetic_energy_J": final_ke * n_total,
         "n_snapshots": writer.count,
+        "resumed_from": ({"time_s": system_t0, "step": step0, "ranks": meta["ranks"]}
+                         if resume else None),
         "wall_time_s": time.perf_counter() - wall_start,
-        "us_per_particle_step": (1e6 * loop_time / max(1, system.step_count * n_total)),
+        # this worker's steps only: a resumed run did the others before
+        "us_per_particle_step": (1e6 * loop_time
+                                 / max(1, (system.step_count - step0) * n_total)),
     }
     snap.write_json_atomic(out_dir / snap.SUMMARY, summary)
+    # The run is complete: its checkpoint has nothing left to resume.
+    (out_dir / ckpt.CHECKPOINT).unlink(missing_ok=True)
     print(f"segsim: {spec.case.name}: {n_total} particles, {system.time:.4g} s "
           f"simulated in {summary['wall_time_s']:.1f} s on {comm.Get_size()} rank(s); "
           f"wrote {writer.count} snapshots to {out_dir / snap.PARTICLES}",
@@ -228,16 +294,17 @@ def run_worker(case_path: str, out: str, comm: Any) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Parse ``CASE --out DIR`` and run on MPI.COMM_WORLD; abort all ranks on a crash."""
+    """Parse ``CASE --out DIR [--resume]`` and run on MPI.COMM_WORLD; abort all on a crash."""
     p = argparse.ArgumentParser(prog="python -m solver.cases.worker")
     p.add_argument("case")
     p.add_argument("--out", required=True)
+    p.add_argument("--resume", action="store_true")
     args = p.parse_args(argv)
     from mpi4py import MPI
 
     comm = MPI.COMM_WORLD
     try:
-        return run_worker(args.case, args.out, comm)
+        return run_worker(args.case, args.out, comm, resume=args.resume)
     except BaseException:
         # One rank failing would leave the others blocked in a collective: abort them all.
         print(f"segsim: rank {comm.Get_rank()} failed:", file=sys.stderr)
