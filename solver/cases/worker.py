@@ -110,8 +110,9 @@ def run_worker(case_path: str, out: str, comm: Any, resume: bool = False) -> int
     g = spec.geometry
     radius = 0.5 * g.pipe_diameter
 
-    # Rank 0 checks the output directory (read-only) and inserts the bed; the result is
-    # broadcast, so every rank adds the same global set and all agree on failing.
+    # Rank 0 checks the output directory (read-only) and inserts the bed, or with --resume
+    # reads the checkpoint; the result is broadcast, so every rank adds the same global set
+    # and all agree on failing.
     out_dir = Path(out)
     payload: tuple[str, Any]
     if rank == 0:
