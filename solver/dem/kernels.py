@@ -601,26 +601,38 @@ def step(n_own, pos, vel, vel_c, omega, omega_c, force, torque, force_out, ext_f
 
 # --------------------------------------------------------------------------- ghosts
 @njit(cache=True)
-def pack_ghost_state(src, shift_x, pos, vel_c, omega_c, buf):
-    """buf[k] = (x + shift, y, z, v_c, ω_c) of particle src[k]; buf (n, 9)."""
-    for k in range(src.shape[0]):
-        i = src[k]
-        buf[k, 0] = pos[i, 0] + shift_x[k]
-        buf[k, 1] = pos[i, 1]
-        buf[k, 2] = pos[i, 2]
-        for a in range(3):
-            buf[k, 3 + a] = vel_c[i, a]
-            buf[k, 6 + a] = omega_c[i, a]
+def pack_ghost_state(send_l, shift_l, send_r, shift_r, pos, vel_c, omega_c, buf_l, buf_r):
+    """Rows (x + shift, y, z, v_c, ω_c) of the particles sent left and right; bufs (n, 9).
+
+    One call for both directions: a compiled call costs about 2 µs of dispatch, a
+    sizeable part of a two-rank step of the small benchmark bed.
+    """
+    for side in range(2):
+        src = send_l if side == 0 else send_r
+        shift = shift_l if side == 0 else shift_r
+        buf = buf_l if side == 0 else buf_r
+        for k in range(src.shape[0]):
+            i = src[k]
+            buf[k, 0] = pos[i, 0] + shift[k]
+            buf[k, 1] = pos[i, 1]
+            buf[k, 2] = pos[i, 2]
+            for a in range(3):
+                buf[k, 3 + a] = vel_c[i, a]
+                buf[k, 6 + a] = omega_c[i, a]
 
 
 @njit(cache=True)
-def unpack_ghost_state(first, buf, pos, vel_c, omega_c):
-    for k in range(buf.shape[0]):
-        g = first + k
-        for a in range(3):
-            pos[g, a] = buf[k, a]
-            vel_c[g, a] = buf[k, 3 + a]
-            omega_c[g, a] = buf[k, 6 + a]
+def unpack_ghost_state(n_own, recv_l, recv_r, pos, vel_c, omega_c):
+    """Ghost rows [from left | from right] after the owned rows, from the received rows."""
+    for side in range(2):
+        buf = recv_l if side == 0 else recv_r
+        first = n_own if side == 0 else n_own + recv_l.shape[0]
+        for k in range(buf.shape[0]):
+            g = first + k
+            for a in range(3):
+                pos[g, a] = buf[k, a]
+                vel_c[g, a] = buf[k, 3 + a]
+                omega_c[g, a] = buf[k, 6 + a]
 
 
 @njit(cache=True)

@@ -472,8 +472,8 @@ class DemSystem:
         values); with more, it is a reduction.
         """
         p, topo = self.p, self.topo
-        K.pack_ghost_state(self.send_l, self.shift_l, p.pos, p.vel_c, p.omega_c, self._buf_l)
-        K.pack_ghost_state(self.send_r, self.shift_r, p.pos, p.vel_c, p.omega_c, self._buf_r)
+        K.pack_ghost_state(self.send_l, self.shift_l, self.send_r, self.shift_r, p.pos,
+                           p.vel_c, p.omega_c, self._buf_l, self._buf_r)
         if topo.size == 2:
             self._send[-1] = disp2
             topo.sendrecv_whole(self._send, self._recv)
@@ -481,9 +481,7 @@ class DemSystem:
         else:
             topo.sendrecv_fixed(self._buf_l, self._buf_r, self._recv_l, self._recv_r)
             worst = topo.max(disp2)
-        K.unpack_ghost_state(p.n_own, self._recv_l, p.pos, p.vel_c, p.omega_c)
-        K.unpack_ghost_state(p.n_own + self.n_from_left, self._recv_r, p.pos, p.vel_c,
-                             p.omega_c)
+        K.unpack_ghost_state(p.n_own, self._recv_l, self._recv_r, p.pos, p.vel_c, p.omega_c)
         return worst > (0.5 * self.skin) ** 2
 
     def _kernel_args(self) -> tuple:
