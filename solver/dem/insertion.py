@@ -9,6 +9,7 @@ import numpy as np
 from numba import njit
 
 from solver.dem.contact import Species
+from solver.dem.kernels import cell_index
 
 RANDOM_LOOSE_LIMIT = 0.64   # no random packing of spheres is denser than this
 
@@ -29,9 +30,8 @@ def _insert(candidates, radii, order, lo, inv_h, dims, max_per_cell, placed_pos,
         ri = radii[i]
         for t in range(candidates.shape[1]):
             x, y, z = candidates[i, t, 0], candidates[i, t, 1], candidates[i, t, 2]
-            cx = min(max(int((x - lo[0]) * inv_h), 0), nx - 1)
-            cy = min(max(int((y - lo[1]) * inv_h), 0), ny - 1)
-            cz = min(max(int((z - lo[2]) * inv_h), 0), nz - 1)
+            c = cell_index(x, y, z, lo, inv_h, dims)
+            cx, cy, cz = c % nx, (c // nx) % ny, c // (nx * ny)
             free = True
             for dz in range(-1, 2):
                 for dy in range(-1, 2):
@@ -54,7 +54,7 @@ def _insert(candidates, radii, order, lo, inv_h, dims, max_per_cell, placed_pos,
                 if not free:
                     break
             if free:
-                c = cx + nx * (cy + ny * cz)
+                c = cx + nx * (cy + ny * cz)   # c was reused by the neighbour loop
                 if cell_count[c] < max_per_cell:
                     cell_items[c, cell_count[c]] = nplaced
                     cell_count[c] += 1

@@ -8,7 +8,6 @@ cell, ghost selection, Verlet and wall lists.
 
 from __future__ import annotations
 
-import math
 import time
 from dataclasses import dataclass, field
 
@@ -586,9 +585,3 @@ class DemSystem:
         return {"gid": allrows[:, 0].astype(np.int64), "species": allrows[:, 1].astype(np.int64),
                 "radius": allrows[:, 2], "pos": allrows[:, 3:6], "vel": allrows[:, 6:9],
                 "omega": allrows[:, 9:12], "force": allrows[:, 12:15]}
-
-
-def contact_time(system: DemSystem) -> float:
-    """Shortest contact duration t_c (s) among the system's pair types."""
-    tc = system.tables.contact_time
-    return float(np.min(tc[np.isfinite(tc)])) if np.isfinite(tc).any() else math.inf

@@ -12,7 +12,7 @@ import tempfile
 
 import numpy as np
 
-from solver.dem.contact import ContactModel, Species
+from solver.dem.contact import ContactModel, Species, pair_tables
 from solver.dem.system import DemSystem, Domain
 from solver.dem.walls import box_walls, closed_box_walls
 from solver.validation.registry import Measurement, validation_case
@@ -24,14 +24,14 @@ S_GRAIN = Species(0.002, 2000.0, "S")
 def _collision(e: float, pair: str, steps_per_contact: int, phase: float):
     """One normal impact: returns (rebound/impact speed ratio, contact time / t_c)."""
     contact = ContactModel(k_n=5000.0, restitution=e, friction=0.0)
+    # t_c of the pair (the wall is the last species index), and Δt from it
+    tc = float(pair_tables([S_GRAIN], contact).contact_time[0, 1 if pair == "particle-wall"
+                                                              else 0])
+    dt = tc / steps_per_contact
     v0 = 0.2
     r = 0.5 * S_GRAIN.diameter
     if pair == "particle-wall":
         walls = box_walls(0.02, 0.02, None, 0.005)
-        probe = DemSystem([S_GRAIN], contact, Domain(0.0, 0.02, True), walls=walls,
-                          gravity=(0, 0, 0), dt=1.0)
-        tc = float(probe.tables.contact_time[0, 1])
-        dt = tc / steps_per_contact
         system = DemSystem([S_GRAIN], contact, Domain(0.0, 0.02, True), walls=walls,
                            gravity=(0, 0, 0), dt=dt)
         # start a fraction `phase` of one step's travel before touching
@@ -44,10 +44,6 @@ def _collision(e: float, pair: str, steps_per_contact: int, phase: float):
         def speed(g):
             return g["vel"][0, 2]
     else:
-        probe = DemSystem([S_GRAIN], contact, Domain(0.0, 0.05, True), gravity=(0, 0, 0),
-                          dt=1.0)
-        tc = float(probe.tables.contact_time[0, 0])
-        dt = tc / steps_per_contact
         system = DemSystem([S_GRAIN], contact, Domain(0.0, 0.05, True), gravity=(0, 0, 0),
                            dt=dt)
         g0 = 0.5 * (phase + 2.0) * 2 * v0 * dt

@@ -83,13 +83,8 @@ class SlabTopology:
         return from_left, from_right
 
     def sendrecv_fixed(self, to_left, to_right, from_left, from_right) -> None:
-        """Exchange with buffers whose sizes both sides already know (every step)."""
-        if not self.parallel:
-            if self.left is not None:
-                from_left[...] = to_right
-            if self.right is not None:
-                from_right[...] = to_left
-            return
+        """Exchange with buffers whose sizes both sides already know (every step; MPI only:
+        one rank refreshes its periodic images in compiled code instead)."""
         from mpi4py import MPI
 
         proc = MPI.PROC_NULL
