@@ -30,7 +30,7 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
 from .geometry import FluidGrid
-from .operators import assemble_divergence, assemble_face_gradient
+from .operators import assemble_divergence, assemble_face_gradient, axial_face_share
 
 
 def global_dots(exchange) -> Callable[[list[tuple[np.ndarray, np.ndarray]]], np.ndarray]:
@@ -177,6 +177,7 @@ def build_fft_preconditioner(exchange, cfm: np.ndarray, i0: int, i1: int,
     slices and one halo slice each side); the middle slice's couplings to its three
     neighbours give C_{-1}, C_0, C_{+1}.
     """
+    exchange = exchange.block  # per grid block: its own axis and section
     nj, nk = cfm.shape[3:]
     avg = exchange.sum(cfm[:, :, i0:i1].sum(axis=2)) / exchange.ni_global
     mini = np.ascontiguousarray(np.repeat(avg[:, :, None], 5, axis=2))
@@ -221,6 +222,8 @@ class AxialOperator:
         # iteration absorbs the difference); None builds the exact one for these C, d
         self.precond = precond or self._build_precond(cfm, diag, dirichlet, singular)
         self._work = np.zeros(self.shape)
+        if exchange.interfaces:
+            self._interface_rows(dirichlet)
 
     @staticmethod
     def _assemble(shape, g, i0, i1, diag, dirichlet):
@@ -237,6 +240,41 @@ class AxialOperator:
             k = _identity_rows(k, rows, rows + i0 * nsec)
         return k
 
+    def _interface_rows(self, dirichlet: np.ndarray | None) -> None:
+        """Row sums of G over the first and last axial faces, for the flux matching.
+
+        K x then becomes D (G x)' with (G x)' the fluxes made single-valued across
+        interfaces (``operators.match_interface_flux``): the correction on the last
+        face only changes the rows of the last owned layer, by share * mismatch.
+        """
+        nsec = self.shape[1] * self.shape[2]
+        face = np.arange(nsec)
+        self._g_first = np.asarray(self.G[(self.i0 - 1) * nsec + face].sum(axis=0)).ravel()
+        self._g_last = np.asarray(self.G[(self.i1 - 1) * nsec + face].sum(axis=0)).ravel()
+        share = axial_face_share(self.grid, self.i1 - 1)
+        if dirichlet is not None:
+            share = np.where(dirichlet, 0.0, share)
+            share /= share.sum()
+        self._share = share.ravel()
+        # coarse space of the block-Jacobi preconditioner: one constant per grid block
+        # (each block's FFT preconditioner of a singular operator removes its own mean,
+        # so without it the block offsets would never be corrected)
+        nb, me = len(self.ex.sections), self.ex.block_id
+        coarse = np.zeros((nb, nb))
+        for c in range(nb):
+            col = np.zeros(nb)
+            col[me] = self.matvec(np.full(self.nown, float(c == me))).sum()
+            coarse[:, c] = self.ex.sum(col)
+        self._coarse = np.linalg.pinv(coarse)
+
+    def _apply(self, w: np.ndarray) -> np.ndarray:
+        y = self.K @ w
+        if self.ex.interfaces:
+            right = self.ex.interface_totals(float(self._g_first @ w))
+            if right is not None:
+                y[-self._share.size:] += self._share * (float(right) - float(self._g_last @ w))
+        return y
+
     def _build_precond(self, cfm, diag, dirichlet, singular) -> FFTModePreconditioner:
         return build_fft_preconditioner(self.ex, cfm, self.i0, self.i1, diag, dirichlet,
                                         singular)
@@ -251,12 +289,24 @@ class AxialOperator:
     def matvec(self, x: np.ndarray) -> np.ndarray:
         """K x for owned values ``x`` (flat, or (nsys, n) row by row)."""
         if x.ndim == 2:
-            return np.stack([self.K @ self.full(xi).ravel() for xi in x])
-        return self.K @ self.full(x).ravel()
+            return np.stack([self._apply(self.full(xi).ravel()) for xi in x])
+        return self._apply(self.full(x).ravel())
 
     def prec(self, r: np.ndarray) -> np.ndarray:
-        """Preconditioner applied to owned residual values (flat or (nsys, n))."""
-        return apply_axial_precond(self.precond, self.ex, self.grid, r)
+        """Preconditioner applied to owned residual values (flat or (nsys, n)).
+
+        Across non-matching interfaces: block Jacobi (each block's FFT-mode
+        preconditioner) plus the additive coarse correction of the block constants,
+        c = E^+ Z^T r with E = Z^T K Z, Z the block indicator vectors.
+        """
+        y = apply_axial_precond(self.precond, self.ex, self.grid, r)
+        if self.ex.interfaces:
+            nb, me = len(self.ex.sections), self.ex.block_id
+            zr = np.zeros(np.shape(r)[:-1] + (nb,))
+            zr[..., me] = r.sum(axis=-1)
+            c = self.ex.sum(zr) @ self._coarse.T
+            y = y + c[..., me, None] if y.ndim == 2 else y + c[me]
+        return y
 
     def dot(self, a: np.ndarray, b: np.ndarray) -> float:
         """Global dot product."""
@@ -271,7 +321,12 @@ class AxialOperator:
 
 def apply_axial_precond(precond: FFTModePreconditioner, exchange, grid: FluidGrid,
                         r: np.ndarray) -> np.ndarray:
-    """Gather owned residuals (flat (n,) or (nsys, n)) along the axis, apply, take own."""
+    """Gather owned residuals (flat (n,) or (nsys, n)) along the axis, apply, take own.
+
+    With several grid blocks (non-matching interfaces) this is block Jacobi: each block
+    applies the preconditioner of its own axially periodic operator.
+    """
+    exchange = exchange.block
     nj, nk = grid.shape[1:]
     m = nj * nk
     if r.ndim == 1:

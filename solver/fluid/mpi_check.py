@@ -1,9 +1,11 @@
 """Decomposition check: run the fluid on an axially split pipe over MPI ranks.
 
     mpiexec -n R python -m solver.fluid.mpi_check OUT.npz [--steps 100] [--n-cross 8]
-        [--n-axial 16] [--turbulence laminar|k-epsilon]
+        [--n-axial 16] [--turbulence laminar|k-epsilon] [--nonmatching 8,12/1,1]
 
-Each rank owns one axial block (``solver.parallel.halo.MPIAxialExchange``); the flow is
+Each rank owns one axial block (``solver.parallel.halo.MPIAxialExchange``), or, with
+``--nonmatching``, part of one of the grid blocks of different sections
+(``multiblock.nonmatching_pipe``); the flow is
 the low-Phi blob case of the continuity validation (a moving 3D liquid-fraction field
 with a Poiseuille start, so all three velocity components and the pressure are
 non-trivial). Rank 0 writes the gathered velocity, pressure (and k, eps) to OUT.npz.
@@ -17,33 +19,52 @@ import argparse
 import numpy as np
 
 from .geometry import from_periodic_grid
+from .pressure import PressureConfig
 from .solver import FluidConfig, FluidSolver, uniform_drive
 
 LENGTH = 0.09
 RADIUS = 0.025
 
 
-def run(n_cross: int, n_axial: int, steps: int, turbulence: str = "laminar",
-        comm=None) -> dict[str, np.ndarray] | None:
-    """Run the check problem; returns the gathered fields (on rank 0 / serially)."""
+def _setup(n_cross: int, n_axial: int, comm, nonmatching: tuple[tuple[int, ...],
+                                                                 tuple[int, ...]] | None):
     from solver.grid.pipe import make_pipe
     from solver.parallel.halo import MPIAxialExchange, PeriodicExchange
 
-    from .validation import BETA, blob_phi
+    from .multiblock import nonmatching_pipe
+    from .validation import BETA
 
     halo = 3
-    pg = make_pipe(diameter=2 * RADIUS, length=LENGTH, n_axial=n_axial, n_cross=n_cross,
-                   first_cell=None, beta=BETA)
-    if comm is None:
-        ex = PeriodicExchange(n_axial, halo)
-    else:
-        ex = MPIAxialExchange(comm, n_axial, halo)
-    grid = from_periodic_grid(pg, halo, ex.i_offset, ex.ni)
+    kw = {"diameter": 2 * RADIUS, "length": LENGTH, "first_cell": None, "beta": BETA}
+    if nonmatching is not None:
+        return nonmatching_pipe(comm, nonmatching[0], nonmatching[1], n_axial, halo=halo,
+                                **kw)
+    pg = make_pipe(n_axial=n_axial, n_cross=n_cross, **kw)
+    ex = PeriodicExchange(n_axial, halo) if comm is None else MPIAxialExchange(comm, n_axial,
+                                                                               halo)
+    return from_periodic_grid(pg, halo, ex.i_offset, ex.ni), ex
+
+
+def run(n_cross: int, n_axial: int, steps: int, turbulence: str = "laminar",
+        comm=None, nonmatching=None, pressure_tol: float = 1e-8
+        ) -> dict[str, np.ndarray] | None:
+    """Run the check problem; returns the gathered fields (on rank 0 / serially).
+
+    ``nonmatching`` = (section cells per block, ranks per block) runs it on a pipe of
+    axial blocks with different sections (``multiblock.nonmatching_pipe``); the fields
+    are then returned per block (``u_b0``, ``p_b0``, ...). ``pressure_tol`` is the
+    pressure solver's relative residual: two decompositions agree to about this level
+    times the growth over the steps, since their reductions sum in different orders.
+    """
+    from .validation import blob_phi
+
+    grid, ex = _setup(n_cross, n_axial, comm, nonmatching)
     turb = turbulence == "k-epsilon"
     nu = 1.004e-6 if turb else 1e-4
     u_c = 0.5 if turb else 0.01
     force = 4.0 * 1e-4 * 0.01 / RADIUS**2 if not turb else 0.02
-    cfg = FluidConfig(nu=nu, turbulence=turbulence, theta=1.0 if turb else 0.5)
+    cfg = FluidConfig(nu=nu, turbulence=turbulence, theta=1.0 if turb else 0.5,
+                      pressure=PressureConfig(tol=pressure_tol))
     s = FluidSolver(grid, ex, cfg, uniform_drive(lambda t: force))
     r = np.minimum(np.hypot(grid.x[1], grid.x[2]), RADIUS)
     u0 = np.zeros((3,) + grid.shape)
@@ -55,21 +76,120 @@ def run(n_cross: int, n_axial: int, steps: int, turbulence: str = "laminar",
     speed = 0.02
     s.set_liquid_fraction(blob_phi(grid, 0.0, speed, LENGTH))
     dt = 0.25 * LENGTH / n_axial / speed
-    iters = []
+    iters, cont, volume = [], [], []
     for _ in range(steps):
         h = min(dt, s.stable_dt())  # CFL limit (a global max: same on every decomposition)
         info = s.step(h, phi_new=blob_phi(grid, s.t + h, speed, LENGTH))
         iters.append(info.pressure_iterations)
+        cont.append(info.continuity_residual)
+        volume.append(ex.sum(float((s.phi * s.vol)[s.i0:s.i1].sum())))
     own = slice(s.i0, s.i1)
-    out = {
-        "u": np.moveaxis(ex.gather(np.ascontiguousarray(np.moveaxis(s.u[:, own], 0, -1))),
-                         -1, 0),
-        "p": ex.gather(np.ascontiguousarray(s.p[own])),
-        "k": ex.gather(np.ascontiguousarray(s.k[own])),
-        "eps": ex.gather(np.ascontiguousarray(s.eps[own])),
-        "pressure_iterations": np.array(iters, float),
-    }
+    fields = {"u": np.ascontiguousarray(np.moveaxis(s.u[:, own], 0, -1)),
+              "p": np.ascontiguousarray(s.p[own]), "k": np.ascontiguousarray(s.k[own]),
+              "eps": np.ascontiguousarray(s.eps[own])}
+    out = {"pressure_iterations": np.array(iters, float),
+           "continuity_residual": np.array(cont, float),
+           "liquid_volume": np.array(volume, float)}
+    for key, val in fields.items():
+        if nonmatching is None:
+            out[key] = ex.gather(val)
+        else:
+            for b, part in enumerate(ex.gather_blocks(val) or []):
+                out[f"{key}_b{b}"] = part
+    for key in [k for k in out if k == "u" or k.startswith("u_b")]:
+        out[key] = np.moveaxis(out[key], -1, 0)
     return out if ex.rank == 0 else None
+
+
+def poiseuille_nonmatching(comm, n_cross: tuple[int, ...], ranks_per_block: tuple[int, ...],
+                           n_axial: int, nu: float = 1e-4, u_centre: float = 0.01,
+                           t_end_diffusion: float = 2.5) -> dict[str, np.ndarray] | None:
+    """Steady laminar pipe flow on a pipe of blocks with different sections.
+
+    As the ``poiseuille`` validation case (backward Euler from rest for
+    ``t_end_diffusion`` R^2/nu), on ``multiblock.nonmatching_pipe``. Returns on rank 0,
+    per block: centreline velocity and flow rate (Simpson over the section) at the
+    block's first owned layer; and the volume flux through every axial dual face of the
+    domain, in axial order, and the worst continuity residual over the steps.
+    """
+    from .multiblock import nonmatching_pipe
+    from .validation import BETA, section_weights
+
+    grid, ex = nonmatching_pipe(comm, n_cross, ranks_per_block, n_axial, diameter=2 * RADIUS,
+                                length=LENGTH, first_cell=None, beta=BETA)
+    force = 4.0 * nu * u_centre / RADIUS**2
+    s = FluidSolver(grid, ex, FluidConfig(nu=nu, dt_max=0.05 * RADIUS**2 / nu, theta=1.0),
+                    uniform_drive(lambda t: force))
+    worst, iters = 0.0, []
+    while s.t < t_end_diffusion * RADIUS**2 / nu:
+        info = s.step()
+        worst = max(worst, info.continuity_residual)
+        iters.append(info.pressure_iterations)
+    c = (grid.shape[1] - 1) // 2
+    mine = np.array([[s.u[0, s.i0, c, c], float((section_weights(grid) * s.u[0, s.i0]).sum())]])
+    # fluxes through the owned layers' upper faces, + the face below the first layer
+    planes = s.flux[0, s.i0 - 1:s.i1].sum(axis=(1, 2))
+    firsts = comm.gather((ex.block_id, mine) if ex.block.rank == 0 else None, root=0)
+    faces = comm.gather((ex.i_offset, planes), root=0)
+    if ex.rank != 0:
+        return None
+    blocks = np.concatenate([m for _, m in sorted((f for f in firsts if f is not None),
+                                                  key=lambda t: t[0])])
+    return {"centreline_u": blocks[:, 0], "flow_rate": blocks[:, 1],
+            "plane_flux": np.concatenate([f for _, f in sorted(faces, key=lambda t: t[0])]),
+            "continuity_residual": np.array(worst),
+            "pressure_iterations": np.array(iters, float),
+            "force": np.array(force), "nu": np.array(nu), "u_centre": np.array(u_centre)}
+
+
+def interface_check(comm, n_cross: tuple[int, ...], n_axial: int) -> dict | None:
+    """Operator checks of a non-matching pipe (``multiblock.nonmatching_pipe``, one rank
+    per block), returned on rank 0:
+
+    - ``fill_error``: max error of the interpolated ghost layers for the smooth field
+      f = cos(2 pi x / L) exp(y / R) (1 + (z / R)^2), relative to max |f|, at both
+      resolutions (``fill_error_interior``: without the wall ring);
+    - ``null_constant``: max |A 1| (the pressure operator annihilates constants);
+    - ``conservation``: |sum(A x)| / sum|A x| for random x (the interface fluxes are
+      single-valued, so the discrete divergence telescopes to zero over the domain);
+    - ``iterations``: BiCGSTAB iterations for a random compatible right-hand side with
+      the blob Phi, at the given resolution and at twice it in every direction;
+    - ``null_constant``, ``conservation`` at the given resolution.
+    """
+    from .multiblock import nonmatching_pipe
+    from .pressure import PressureSolver
+    from .validation import BETA, blob_phi
+
+    out = {}
+    for level, scale in enumerate((1, 2)):
+        cells = tuple(scale * c for c in n_cross)
+        grid, ex = nonmatching_pipe(comm, cells, (1,) * len(cells), scale * n_axial,
+                                    diameter=2 * RADIUS, length=LENGTH, first_cell=None,
+                                    beta=BETA)
+        ps = PressureSolver(grid, ex)
+        ps.set_phi(blob_phi(grid, 0.0, 0.0, LENGTH))
+        rng = np.random.default_rng(ex.rank)
+        b = rng.standard_normal(ps.nown)
+        _, info = ps.solve(b)
+        out.setdefault("iterations", []).append(info.iterations)
+        x, y, z = grid.x
+        exact = np.cos(2 * np.pi * x / LENGTH) * np.exp(y / RADIUS) * (1 + (z / RADIUS) ** 2)
+        f = exact.copy()
+        f[:ps.i0] = 0.0
+        f[ps.i1:] = 0.0
+        ex.fill(f)
+        err = np.abs(f - exact) / np.abs(exact).max()
+        out.setdefault("fill_error", []).append(ex.max(float(err.max())))
+        out.setdefault("fill_error_interior", []).append(
+            ex.max(float(err[:, 1:-1, 1:-1].max())))
+        if level:
+            continue
+        out["null_constant"] = ex.max(float(np.abs(ps.matvec(np.ones(ps.nown))).max()))
+        ax = ps.matvec(rng.standard_normal(ps.nown))
+        out["conservation"] = abs(ex.sum(float(ax.sum()))) / ex.sum(float(np.abs(ax).sum()))
+    if comm.Get_rank() != 0:
+        return None
+    return {k: np.array(v, float) for k, v in out.items()}
 
 
 def bench(n_cross: int, n_axial: int, steps: int, warmup: int, turbulence: str,
@@ -122,6 +242,19 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--n-cross", type=int, default=8)
     ap.add_argument("--n-axial", type=int, default=16)
     ap.add_argument("--turbulence", default="laminar")
+    ap.add_argument("--nonmatching", metavar="CELLS/RANKS",
+                    help="blocks with different sections, e.g. 8,12/1,1 (cells per "
+                         "section side / ranks per block)")
+    ap.add_argument("--pressure-tol", type=float, default=1e-8)
+    ap.add_argument("--poiseuille", action="store_true",
+                    help="steady Poiseuille flow on the --nonmatching pipe instead")
+    ap.add_argument("--nu", type=float, default=1e-4, help="--poiseuille viscosity [m^2/s]")
+    ap.add_argument("--u-centre", type=float, default=0.01,
+                    help="--poiseuille centreline velocity [m/s]")
+    ap.add_argument("--t-end-diffusion", type=float, default=2.5,
+                    help="--poiseuille run length [R^2/nu]")
+    ap.add_argument("--interface-check", action="store_true",
+                    help="operator checks of the --nonmatching pipe instead")
     ap.add_argument("--bench", action="store_true",
                     help="time the steps instead; OUT is then a JSON file")
     ap.add_argument("--warmup", type=int, default=3)
@@ -137,7 +270,19 @@ def main(argv: list[str] | None = None) -> int:
             with open(a.out, "w") as fh:
                 json.dump(res, fh)
         return 0
-    res = run(a.n_cross, a.n_axial, a.steps, a.turbulence, world_comm())
+    nonmatching = None
+    if a.nonmatching:
+        cells, ranks = a.nonmatching.split("/")
+        nonmatching = (tuple(int(v) for v in cells.split(",")),
+                       tuple(int(v) for v in ranks.split(",")))
+    if a.interface_check:
+        res = interface_check(world_comm(), nonmatching[0], a.n_axial)
+    elif a.poiseuille:
+        res = poiseuille_nonmatching(world_comm(), *nonmatching, a.n_axial, a.nu, a.u_centre,
+                                     a.t_end_diffusion)
+    else:
+        res = run(a.n_cross, a.n_axial, a.steps, a.turbulence, world_comm(), nonmatching,
+                  a.pressure_tol)
     if res is not None:
         np.savez(a.out, **res)
     return 0

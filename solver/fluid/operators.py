@@ -286,3 +286,32 @@ def assemble_divergence(shape: tuple[int, int, int], i0: int, i1: int) -> sp.csr
         vals.append(-np.ones(int(ok.sum())))
     return sp.csr_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))),
                          shape=(ii.size, 3 * n))
+
+
+def axial_face_share(grid, i: int) -> np.ndarray:
+    """Area fractions (nj, nk) of the axial dual faces between layers i and i + 1.
+
+    |<J dxi^0/dx>_f| times the dual-face weights, normalized to sum to one: how an
+    interface flux mismatch is shared out over the face (``match_interface_flux``).
+    """
+    area = 0.5 * (grid.s_x[0, :, i] + grid.s_x[0, :, i + 1])
+    a = np.sqrt((area**2).sum(axis=0)) * grid.wj[:, None] * grid.wk[None, :]
+    return a / a.sum()
+
+
+def match_interface_flux(exchange, flux: np.ndarray, i0: int, i1: int,
+                         share: np.ndarray) -> None:
+    """Make the axial flux through a non-matching block interface single-valued, in place.
+
+    ``flux`` (3, NI, nj, nk) face fluxes; ``share`` (nj, nk) from ``axial_face_share`` of
+    the last owned face. Across an interface the right-hand block's flux is the
+    interface flux (``solver.parallel.halo.MPIBlockExchange``): the left-hand rank adds
+    share * (its total - own total) to its last face, a correction of the order of the
+    interpolation error. Collective over the ring; nothing happens without interfaces.
+    """
+    if not exchange.interfaces:
+        return
+    right = exchange.interface_totals(float(flux[0, i0 - 1].sum()))
+    if right is not None:
+        face = flux[0, i1 - 1]
+        face += share * (float(right) - float(face.sum()))

@@ -31,7 +31,7 @@ import numpy as np
 
 from .geometry import FluidGrid
 from .krylov import AxialOperator
-from .operators import face_metric
+from .operators import axial_face_share, face_metric, match_interface_flux
 
 
 @dataclass(frozen=True)
@@ -76,6 +76,9 @@ class PressureSolver:
         self.shape = grid.shape
         self.nown = grid.ni * grid.shape[1] * grid.shape[2]
         self.op: AxialOperator | None = None
+        # unknowns of the whole domain (blocks may have different sections)
+        self._n_total = exchange.sum(float(self.nown))
+        self.interface_share = axial_face_share(grid, self.i1 - 1)
         self._nset = 0
         self.set_phi(np.ones(self.shape))
 
@@ -108,12 +111,13 @@ class PressureSolver:
 
     def face_gradient(self, phi_full: np.ndarray) -> np.ndarray:
         """G phi as face fluxes (3, NI, nj, nk); ``phi_full`` has its halo filled."""
-        return (self.op.G @ phi_full.ravel()).reshape((3,) + self.shape)
+        flux = (self.op.G @ phi_full.ravel()).reshape((3,) + self.shape)
+        match_interface_flux(self.ex, flux, self.i0, self.i1, self.interface_share)
+        return flux
 
     def project_rhs(self, b: np.ndarray) -> np.ndarray:
         """b minus its global mean: the part of b in the range of A."""
-        n = self.ex.ni_global * self.shape[1] * self.shape[2]
-        return b - self.ex.sum(float(b.sum())) / n
+        return b - self.ex.sum(float(b.sum())) / self._n_total
 
     def solve(self, b: np.ndarray, x0: np.ndarray | None = None) -> tuple[np.ndarray, SolveInfo]:
         """Solve A phi = P b (P: projection onto the range) by preconditioned BiCGSTAB.
@@ -133,7 +137,6 @@ class PressureSolver:
         if bn == 0.0:
             return np.zeros_like(b), SolveInfo(0, 0.0, 0.0)
         x, it, _ = self.op.solve(b, self.cfg.tol, self.cfg.maxiter, x0)
-        n = self.ex.ni_global * self.shape[1] * self.shape[2]
-        x = x - self.ex.sum(float(x.sum())) / n
+        x = x - self.ex.sum(float(x.sum())) / self._n_total
         r = b - self.matvec(x)
         return x, SolveInfo(it, np.sqrt(self.op.dot(r, r)) / bn, bn)

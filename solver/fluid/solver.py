@@ -28,7 +28,7 @@ import numpy as np
 
 from .advection import advect, contravariant, departure_points
 from .geometry import FluidGrid
-from .operators import divergence, face_flux, face_metric, node_gradient
+from .operators import divergence, face_flux, face_metric, match_interface_flux, node_gradient
 from .pressure import PressureConfig, PressureSolver
 from .turbulence import KEpsilonConstants, eddy_viscosity, source_update, strain_rate_sq
 from .viscous import ImplicitDiffusion, face_average, transpose_stress, velocity_gradients
@@ -294,6 +294,7 @@ class FluidSolver:
             self._phi_set = phi.copy()
         fstar = np.zeros_like(self.u)
         face_flux(ustar, g.s_x, phi, g.wj, g.wk, i0, i1, fstar)
+        match_interface_flux(self.ex, fstar, i0, i1, self.pressure.interface_share)
         div = np.zeros(g.shape)
         divergence(fstar, i0, i1, div)
         dphi = (phi - phi_old) * self.vol / dt

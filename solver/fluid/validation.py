@@ -87,14 +87,21 @@ def run_poiseuille(n_cross: int, n_axial: int, nu: float, u_centre: float,
     return s, force, worst_div
 
 
-@validation_case("poiseuille", reduced={"n_cross": 16}, n_cross=24, n_axial=4, nu=1e-4,
-                 u_centre=0.01, t_end_diffusion=2.5)
+@validation_case("poiseuille", reduced={"n_cross": 16, "nonmatching": (16, 24)}, n_cross=24,
+                 n_axial=4, nu=1e-4, u_centre=0.01, t_end_diffusion=2.5,
+                 nonmatching=(24, 32))
 def poiseuille(n_cross: int, n_axial: int, nu: float, u_centre: float,
-               t_end_diffusion: float) -> list[Measurement]:
+               t_end_diffusion: float, nonmatching: tuple[int, ...]) -> list[Measurement]:
     """Steady laminar pipe flow: centreline velocity and flow rate within 0.5%.
 
     Started from rest and run for ``t_end_diffusion`` R^2/nu: the slowest mode decays as
     exp(-j0^2 nu t / R^2), j0 = 2.405, so 2.5 R^2/nu leaves 5e-7 of the transient.
+
+    Then the same on a pipe of two grid blocks with ``nonmatching`` section cells (one
+    MPI rank each, ``multiblock.nonmatching_pipe``): each block's centreline velocity and
+    flow rate within 0.5% (the same limit: the interface must not spoil the accuracy),
+    continuity to 1e-8, and the same volume flux through every axial face of both
+    blocks to 1e-10 (the interface flux is single-valued, so mass is conserved across it).
     """
     s, force, worst_div = run_poiseuille(n_cross, n_axial, nu, u_centre, t_end_diffusion)
     g = s.g
@@ -114,7 +121,41 @@ def poiseuille(n_cross: int, n_axial: int, nu: float, u_centre: float,
         # steady state to ~5e-7 of the transient (docstring), so the budget closes to 1e-5
         Measurement("momentum_budget", loss, drive, 1e-5, p),
         Measurement("plane_flux_spread", spread, 0.0, 1e-10, p, absolute=True),
-    ]
+    ] + (_poiseuille_nonmatching(nonmatching, nu, u_centre, t_end_diffusion)
+         if nonmatching else [])
+
+
+def _poiseuille_nonmatching(cells: tuple[int, ...], nu: float, u_centre: float,
+                            t_end_diffusion: float) -> list[Measurement]:
+    import tempfile
+    from pathlib import Path
+
+    from solver.parallel.launch import run_mpi
+
+    with tempfile.TemporaryDirectory() as tmp:
+        path = Path(tmp) / "poiseuille.npz"
+        spec = ",".join(str(c) for c in cells) + "/" + ",".join("1" for _ in cells)
+        run_mpi(["solver.fluid.mpi_check", str(path), "--poiseuille", "--n-axial",
+                 str(4 * len(cells)), "--nonmatching", spec, "--nu", repr(nu), "--u-centre",
+                 repr(u_centre), "--t-end-diffusion", repr(t_end_diffusion)], len(cells),
+                timeout=900)
+        got = dict(np.load(path))
+    q_exact = analytic.poiseuille_flow_rate(RADIUS, float(got["force"]), nu)
+    out = []
+    for b, n in enumerate(cells):
+        p = {"sections": spec, "block": b, "n_cross": n}
+        out.append(Measurement("centreline_u_nonmatching", float(got["centreline_u"][b]),
+                               u_centre, 5e-3, p))
+        out.append(Measurement("flow_rate_nonmatching", float(got["flow_rate"][b]), q_exact,
+                               5e-3, p))
+    planes = got["plane_flux"]
+    p = {"sections": spec}
+    out.append(Measurement("divergence_nonmatching", float(got["continuity_residual"]), 0.0,
+                           1e-8, p, absolute=True))
+    out.append(Measurement("plane_flux_spread_nonmatching",
+                           float(np.ptp(planes) / np.abs(planes).mean()), 0.0, 1e-10, p,
+                           absolute=True))
+    return out
 
 
 # -- Womersley ----------------------------------------------------------------------------
@@ -383,15 +424,23 @@ def turbulent_pipe(reynolds: tuple[float, ...], n_cross: int,
 
 # -- domain decomposition -----------------------------------------------------------------
 @validation_case("decomposition-fluid", reduced={"ranks": (2, 4)}, ranks=(1, 2, 4),
-                 steps=100, n_cross=8, n_axial=16, turbulence="laminar")
+                 steps=100, n_cross=8, n_axial=16, turbulence="laminar",
+                 nonmatching=(8, 12))
 def decomposition_fluid(ranks: tuple[int, ...], steps: int, n_cross: int, n_axial: int,
-                        turbulence: str) -> list[Measurement]:
+                        turbulence: str, nonmatching: tuple[int, ...]) -> list[Measurement]:
     """1, 2 and 4 axial blocks over MPI give the serial flow field after 100 steps.
 
     The problem is the moving low-Phi blob (3D velocity and pressure). Measured:
     max |u_R - u_serial| / max |u_serial| and the same for p, limit 1e-8 (issue). The
     preconditioner is global and the reductions differ only in summation order, so
     round-off level (~1e-15) is expected.
+
+    Non-matching split: the pipe as two grid blocks with ``nonmatching`` section cells
+    (``multiblock.nonmatching_pipe``), one rank per block against two ranks per block;
+    same measure and limit. Its preconditioner is block Jacobi, whose iteration count
+    can flip by one between decompositions from round-off alone; that moves the fields
+    by the solver tolerance (measured 1.0e-8 in p at the default 1e-8), so this pair is
+    solved to 1e-12 to measure the decomposition rather than the stopping rule.
     """
     import tempfile
     from pathlib import Path
@@ -401,18 +450,32 @@ def decomposition_fluid(ranks: tuple[int, ...], steps: int, n_cross: int, n_axia
     from .mpi_check import run
 
     ref = run(n_cross, n_axial, steps, turbulence)
+    keys = ("u", "p") + (("k", "eps") if turbulence == "k-epsilon" else ())
     out = []
+    p = {"steps": steps, "n_cross": n_cross, "n_axial": n_axial, "turbulence": turbulence}
+
+    def differences(got, want, suffix, params):
+        for key in keys:
+            parts = [k for k in want if k == key or k.startswith(key + "_b")]
+            err = max(float(np.abs(got[k] - want[k]).max() / np.abs(want[k]).max())
+                      for k in parts)
+            out.append(Measurement(f"{key}_{suffix}", err, 0.0, 1e-8, params, absolute=True))
+
+    def launch(tmp, nr, extra):
+        path = Path(tmp) / f"r{nr}{'nm' if extra else ''}.npz"
+        run_mpi(["solver.fluid.mpi_check", str(path), "--steps", str(steps), "--n-cross",
+                 str(n_cross), "--n-axial", str(n_axial), "--turbulence", turbulence]
+                + extra, nr, timeout=900)
+        return dict(np.load(path))
+
     with tempfile.TemporaryDirectory() as tmp:
         for nr in ranks:
-            path = Path(tmp) / f"r{nr}.npz"
-            run_mpi(["solver.fluid.mpi_check", str(path), "--steps", str(steps),
-                     "--n-cross", str(n_cross), "--n-axial", str(n_axial),
-                     "--turbulence", turbulence], nr, timeout=900)
-            got = np.load(path)
-            p = {"ranks": nr, "steps": steps, "n_cross": n_cross, "n_axial": n_axial,
-                 "turbulence": turbulence}
-            keys = ("u", "p") + (("k", "eps") if turbulence == "k-epsilon" else ())
-            for key in keys:
-                err = float(np.abs(got[key] - ref[key]).max() / np.abs(ref[key]).max())
-                out.append(Measurement(f"{key}_ranks{nr}", err, 0.0, 1e-8, p, absolute=True))
+            differences(launch(tmp, nr, []), ref, f"ranks{nr}", {"ranks": nr, **p})
+        if nonmatching:
+            cells = ",".join(str(c) for c in nonmatching)
+            nb = len(nonmatching)
+            one, two = (launch(tmp, nb * per, ["--nonmatching", f"{cells}/" + ",".join(
+                [str(per)] * nb), "--pressure-tol", "1e-12"]) for per in (1, 2))
+            differences(two, one, "nonmatching", {"ranks": f"{nb} vs {2 * nb}",
+                                                  "sections": cells, **p})
     return out

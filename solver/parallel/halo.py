@@ -7,11 +7,19 @@ metric tensors ``(3, 3, NI, nj, nk)``). An exchanger also provides the global re
 and the axial gather the fluid's Krylov solver and preconditioner need, so the fluid code
 never touches MPI itself.
 
-Two implementations share one interface:
+Three implementations share one interface:
 - :class:`PeriodicExchange`: one block holding the whole periodic axis (copies its own
   ends into its halos);
 - :class:`MPIAxialExchange`: one block per rank on a ring (rank r owns layers
-  ``offsets[r] : offsets[r] + counts[r]``), ghosts by ``Sendrecv`` with both neighbours.
+  ``offsets[r] : offsets[r] + counts[r]``), ghosts by ``Sendrecv`` with both neighbours;
+- :class:`MPIBlockExchange`: several grid blocks along the axis whose cross-section
+  lattices differ (non-matching interfaces); each block is split over one or more ranks.
+  Ghost layers that cross an interface are interpolated from the neighbour's layers.
+
+Every exchanger has ``block``: the exchanger of the grid block this rank belongs to (itself
+for the single-block ones), whose ``sum``/``gather``/``ni_global``/``i_offset`` the
+fluid's axial preconditioner uses, so that it stays exact per block; and
+``interface_totals`` (see :class:`MPIBlockExchange`), a no-op without interfaces.
 """
 
 from __future__ import annotations
@@ -58,8 +66,42 @@ class PeriodicExchange:
         """All owned layers of the domain, in axial order: (ni_global, ...)."""
         return owned
 
+    interfaces = False
 
-class MPIAxialExchange:
+    @property
+    def block(self) -> PeriodicExchange:
+        """The exchanger of this rank's grid block (the whole domain here)."""
+        return self
+
+    def interface_totals(self, left_totals):
+        """No non-matching interfaces: nothing to match (see MPIBlockExchange)."""
+        return None
+
+
+class _MPIReductions:
+    """Global reductions over ``self.comm``."""
+
+    comm = None
+
+    def sum(self, x):
+        """Global sum over all ranks of a scalar or array."""
+        from mpi4py import MPI
+
+        if np.isscalar(x):
+            return self.comm.allreduce(float(x), op=MPI.SUM)
+        x = np.ascontiguousarray(x, dtype=float)
+        out = np.empty_like(x)
+        self.comm.Allreduce(x, out, op=MPI.SUM)
+        return out
+
+    def max(self, x):
+        """Global maximum over all ranks of a scalar."""
+        from mpi4py import MPI
+
+        return self.comm.allreduce(float(x), op=MPI.MAX)
+
+
+class MPIAxialExchange(_MPIReductions):
     """One axial block per rank of ``comm``, periodic ring of neighbours.
 
     Parameters
@@ -98,23 +140,6 @@ class MPIAxialExchange:
                            recvtag=2)
         a[..., h + n:, :, :] = recv
 
-    def sum(self, x):
-        """Global sum over ranks of a scalar or array."""
-        from mpi4py import MPI
-
-        if np.isscalar(x):
-            return self.comm.allreduce(float(x), op=MPI.SUM)
-        x = np.ascontiguousarray(x, dtype=float)
-        out = np.empty_like(x)
-        self.comm.Allreduce(x, out, op=MPI.SUM)
-        return out
-
-    def max(self, x):
-        """Global maximum over ranks of a scalar."""
-        from mpi4py import MPI
-
-        return self.comm.allreduce(float(x), op=MPI.MAX)
-
     def gather(self, owned: np.ndarray) -> np.ndarray:
         """All ranks' owned layers in axial order: (ni_global, ...)."""
         owned = np.ascontiguousarray(owned, dtype=float)
@@ -123,6 +148,145 @@ class MPIAxialExchange:
         self.comm.Allgatherv(owned, [out, [c * per for c in self.counts],
                                      [o * per for o in self.offsets], _mpi_double()])
         return out
+
+    interfaces = False
+
+    @property
+    def block(self) -> MPIAxialExchange:
+        """The exchanger of this rank's grid block (the whole domain here)."""
+        return self
+
+    def interface_totals(self, left_totals):
+        """No non-matching interfaces: nothing to match (see MPIBlockExchange)."""
+        return None
+
+
+class MPIBlockExchange(_MPIReductions):
+    """Grid blocks along a periodic axis with non-matching cross-sections, over MPI.
+
+    Block b has ``layers[b]`` axial node layers and a section of ``sections[b]`` = (nj,
+    nk) nodes; it is split over ``ranks_per_block[b]`` consecutive ranks (near-equal
+    axial parts), blocks in axial order, so the ranks form one periodic ring. All blocks
+    share the axial node positions, so a ghost layer that crosses an interface lies on
+    the neighbour block's node layer and is filled by interpolating within that layer:
+    ``interp[(donor, receiver)]`` is the sparse (m_receiver, m_donor) matrix of the grid
+    package's local-cubic face interpolation (``solver.grid.interface``) between the two
+    section lattices (m = nj nk, C order). Within a block, ghosts are plain copies.
+
+    Conservation across an interface: the two sides compute the axial face flux through
+    the interface on their own lattices, which differ by the interpolation error. The
+    right-hand block's flux is taken as the interface flux; :meth:`interface_totals`
+    hands its total to the left-hand rank, which corrects its own face (the fluid side,
+    ``operators.match_interface_flux``), so that every flux leaving one block enters the
+    next and the discrete continuity equation telescopes over the whole domain.
+
+    Parameters
+    ----------
+    comm : mpi4py communicator of sum(ranks_per_block) ranks.
+    layers, sections, ranks_per_block : per block, see above.
+    halo : ghost layers per side.
+    interp : {(donor block, receiver block): scipy sparse (m_r, m_d)} for every pair of
+        axial neighbours (both directions; a 1-block ring has none).
+    """
+
+    interfaces = True
+
+    def __init__(self, comm, layers, sections, ranks_per_block, halo: int, interp: dict):
+        nb = len(layers)
+        if not (len(sections) == len(ranks_per_block) == nb):
+            raise ValueError("layers, sections and ranks_per_block need one entry per block")
+        if min(ranks_per_block) < 1:
+            raise ValueError("every block needs at least one rank (ranks_per_block)")
+        if sum(ranks_per_block) != comm.Get_size():
+            raise ValueError(f"{sum(ranks_per_block)} ranks requested by ranks_per_block, "
+                             f"the communicator has {comm.Get_size()}")
+        self.comm = comm
+        self.rank = comm.Get_rank()
+        self.size = comm.Get_size()
+        self.halo = halo
+        owner = np.repeat(np.arange(nb), ranks_per_block)
+        self.block_of_rank = owner
+        self.block_id = int(owner[self.rank])
+        self.sections = [tuple(int(v) for v in sec) for sec in sections]
+        self.section = self.sections[self.block_id]
+        sub = comm.Split(color=self.block_id, key=self.rank)
+        self._block = MPIAxialExchange(sub, int(layers[self.block_id]), halo)
+        self.ni = self._block.ni
+        # global axial index of the first owned layer (all blocks share the axis)
+        self.i_offset = int(sum(layers[:self.block_id])) + self._block.i_offset
+        self.ni_global = int(sum(layers))
+        self.left = (self.rank - 1) % self.size
+        self.right = (self.rank + 1) % self.size
+        lb, rb = int(owner[self.left]), int(owner[self.right])
+        self.left_interface = lb != self.block_id
+        self.right_interface = rb != self.block_id
+        self._left_block, self._right_block = lb, rb
+        self.left_interp = interp[(lb, self.block_id)] if self.left_interface else None
+        self.right_interp = interp[(rb, self.block_id)] if self.right_interface else None
+
+    @property
+    def block(self) -> MPIAxialExchange:
+        """The exchanger of this rank's grid block (sub-communicator, block axis)."""
+        return self._block
+
+    def _swap(self, send, dest, source, shape, tag):
+        recv = np.empty(send.shape[:-2] + shape)
+        self.comm.Sendrecv(np.ascontiguousarray(send), dest=dest, sendtag=tag, recvbuf=recv,
+                           source=source, recvtag=tag)
+        return recv
+
+    @staticmethod
+    def _interpolate(w, planes, shape):
+        """Apply the (m_r, m_d) interpolation to donor planes (..., nj_d, nk_d)."""
+        lead = planes.shape[:-2]
+        flat = planes.reshape(-1, planes.shape[-2] * planes.shape[-1])
+        return np.asarray((w @ flat.T).T).reshape(lead + shape)
+
+    def fill(self, a: np.ndarray) -> None:
+        """Fill ghost layers: copies within a block, interpolation across interfaces."""
+        h, n = self.halo, self.ni
+        lshape = self.sections[self._left_block]
+        rshape = self.sections[self._right_block]
+        recv = self._swap(a[..., n:n + h, :, :], self.right, self.left, lshape, 1)
+        a[..., :h, :, :] = (self._interpolate(self.left_interp, recv, self.section)
+                            if self.left_interface else recv)
+        recv = self._swap(a[..., h:2 * h, :, :], self.left, self.right, rshape, 2)
+        a[..., h + n:, :, :] = (self._interpolate(self.right_interp, recv, self.section)
+                                if self.right_interface else recv)
+
+    def gather_blocks(self, owned: np.ndarray) -> list[np.ndarray] | None:
+        """Every block's owned layers (axial order), as a list over blocks on rank 0.
+
+        ``owned`` (ni, ...) this rank's layers; returns None on the other ranks.
+        """
+        mine = self._block.gather(owned)
+        parts = self.comm.gather((self.block_id, mine) if self._block.rank == 0 else None,
+                                 root=0)
+        if self.rank != 0:
+            return None
+        return [a for _, a in sorted((p for p in parts if p is not None), key=lambda t: t[0])]
+
+    def interface_totals(self, left_totals):
+        """Hand flux totals leftwards across interfaces.
+
+        ``left_totals`` (scalar or array): totals of the axial fluxes through this rank's
+        first face (the one below its first owned layer). They go to the left neighbour
+        if that is across an interface; returns the right neighbour's totals if this
+        rank's last face is an interface, else None. Collective over the ring.
+        """
+        send = np.ascontiguousarray(np.atleast_1d(np.asarray(left_totals, float)))
+        recv = np.empty_like(send)
+        reqs = []
+        if self.left_interface:
+            reqs.append(self.comm.Isend(send, dest=self.left, tag=3))
+        if self.right_interface:
+            reqs.append(self.comm.Irecv(recv, source=self.right, tag=3))
+        for r in reqs:
+            r.Wait()
+        if not self.right_interface:
+            return None
+        return recv.reshape(np.shape(left_totals))
+
 
 
 def _mpi_double():

@@ -9,6 +9,7 @@ pytestmark = [pytest.mark.mpi, pytest.mark.validation]
 
 def test_decomposition_fluid_matches_serial():
     ms = run_case("decomposition-fluid", reduced=True)
-    assert len(ms) == 4
+    # u, p on 2 and 4 ranks; u, p of the non-matching split (2 vs 4 ranks)
+    assert len(ms) == 6
     failed = [(m.name, m.measured) for m in ms if not m.passed]
     assert not failed, failed

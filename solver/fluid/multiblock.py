@@ -1,0 +1,102 @@
+"""Pipes made of axial grid blocks with different cross-section lattices (non-matching).
+
+A periodic pipe is cut along its axis into blocks; block b has its own section lattice
+(``n_cross[b]`` cells per section side) and is split over ``ranks_per_block[b]`` MPI
+ranks. All blocks share the axial node positions, so the ghost layers of one block lie on
+node layers of its neighbour and are filled by the grid package's local-cubic face
+interpolation within a layer (``solver.grid.interface.FaceInterpolator``), with the
+interface mass flux made single-valued (``operators.match_interface_flux``).
+
+This needs the interface to sit on a prismatic stretch of the duct (every node layer the
+same section), which :func:`nonmatching_pipe` checks.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+import scipy.sparse as sp
+
+from .geometry import FluidGrid, from_periodic_grid
+
+
+def interpolation_matrix(donor_section: np.ndarray, receiver_section: np.ndarray
+                         ) -> sp.csr_matrix:
+    """Sparse (m_r, m_d) local-cubic interpolation between two section lattices.
+
+    ``donor_section`` (nj_d, nk_d, 3), ``receiver_section`` (nj_r, nk_r, 3) node
+    coordinates [m] of the same cross-section plane; values are flattened in C order.
+    Rows sum to one (constants are reproduced exactly).
+    """
+    from solver.grid.interface import FaceInterpolator
+
+    fi = FaceInterpolator(donor_section, receiver_section)
+    m = fi.stencil.shape[0]
+    nk_d = donor_section.shape[1]
+    a, b = np.meshgrid(np.arange(4), np.arange(4), indexing="ij")
+    cols = ((fi.stencil[:, 0, None, None] + a) * nk_d + fi.stencil[:, 1, None, None] + b)
+    rows = np.repeat(np.arange(m), 16)
+    n_d = donor_section.shape[0] * nk_d
+    return sp.csr_matrix((fi.weights.ravel(), (rows, cols.ravel())), shape=(m, n_d))
+
+
+def _section(pgrid) -> np.ndarray:
+    """The pipe's cross-section lattice (nj, nk, 3) with x set to 0; checks it is a prism."""
+    nodes = pgrid.nodes
+    if not np.allclose(nodes[:, :, :, 1:], nodes[:1, :, :, 1:], rtol=0.0,
+                       atol=1e-12 * pgrid.length):
+        raise ValueError("non-matching interfaces need a prismatic stretch: the node layers "
+                         "of this grid differ in their cross-section")
+    sec = nodes[0].copy()
+    sec[..., 0] = 0.0
+    return sec
+
+
+def nonmatching_pipe(comm, n_cross: Sequence[int], ranks_per_block: Sequence[int],
+                     n_axial: int, layers: Sequence[int] | None = None, halo: int = 3,
+                     **pipe_kw) -> tuple[FluidGrid, object]:
+    """This rank's block of a periodic pipe whose axial blocks have different sections.
+
+    Parameters
+    ----------
+    comm : mpi4py communicator, sum(ranks_per_block) ranks.
+    n_cross : section cells per side of each block, e.g. (8, 12).
+    ranks_per_block : MPI ranks per block (each block split into near-equal axial parts).
+    n_axial : axial node layers of the whole period.
+    layers : axial layers per block (default: near-equal).
+    halo : ghost layers.
+    pipe_kw : ``solver.grid.pipe.make_pipe`` arguments shared by all blocks (diameter,
+        length, beta, first_cell, ...).
+
+    Returns
+    -------
+    (grid, exchange): the rank's ``FluidGrid`` (i_offset = global axial index) and its
+    ``solver.parallel.halo.MPIBlockExchange``.
+    """
+    from solver.grid.pipe import make_pipe
+    from solver.parallel.halo import MPIBlockExchange, split_axis
+
+    nb = len(n_cross)
+    if nb < 2:
+        raise ValueError("n_cross: a non-matching pipe needs at least two blocks")
+    if len(ranks_per_block) != nb:
+        raise ValueError(f"ranks_per_block: {len(ranks_per_block)} entries for {nb} blocks")
+    layers = list(split_axis(n_axial, nb)[1] if layers is None else layers)
+    if len(layers) != nb or sum(layers) != n_axial:
+        raise ValueError(f"layers {layers} must give {nb} blocks summing to {n_axial}")
+    pipes = [make_pipe(n_axial=n_axial, n_cross=int(n), **pipe_kw) for n in n_cross]
+    sections = [_section(pg) for pg in pipes]
+    x_axis = pipes[0].nodes[:, 0, 0, 0]
+    for pg in pipes[1:]:
+        if not np.allclose(pg.nodes[:, 0, 0, 0], x_axis, rtol=0.0, atol=1e-12 * pg.length):
+            raise ValueError("the blocks of a non-matching pipe must share axial positions")
+    interp = {}
+    for b in range(nb):
+        c = (b + 1) % nb
+        interp[(b, c)] = interpolation_matrix(sections[b], sections[c])
+        interp[(c, b)] = interpolation_matrix(sections[c], sections[b])
+    ex = MPIBlockExchange(comm, layers, [s.shape[:2] for s in sections], ranks_per_block,
+                          halo, interp)
+    grid = from_periodic_grid(pipes[ex.block_id], halo, ex.i_offset, ex.ni)
+    return grid, ex
