@@ -11,7 +11,10 @@
   0.45 in a bottom layer to 1, with an axial undulation that moves every step, so the
   operator changes each step);
 - ``speedup_2_ranks``: time of the same k-epsilon steps on 1 MPI rank over 2 ranks
-  (axial blocks), with 1 numba thread per rank.
+  (axial blocks), with 1 numba thread per rank;
+- ``pressure_iterations_nonmatching``: the same two resolutions' iterations on a pipe of
+  two grid blocks with different sections (16 and 24 cells, then 32 and 48; one rank
+  each; blob Phi, random right-hand side; ``mpi_check --interface-check``).
 """
 
 from __future__ import annotations
@@ -84,6 +87,13 @@ def main() -> int:
     res["pressure_iterations"] = [pressure_iterations(n_cross, n_axial, 5),
                                   pressure_iterations(2 * n_cross, 2 * n_axial, 5)]
     res["pressure_iterations_grids"] = [[n_axial, n_cross], [2 * n_axial, 2 * n_cross]]
+    with tempfile.TemporaryDirectory() as tmp:
+        out = Path(tmp) / "interface.npz"
+        cells = (8, 12) if a.quick else (16, 24)
+        run_mpi(["solver.fluid.mpi_check", str(out), "--interface-check", "--n-axial",
+                 str(2 * cells[0]), "--nonmatching", f"{cells[0]},{cells[1]}/1,1"], 2,
+                timeout=3600)
+        res["pressure_iterations_nonmatching"] = np.load(out)["iterations"].tolist()
     res["benchmark_wall_s"] = time.perf_counter() - t0
     print(json.dumps(res))
     return 0

@@ -30,7 +30,12 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
 from .geometry import FluidGrid
-from .operators import assemble_divergence, assemble_face_gradient, axial_face_share
+from .operators import (
+    assemble_divergence,
+    assemble_face_gradient,
+    axial_face_share,
+    face_metric,
+)
 
 
 def global_dots(exchange) -> Callable[[list[tuple[np.ndarray, np.ndarray]]], np.ndarray]:
@@ -194,6 +199,55 @@ def build_fft_preconditioner(exchange, cfm: np.ndarray, i0: int, i1: int,
                                  singular, exchange)
 
 
+class ReferencePreconditioner:
+    """The inter-block stage of the pressure preconditioner across non-matching interfaces.
+
+    No single FFT spans blocks of different sections. Block Jacobi (each block's own
+    FFT-mode preconditioner) treats every block as if it were periodic by itself, so it
+    misses the coupling across the interfaces. This stage supplies it as a two-level
+    method would: the operator is re-discretized on one reference lattice along the
+    whole axis (the coarsest block's section, ``exchange.reference``; Phi interpolated
+    to it), where the axially averaged operator is shift-invariant and its FFT-mode
+    preconditioner M_ref applies, and the correction is P M_ref^{-1} P^T r, P the
+    local-cubic interpolation from the reference section to this block's (P^T carries the
+    residual, a sum over dual cells, and keeps its total). On the coarsest block P = I.
+    Measured (``mpi_check --interface-check``): 5-8 iterations, flat under refinement;
+    block Jacobi alone took 21 -> 40, and the finest section as reference failed on three
+    blocks (the coarse blocks' grid-scale modes are not represented on a finer lattice
+    the way their own operator sees them).
+    """
+
+    def __init__(self, exchange, phi: np.ndarray, singular: bool):
+        ref = exchange.reference
+        rg = ref.grid
+        self.ex = exchange.whole
+        self.rgrid = rg
+        self.prolong = ref.from_ref
+        self.restrict = ref.from_ref.T.tocsr()
+        i0, i1 = rg.halo, rg.halo + rg.ni
+        phi_ref = _apply_section(ref.to_ref, phi.reshape(phi.shape[0], -1))
+        cfm = np.zeros((3, 3) + rg.shape)
+        face_metric(rg.s_x, rg.xi_x, np.ascontiguousarray(phi_ref.reshape(rg.shape)), rg.wj,
+                    rg.wk, i0, i1, cfm)
+        self.fft = build_fft_preconditioner(self.ex, cfm, i0, i1, None, None, singular)
+
+    def apply(self, r: np.ndarray) -> np.ndarray:
+        """P M_ref^{-1} P^T r for owned residuals, flat (n,) or (nsys, n)."""
+        lead = r.shape[:-1]
+        ni = self.rgrid.ni
+        r_ref = _apply_section(self.restrict, r.reshape(lead + (ni, -1)))
+        y_ref = apply_axial_precond(self.fft, self.ex, self.rgrid,
+                                    np.ascontiguousarray(r_ref).reshape(lead + (-1,)))
+        y = _apply_section(self.prolong, y_ref.reshape(lead + (ni, -1)))
+        return np.ascontiguousarray(y).reshape(r.shape)
+
+
+def _apply_section(w, a: np.ndarray) -> np.ndarray:
+    """Apply a (m_out, m_in) section matrix along the last axis of ``a`` (..., m_in)."""
+    flat = a.reshape(-1, a.shape[-1])
+    return np.asarray((w @ flat.T).T).reshape(a.shape[:-1] + (w.shape[0],))
+
+
 class AxialOperator:
     """K = D G(C) + diag(d) on one axial block, Dirichlet rows optional.
 
@@ -210,7 +264,8 @@ class AxialOperator:
 
     def __init__(self, grid: FluidGrid, exchange, cfm: np.ndarray,
                  diag: np.ndarray | None = None, dirichlet: np.ndarray | None = None,
-                 singular: bool = False, precond: FFTModePreconditioner | None = None):
+                 singular: bool = False, precond: FFTModePreconditioner | None = None,
+                 reference: ReferencePreconditioner | None = None):
         self.grid = grid
         self.ex = exchange
         self.shape = grid.shape
@@ -221,6 +276,7 @@ class AxialOperator:
         # a preconditioner of an earlier, similar operator may be reused (the Krylov
         # iteration absorbs the difference); None builds the exact one for these C, d
         self.precond = precond or self._build_precond(cfm, diag, dirichlet, singular)
+        self.reference = reference
         self._work = np.zeros(self.shape)
         if exchange.interfaces:
             self._interface_rows(dirichlet)
@@ -256,16 +312,6 @@ class AxialOperator:
             share = np.where(dirichlet, 0.0, share)
             share /= share.sum()
         self._share = share.ravel()
-        # coarse space of the block-Jacobi preconditioner: one constant per grid block
-        # (each block's FFT preconditioner of a singular operator removes its own mean,
-        # so without it the block offsets would never be corrected)
-        nb, me = len(self.ex.sections), self.ex.block_id
-        coarse = np.zeros((nb, nb))
-        for c in range(nb):
-            col = np.zeros(nb)
-            col[me] = self.matvec(np.full(self.nown, float(c == me))).sum()
-            coarse[:, c] = self.ex.sum(col)
-        self._coarse = np.linalg.pinv(coarse)
 
     def _apply(self, w: np.ndarray) -> np.ndarray:
         y = self.K @ w
@@ -295,17 +341,14 @@ class AxialOperator:
     def prec(self, r: np.ndarray) -> np.ndarray:
         """Preconditioner applied to owned residual values (flat or (nsys, n)).
 
-        Across non-matching interfaces: block Jacobi (each block's FFT-mode
-        preconditioner) plus the additive coarse correction of the block constants,
-        c = E^+ Z^T r with E = Z^T K Z, Z the block indicator vectors.
+        Across non-matching interfaces, two stages: block Jacobi (each grid block's
+        FFT-mode preconditioner of its own, axially periodic operator), then the
+        inter-block coupling on the reference lattice (:class:`ReferencePreconditioner`)
+        applied to the residual block Jacobi leaves.
         """
         y = apply_axial_precond(self.precond, self.ex, self.grid, r)
-        if self.ex.interfaces:
-            nb, me = len(self.ex.sections), self.ex.block_id
-            zr = np.zeros(np.shape(r)[:-1] + (nb,))
-            zr[..., me] = r.sum(axis=-1)
-            c = self.ex.sum(zr) @ self._coarse.T
-            y = y + c[..., me, None] if y.ndim == 2 else y + c[me]
+        if self.reference is not None:
+            y = y + self.reference.apply(r - self.matvec(y))
         return y
 
     def dot(self, a: np.ndarray, b: np.ndarray) -> float:

@@ -19,7 +19,6 @@ import argparse
 import numpy as np
 
 from .geometry import from_periodic_grid
-from .pressure import PressureConfig
 from .solver import FluidConfig, FluidSolver, uniform_drive
 
 LENGTH = 0.09
@@ -46,15 +45,12 @@ def _setup(n_cross: int, n_axial: int, comm, nonmatching: tuple[tuple[int, ...],
 
 
 def run(n_cross: int, n_axial: int, steps: int, turbulence: str = "laminar",
-        comm=None, nonmatching=None, pressure_tol: float = 1e-8
-        ) -> dict[str, np.ndarray] | None:
+        comm=None, nonmatching=None) -> dict[str, np.ndarray] | None:
     """Run the check problem; returns the gathered fields (on rank 0 / serially).
 
     ``nonmatching`` = (section cells per block, ranks per block) runs it on a pipe of
     axial blocks with different sections (``multiblock.nonmatching_pipe``); the fields
-    are then returned per block (``u_b0``, ``p_b0``, ...). ``pressure_tol`` is the
-    pressure solver's relative residual: two decompositions agree to about this level
-    times the growth over the steps, since their reductions sum in different orders.
+    are then returned per block (``u_b0``, ``p_b0``, ...).
     """
     from .validation import blob_phi
 
@@ -63,8 +59,7 @@ def run(n_cross: int, n_axial: int, steps: int, turbulence: str = "laminar",
     nu = 1.004e-6 if turb else 1e-4
     u_c = 0.5 if turb else 0.01
     force = 4.0 * 1e-4 * 0.01 / RADIUS**2 if not turb else 0.02
-    cfg = FluidConfig(nu=nu, turbulence=turbulence, theta=1.0 if turb else 0.5,
-                      pressure=PressureConfig(tol=pressure_tol))
+    cfg = FluidConfig(nu=nu, turbulence=turbulence, theta=1.0 if turb else 0.5)
     s = FluidSolver(grid, ex, cfg, uniform_drive(lambda t: force))
     r = np.minimum(np.hypot(grid.x[1], grid.x[2]), RADIUS)
     u0 = np.zeros((3,) + grid.shape)
@@ -76,11 +71,12 @@ def run(n_cross: int, n_axial: int, steps: int, turbulence: str = "laminar",
     speed = 0.02
     s.set_liquid_fraction(blob_phi(grid, 0.0, speed, LENGTH))
     dt = 0.25 * LENGTH / n_axial / speed
-    iters, cont, volume = [], [], []
+    iters, diff_iters, cont, volume = [], [], [], []
     for _ in range(steps):
         h = min(dt, s.stable_dt())  # CFL limit (a global max: same on every decomposition)
         info = s.step(h, phi_new=blob_phi(grid, s.t + h, speed, LENGTH))
         iters.append(info.pressure_iterations)
+        diff_iters.append(info.diffusion_iterations)
         cont.append(info.continuity_residual)
         volume.append(ex.sum(float((s.phi * s.vol)[s.i0:s.i1].sum())))
     own = slice(s.i0, s.i1)
@@ -88,6 +84,7 @@ def run(n_cross: int, n_axial: int, steps: int, turbulence: str = "laminar",
               "p": np.ascontiguousarray(s.p[own]), "k": np.ascontiguousarray(s.k[own]),
               "eps": np.ascontiguousarray(s.eps[own])}
     out = {"pressure_iterations": np.array(iters, float),
+           "diffusion_iterations": np.array(diff_iters, float),
            "continuity_residual": np.array(cont, float),
            "liquid_volume": np.array(volume, float)}
     for key, val in fields.items():
@@ -245,7 +242,6 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--nonmatching", metavar="CELLS/RANKS",
                     help="blocks with different sections, e.g. 8,12/1,1 (cells per "
                          "section side / ranks per block)")
-    ap.add_argument("--pressure-tol", type=float, default=1e-8)
     ap.add_argument("--poiseuille", action="store_true",
                     help="steady Poiseuille flow on the --nonmatching pipe instead")
     ap.add_argument("--nu", type=float, default=1e-4, help="--poiseuille viscosity [m^2/s]")
@@ -281,8 +277,7 @@ def main(argv: list[str] | None = None) -> int:
         res = poiseuille_nonmatching(world_comm(), *nonmatching, a.n_axial, a.nu, a.u_centre,
                                      a.t_end_diffusion)
     else:
-        res = run(a.n_cross, a.n_axial, a.steps, a.turbulence, world_comm(), nonmatching,
-                  a.pressure_tol)
+        res = run(a.n_cross, a.n_axial, a.steps, a.turbulence, world_comm(), nonmatching)
     if res is not None:
         np.savez(a.out, **res)
     return 0

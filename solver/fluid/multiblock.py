@@ -14,6 +14,7 @@ same section), which :func:`nonmatching_pipe` checks.
 from __future__ import annotations
 
 from collections.abc import Sequence
+from dataclasses import dataclass
 
 import numpy as np
 import scipy.sparse as sp
@@ -31,6 +32,8 @@ def interpolation_matrix(donor_section: np.ndarray, receiver_section: np.ndarray
     """
     from solver.grid.interface import FaceInterpolator
 
+    if np.array_equal(donor_section, receiver_section):
+        return sp.identity(donor_section.shape[0] * donor_section.shape[1], format="csr")
     fi = FaceInterpolator(donor_section, receiver_section)
     m = fi.stencil.shape[0]
     nk_d = donor_section.shape[1]
@@ -39,6 +42,20 @@ def interpolation_matrix(donor_section: np.ndarray, receiver_section: np.ndarray
     rows = np.repeat(np.arange(m), 16)
     n_d = donor_section.shape[0] * nk_d
     return sp.csr_matrix((fi.weights.ravel(), (rows, cols.ravel())), shape=(m, n_d))
+
+
+@dataclass(frozen=True, eq=False)
+class ReferenceLattice:
+    """One section lattice along the whole axis, for the pressure preconditioner.
+
+    ``grid``: the coarsest block's lattice over this rank's axial layers (same halo);
+    ``from_ref`` (m, m_ref) and ``to_ref`` (m_ref, m): local-cubic interpolation between
+    the reference section and this rank's (identities on the coarsest block).
+    """
+
+    grid: FluidGrid
+    from_ref: sp.csr_matrix
+    to_ref: sp.csr_matrix
 
 
 def _section(pgrid) -> np.ndarray:
@@ -98,5 +115,10 @@ def nonmatching_pipe(comm, n_cross: Sequence[int], ranks_per_block: Sequence[int
         interp[(c, b)] = interpolation_matrix(sections[c], sections[b])
     ex = MPIBlockExchange(comm, layers, [s.shape[:2] for s in sections], ranks_per_block,
                           halo, interp)
-    grid = from_periodic_grid(pipes[ex.block_id], halo, ex.i_offset, ex.ni)
+    me = ex.block_id
+    grid = from_periodic_grid(pipes[me], halo, ex.i_offset, ex.ni)
+    ref = int(np.argmin([s.shape[0] * s.shape[1] for s in sections]))
+    ex.reference = ReferenceLattice(from_periodic_grid(pipes[ref], halo, ex.i_offset, ex.ni),
+                                    interpolation_matrix(sections[ref], sections[me]),
+                                    interpolation_matrix(sections[me], sections[ref]))
     return grid, ex

@@ -30,7 +30,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .geometry import FluidGrid
-from .krylov import AxialOperator
+from .krylov import AxialOperator, ReferencePreconditioner
 from .operators import axial_face_share, face_metric, match_interface_flux
 
 
@@ -91,8 +91,14 @@ class PressureSolver:
         every = self.cfg.refactor_every
         old = self.op
         keep = old is not None and not (every > 0 and self._nset % every == 0)
+        reference = None
+        if self.ex.interfaces:
+            if getattr(self.ex, "reference", None) is None:
+                raise ValueError("a pressure solve across non-matching interfaces needs the "
+                                 "exchange's reference lattice (multiblock.nonmatching_pipe)")
+            reference = old.reference if keep else ReferencePreconditioner(self.ex, phi, True)
         self.op = AxialOperator(g, self.ex, cfm, singular=True,
-                                precond=old.precond if keep else None)
+                                precond=old.precond if keep else None, reference=reference)
         self._nset += 1
 
     @property

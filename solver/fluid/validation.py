@@ -437,10 +437,8 @@ def decomposition_fluid(ranks: tuple[int, ...], steps: int, n_cross: int, n_axia
 
     Non-matching split: the pipe as two grid blocks with ``nonmatching`` section cells
     (``multiblock.nonmatching_pipe``), one rank per block against two ranks per block;
-    same measure and limit. Its preconditioner is block Jacobi, whose iteration count
-    can flip by one between decompositions from round-off alone; that moves the fields
-    by the solver tolerance (measured 1.0e-8 in p at the default 1e-8), so this pair is
-    solved to 1e-12 to measure the decomposition rather than the stopping rule.
+    same measure and limit. Its preconditioner is defined per grid block and on the
+    reference lattice, not per rank, so round-off level is expected here too.
     """
     import tempfile
     from pathlib import Path
@@ -475,7 +473,7 @@ def decomposition_fluid(ranks: tuple[int, ...], steps: int, n_cross: int, n_axia
             cells = ",".join(str(c) for c in nonmatching)
             nb = len(nonmatching)
             one, two = (launch(tmp, nb * per, ["--nonmatching", f"{cells}/" + ",".join(
-                [str(per)] * nb), "--pressure-tol", "1e-12"]) for per in (1, 2))
+                [str(per)] * nb)]) for per in (1, 2))
             differences(two, one, "nonmatching", {"ranks": f"{nb} vs {2 * nb}",
                                                   "sections": cells, **p})
     return out

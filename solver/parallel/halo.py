@@ -111,11 +111,14 @@ class MPIAxialExchange(_MPIReductions):
     halo : ghost layers per side (must not exceed the smallest block).
     """
 
-    def __init__(self, comm, ni_global: int, halo: int):
+    def __init__(self, comm, ni_global: int, halo: int, counts: list[int] | None = None):
         self.comm = comm
         self.rank = comm.Get_rank()
         self.size = comm.Get_size()
         self.offsets, self.counts = split_axis(ni_global, self.size)
+        if counts is not None:  # an explicit layout (layers per rank, in ring order)
+            self.counts = [int(c) for c in counts]
+            self.offsets = [int(v) for v in np.concatenate([[0], np.cumsum(counts)[:-1]])]
         self.ni = self.counts[self.rank]
         self.i_offset = self.offsets[self.rank]
         self.ni_global = ni_global
@@ -223,6 +226,13 @@ class MPIBlockExchange(_MPIReductions):
         self._left_block, self._right_block = lb, rb
         self.left_interp = interp[(lb, self.block_id)] if self.left_interface else None
         self.right_interp = interp[(rb, self.block_id)] if self.right_interface else None
+        # the whole ring as one axis: reductions and axial gathers of arrays that have
+        # the same section on every rank (a common reference lattice)
+        self.whole = MPIAxialExchange(comm, self.ni_global, halo,
+                                      counts=comm.allgather(self.ni))
+        #: optional common section lattice along the whole axis, for the pressure
+        #: preconditioner; set by the grid builder (``solver.fluid.multiblock``)
+        self.reference = None
 
     @property
     def block(self) -> MPIAxialExchange:

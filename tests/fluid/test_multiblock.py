@@ -68,3 +68,7 @@ def test_interface_operator_is_conservative_over_mpi(tmp_path):
     # interpolated ghost layers: accurate and converging at better than second order
     e = got["fill_error_interior"]
     assert e[0] < 1e-2 and np.log2(e[0] / e[1]) > 2.0, e
+    # the two-stage preconditioner keeps the pressure iterations nearly flat under
+    # refinement (measured 6 -> 7; block Jacobi alone went 21 -> 40)
+    it = got["iterations"]
+    assert it[1] <= it[0] + 3, it
