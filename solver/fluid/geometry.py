@@ -166,3 +166,37 @@ def from_periodic_grid(pgrid, halo: int = 3, i_offset: int = 0,
     sl = slice(2, 2 + ni + 2 * halo)
     return from_node_arrays(nodes[sl], met.jacobian[sl], met.dxi_dx[sl], met.j_dxi_dx[sl],
                             halo=halo, i_offset=i_offset, ni_global=n)
+
+
+def from_block(blocks, b: int, halo: int = 3, offset: int = 0,
+               ni: int | None = None) -> FluidGrid:
+    """The fluid view of node layers ``offset .. offset + ni - 1`` of grid block ``b``.
+
+    Parameters
+    ----------
+    blocks : ``solver.grid.blocks`` blocks of a periodic duct (e.g. ``make_pipe_blocks``).
+    b : the block.
+    halo : axial ghost layers of the fluid arrays.
+    offset, ni : the part of the block's axial layers this view owns (default: all).
+
+    Like :func:`from_periodic_grid`, but the ghost nodes come from the grid package's
+    block halos (``halo_nodes``): across a non-matching face they are this block's own
+    section at the neighbour's plane positions, so the metrics of a block never mix two
+    lattices.
+    """
+    from solver.grid.blocks import halo_nodes
+    from solver.grid.metrics import compute_metrics
+
+    blk = blocks[b]
+    ni = blk.n_cells if ni is None else ni
+    if offset < 0 or offset + ni > blk.n_cells:
+        raise ValueError(f"layers {offset}..{offset + ni - 1} are not in block {b} "
+                         f"({blk.n_cells} layers)")
+    pad = halo + 2
+    ext = halo_nodes(blocks, b, pad)  # plane i of the block at index pad + i
+    nodes = ext[offset:offset + ni + 2 * pad]
+    met = compute_metrics(nodes, halo=pad)
+    sl = slice(2, 2 + ni + 2 * halo)
+    n_axial = sum(blk_.n_cells for blk_ in blocks)
+    return from_node_arrays(nodes[sl], met.jacobian[sl], met.dxi_dx[sl], met.j_dxi_dx[sl],
+                            halo=halo, i_offset=blk.i_start + offset, ni_global=n_axial)

@@ -19,7 +19,7 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.sparse as sp
 
-from .geometry import FluidGrid, from_periodic_grid
+from .geometry import FluidGrid
 
 
 def interpolation_matrix(donor_section: np.ndarray, receiver_section: np.ndarray
@@ -58,11 +58,13 @@ class ReferenceLattice:
     to_ref: sp.csr_matrix
 
 
-def _section(pgrid) -> np.ndarray:
-    """The pipe's cross-section lattice (nj, nk, 3) with x set to 0; checks it is a prism."""
-    nodes = pgrid.nodes
-    if not np.allclose(nodes[:, :, :, 1:], nodes[:1, :, :, 1:], rtol=0.0,
-                       atol=1e-12 * pgrid.length):
+def _section(nodes: np.ndarray) -> np.ndarray:
+    """A block's cross-section lattice (nj, nk, 3) with x set to 0; checks it is a prism.
+
+    ``nodes`` (n, nj, nk, 3): the block's node planes.
+    """
+    scale = np.abs(nodes).max()
+    if not np.allclose(nodes[:, :, :, 1:], nodes[:1, :, :, 1:], rtol=0.0, atol=1e-12 * scale):
         raise ValueError("non-matching interfaces need a prismatic stretch: the node layers "
                          "of this grid differ in their cross-section")
     sec = nodes[0].copy()
@@ -71,17 +73,16 @@ def _section(pgrid) -> np.ndarray:
 
 
 def nonmatching_pipe(comm, n_cross: Sequence[int], ranks_per_block: Sequence[int],
-                     n_axial: int, layers: Sequence[int] | None = None, halo: int = 3,
-                     **pipe_kw) -> tuple[FluidGrid, object]:
-    """This rank's block of a periodic pipe whose axial blocks have different sections.
+                     n_axial: int, halo: int = 3, **pipe_kw) -> tuple[FluidGrid, object]:
+    """This rank's part of a periodic pipe whose axial blocks have different sections.
 
     Parameters
     ----------
     comm : mpi4py communicator, sum(ranks_per_block) ranks.
-    n_cross : section cells per side of each block, e.g. (8, 12).
+    n_cross : section cells per side of each block, e.g. (8, 12); the blocks have equal
+        axial cell counts (``solver.grid.blocks.make_pipe_blocks``).
     ranks_per_block : MPI ranks per block (each block split into near-equal axial parts).
-    n_axial : axial node layers of the whole period.
-    layers : axial layers per block (default: near-equal).
+    n_axial : axial node layers of the whole period (a multiple of the block count).
     halo : ghost layers.
     pipe_kw : ``solver.grid.pipe.make_pipe`` arguments shared by all blocks (diameter,
         length, beta, first_cell, ...).
@@ -89,36 +90,40 @@ def nonmatching_pipe(comm, n_cross: Sequence[int], ranks_per_block: Sequence[int
     Returns
     -------
     (grid, exchange): the rank's ``FluidGrid`` (i_offset = global axial index) and its
-    ``solver.parallel.halo.MPIBlockExchange``.
+    ``solver.parallel.halo.MPIBlockExchange``, whose neighbours come from the grid
+    package's block connectivity and whose ``reference`` is the coarsest block's lattice
+    along this rank's layers (for the pressure preconditioner).
     """
-    from solver.grid.pipe import make_pipe
-    from solver.parallel.halo import MPIBlockExchange, split_axis
+    from solver.grid.blocks import connectivity_table, make_pipe_blocks
+    from solver.parallel.halo import MPIBlockExchange
+
+    from .geometry import from_block
 
     nb = len(n_cross)
     if nb < 2:
         raise ValueError("n_cross: a non-matching pipe needs at least two blocks")
     if len(ranks_per_block) != nb:
         raise ValueError(f"ranks_per_block: {len(ranks_per_block)} entries for {nb} blocks")
-    layers = list(split_axis(n_axial, nb)[1] if layers is None else layers)
-    if len(layers) != nb or sum(layers) != n_axial:
-        raise ValueError(f"layers {layers} must give {nb} blocks summing to {n_axial}")
-    pipes = [make_pipe(n_axial=n_axial, n_cross=int(n), **pipe_kw) for n in n_cross]
-    sections = [_section(pg) for pg in pipes]
-    x_axis = pipes[0].nodes[:, 0, 0, 0]
-    for pg in pipes[1:]:
-        if not np.allclose(pg.nodes[:, 0, 0, 0], x_axis, rtol=0.0, atol=1e-12 * pg.length):
-            raise ValueError("the blocks of a non-matching pipe must share axial positions")
+    if n_axial % nb:
+        raise ValueError(f"n_axial: {n_axial} layers do not split into {nb} equal blocks")
+    blocks = make_pipe_blocks(nb, [int(n) for n in n_cross], n_axial, **pipe_kw)
+    sections = [_section(blk.nodes) for blk in blocks]
+    table = connectivity_table(blocks)
     interp = {}
     for b in range(nb):
-        c = (b + 1) % nb
-        interp[(b, c)] = interpolation_matrix(sections[b], sections[c])
-        interp[(c, b)] = interpolation_matrix(sections[c], sections[b])
-    ex = MPIBlockExchange(comm, layers, [s.shape[:2] for s in sections], ranks_per_block,
-                          halo, interp)
+        for c in table[b]:
+            interp[(int(c), b)] = interpolation_matrix(sections[int(c)], sections[b])
+    ex = MPIBlockExchange(comm, [blk.n_cells for blk in blocks],
+                          [s.shape[:2] for s in sections], ranks_per_block, table, halo,
+                          interp)
     me = ex.block_id
-    grid = from_periodic_grid(pipes[me], halo, ex.i_offset, ex.ni)
+    offset = ex.i_offset - blocks[me].i_start
+    grid = from_block(blocks, me, halo, offset, ex.ni)
     ref = int(np.argmin([s.shape[0] * s.shape[1] for s in sections]))
-    ex.reference = ReferenceLattice(from_periodic_grid(pipes[ref], halo, ex.i_offset, ex.ni),
+    # the reference lattice over this rank's layers: the coarsest block's section, as
+    # that block would have it here (a pipe of that section alone)
+    ref_blocks = make_pipe_blocks(nb, int(n_cross[ref]), n_axial, **pipe_kw)
+    ex.reference = ReferenceLattice(from_block(ref_blocks, me, halo, offset, ex.ni),
                                     interpolation_matrix(sections[ref], sections[me]),
                                     interpolation_matrix(sections[me], sections[ref]))
     return grid, ex

@@ -136,7 +136,7 @@ def _poiseuille_nonmatching(cells: tuple[int, ...], nu: float, u_centre: float,
         path = Path(tmp) / "poiseuille.npz"
         spec = ",".join(str(c) for c in cells) + "/" + ",".join("1" for _ in cells)
         run_mpi(["solver.fluid.mpi_check", str(path), "--poiseuille", "--n-axial",
-                 str(4 * len(cells)), "--nonmatching", spec, "--nu", repr(nu), "--u-centre",
+                 str(8 * len(cells)), "--nonmatching", spec, "--nu", repr(nu), "--u-centre",
                  repr(u_centre), "--t-end-diffusion", repr(t_end_diffusion)], len(cells),
                 timeout=900)
         got = dict(np.load(path))

@@ -169,7 +169,9 @@ class MPIBlockExchange(_MPIReductions):
 
     Block b has ``layers[b]`` axial node layers and a section of ``sections[b]`` = (nj,
     nk) nodes; it is split over ``ranks_per_block[b]`` consecutive ranks (near-equal
-    axial parts), blocks in axial order, so the ranks form one periodic ring. All blocks
+    axial parts). Blocks are numbered along +x (as ``solver.grid.blocks`` numbers them)
+    and ``connectivity[b]`` = (block beyond the "i-" face, block beyond "i+"), the grid
+    package's ``connectivity_table``; the ranks' neighbours follow from it. All blocks
     share the axial node positions, so a ghost layer that crosses an interface lies on
     the neighbour block's node layer and is filled by interpolating within that layer:
     ``interp[(donor, receiver)]`` is the sparse (m_receiver, m_donor) matrix of the grid
@@ -186,7 +188,7 @@ class MPIBlockExchange(_MPIReductions):
     Parameters
     ----------
     comm : mpi4py communicator of sum(ranks_per_block) ranks.
-    layers, sections, ranks_per_block : per block, see above.
+    layers, sections, ranks_per_block, connectivity : per block, see above.
     halo : ghost layers per side.
     interp : {(donor block, receiver block): scipy sparse (m_r, m_d)} for every pair of
         axial neighbours (both directions; a 1-block ring has none).
@@ -194,10 +196,17 @@ class MPIBlockExchange(_MPIReductions):
 
     interfaces = True
 
-    def __init__(self, comm, layers, sections, ranks_per_block, halo: int, interp: dict):
+    def __init__(self, comm, layers, sections, ranks_per_block, connectivity, halo: int,
+                 interp: dict):
         nb = len(layers)
-        if not (len(sections) == len(ranks_per_block) == nb):
-            raise ValueError("layers, sections and ranks_per_block need one entry per block")
+        conn = np.asarray(connectivity, dtype=np.int64).reshape(-1, 2)
+        if not (len(sections) == len(ranks_per_block) == conn.shape[0] == nb):
+            raise ValueError("layers, sections, ranks_per_block and connectivity need one "
+                             "entry per block")
+        for b in range(nb):
+            if conn[conn[b, 1], 0] != b:
+                raise ValueError(f"connectivity: block {b}'s i+ neighbour {conn[b, 1]} does "
+                                 f"not name it as its i- neighbour")
         if min(ranks_per_block) < 1:
             raise ValueError("every block needs at least one rank (ranks_per_block)")
         if sum(ranks_per_block) != comm.Get_size():
@@ -218,8 +227,12 @@ class MPIBlockExchange(_MPIReductions):
         # global axial index of the first owned layer (all blocks share the axis)
         self.i_offset = int(sum(layers[:self.block_id])) + self._block.i_offset
         self.ni_global = int(sum(layers))
-        self.left = (self.rank - 1) % self.size
-        self.right = (self.rank + 1) % self.size
+        first = np.concatenate([[0], np.cumsum(ranks_per_block)[:-1]])
+        me, part = self.block_id, self._block.rank
+        self.left = (self.rank - 1 if part > 0
+                     else int(first[conn[me, 0]] + ranks_per_block[conn[me, 0]] - 1))
+        self.right = (self.rank + 1 if part < self._block.size - 1
+                      else int(first[conn[me, 1]]))
         lb, rb = int(owner[self.left]), int(owner[self.right])
         self.left_interface = lb != self.block_id
         self.right_interface = rb != self.block_id

@@ -10,7 +10,7 @@ R = 0.025
 
 
 def _sections(n_donor: int, n_receiver: int) -> tuple[np.ndarray, np.ndarray]:
-    return tuple(_section(make_pipe(n_axial=4, n_cross=n, first_cell=None, beta=1.2))
+    return tuple(_section(make_pipe(n_axial=4, n_cross=n, first_cell=None, beta=1.2).nodes)
                  for n in (n_donor, n_receiver))
 
 
@@ -40,25 +40,27 @@ def test_nonmatching_pipe_rejects_bad_layouts_before_touching_mpi():
         nonmatching_pipe(None, (8,), (1,), 16)
     with pytest.raises(ValueError, match="ranks_per_block"):
         nonmatching_pipe(None, (8, 12), (1,), 16)
-    with pytest.raises(ValueError, match="layers"):
-        nonmatching_pipe(None, (8, 12), (1, 1), 16, layers=(8, 9))
+    with pytest.raises(ValueError, match="n_axial"):
+        nonmatching_pipe(None, (8, 12), (1, 1), 15)
 
 
 def test_interface_needs_a_prismatic_stretch():
     from solver.grid.shapes import make_constriction
 
     with pytest.raises(ValueError, match="prismatic"):
-        _section(make_constriction(depth=0.2, n_axial=8, n_cross=8))
+        _section(make_constriction(depth=0.2, n_axial=8, n_cross=8).nodes)
 
 
 @pytest.mark.mpi
-def test_interface_operator_is_conservative_over_mpi(tmp_path):
-    """Two blocks (8 and 12 section cells), one rank each, ghosts across interfaces."""
+@pytest.mark.parametrize("spec, n_axial", [("8,12/1,1", 16), ("8,12,16/1,1,1", 24)])
+def test_interface_operator_is_conservative_over_mpi(tmp_path, spec, n_axial):
+    """Two or three blocks of different sections, one rank each, ghosts across interfaces."""
     from solver.parallel.launch import run_mpi
 
     out = tmp_path / "interface.npz"
-    run_mpi(["solver.fluid.mpi_check", str(out), "--interface-check", "--n-axial", "16",
-             "--nonmatching", "8,12/1,1"], 2, timeout=600)
+    ranks = spec.count(",") // 2 + 1
+    run_mpi(["solver.fluid.mpi_check", str(out), "--interface-check", "--n-axial",
+             str(n_axial), "--nonmatching", spec], ranks, timeout=600)
     got = np.load(out)
     # the pressure operator annihilates constants (interpolation weights sum to one) ...
     assert got["null_constant"] < 1e-13
