@@ -311,6 +311,9 @@ def main(argv: list[str] | None = None) -> int:
         print(f"segsim: rank {comm.Get_rank()} failed:", file=sys.stderr)
         traceback.print_exc()
         sys.stderr.flush()
+        # mpiexec forwards our stderr through its proxies; an immediate Abort can kill
+        # them before the traceback is through (seen on a loaded machine), so wait a bit
+        time.sleep(1.0)
         comm.Abort(EXIT_FAILED)
         return EXIT_FAILED
 

@@ -190,7 +190,10 @@ def test_crash_keeps_a_readable_partial_file(tmp_path, monkeypatch):
     out = tmp_path / "out"
     proc = segsim_run(str(case), "--ranks", "2", "--out", str(out), cwd=tmp_path)
     assert proc.returncode == 1, proc.stderr
-    assert "injected failure" in proc.stderr and "particles.h5.partial" in proc.stderr
+    # the whole stderr on failure: this once failed in a full suite run without the
+    # injected traceback and could not be reproduced since
+    assert "injected failure" in proc.stderr, proc.stderr
+    assert "particles.h5.partial" in proc.stderr, proc.stderr
     assert sorted(p.name for p in out.iterdir()) == ["case.toml", "particles.h5.partial"]
     partial = out / "particles.h5.partial"
     times = snapshot_times(partial)
