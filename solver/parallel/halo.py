@@ -35,7 +35,22 @@ def split_axis(ni_global: int, nblocks: int) -> tuple[list[int], list[int]]:
     return offsets, counts
 
 
-class PeriodicExchange:
+class _SingleBlock:
+    """What an exchanger of a single grid block (no non-matching interface) answers."""
+
+    interfaces = False
+
+    @property
+    def block(self):
+        """The exchanger of this rank's grid block: the whole domain, i.e. itself."""
+        return self
+
+    def interface_totals(self, left_totals):
+        """No non-matching interfaces: nothing to match (see MPIBlockExchange)."""
+        return None
+
+
+class PeriodicExchange(_SingleBlock):
     """Halo filling, reductions and gathers for a single periodic block (no MPI)."""
 
     def __init__(self, ni: int, halo: int):
@@ -66,17 +81,6 @@ class PeriodicExchange:
         """All owned layers of the domain, in axial order: (ni_global, ...)."""
         return owned
 
-    interfaces = False
-
-    @property
-    def block(self) -> PeriodicExchange:
-        """The exchanger of this rank's grid block (the whole domain here)."""
-        return self
-
-    def interface_totals(self, left_totals):
-        """No non-matching interfaces: nothing to match (see MPIBlockExchange)."""
-        return None
-
 
 class _MPIReductions:
     """Global reductions over ``self.comm``."""
@@ -101,7 +105,7 @@ class _MPIReductions:
         return self.comm.allreduce(float(x), op=MPI.MAX)
 
 
-class MPIAxialExchange(_MPIReductions):
+class MPIAxialExchange(_SingleBlock, _MPIReductions):
     """One axial block per rank of ``comm``, periodic ring of neighbours.
 
     Parameters
@@ -151,17 +155,6 @@ class MPIAxialExchange(_MPIReductions):
         self.comm.Allgatherv(owned, [out, [c * per for c in self.counts],
                                      [o * per for o in self.offsets], _mpi_double()])
         return out
-
-    interfaces = False
-
-    @property
-    def block(self) -> MPIAxialExchange:
-        """The exchanger of this rank's grid block (the whole domain here)."""
-        return self
-
-    def interface_totals(self, left_totals):
-        """No non-matching interfaces: nothing to match (see MPIBlockExchange)."""
-        return None
 
 
 class MPIBlockExchange(_MPIReductions):
