@@ -1,15 +1,18 @@
-"""Decomposition check: run the fluid on an axially split pipe over MPI ranks.
+"""Decomposition checks: run the fluid on an axially split pipe over MPI ranks.
 
     mpiexec -n R python -m solver.fluid.mpi_check OUT.npz [--steps 100] [--n-cross 8]
         [--n-axial 16] [--turbulence laminar|k-epsilon] [--nonmatching 8,12/1,1]
+        [--poiseuille [--nu --u-centre --t-end-diffusion] | --interface-check | --bench]
 
 Each rank owns one axial block (``solver.parallel.halo.MPIAxialExchange``), or, with
-``--nonmatching``, part of one of the grid blocks of different sections
-(``multiblock.nonmatching_pipe``); the flow is
-the low-Phi blob case of the continuity validation (a moving 3D liquid-fraction field
-with a Poiseuille start, so all three velocity components and the pressure are
-non-trivial). Rank 0 writes the gathered velocity, pressure (and k, eps) to OUT.npz.
-``run(..., exchange=None)`` runs the same problem serially in-process.
+``--nonmatching CELLS/RANKS``, part of one of the grid blocks of different sections
+(``multiblock.nonmatching_pipe``). The default flow is the low-Phi blob case of the
+continuity validation (a moving 3D liquid-fraction field with a Poiseuille start, so all
+three velocity components and the pressure are non-trivial); rank 0 writes the gathered
+velocity, pressure (and k, eps) to OUT.npz. ``run(..., comm=None)`` runs it serially
+in-process. ``--poiseuille`` (steady laminar flow on the non-matching pipe),
+``--interface-check`` (operator checks of the non-matching pipe) and ``--bench`` (the
+timed reference flow, OUT a JSON file) are the other modes.
 """
 
 from __future__ import annotations
