@@ -45,12 +45,22 @@ def dnode(f: np.ndarray, n: int, i: int, j: int, k: int) -> float:
 
 
 @njit(cache=True, inline="always")
-def _face_exists(m: int, i: int, j: int, k: int, ni: int, nj: int, nk: int) -> bool:
+def face_exists(m: int, i: int, j: int, k: int, ni: int, nj: int, nk: int) -> bool:
     if m == 0:
         return i < ni - 1
     if m == 1:
         return j < nj - 1
     return k < nk - 1
+
+
+@njit(cache=True, inline="always")
+def face_neighbour(m: int, i: int, j: int, k: int) -> tuple[int, int, int]:
+    """The node across dual face (m, p) from p = (i, j, k): one step along direction m."""
+    if m == 0:
+        return i + 1, j, k
+    if m == 1:
+        return i, j + 1, k
+    return i, j, k + 1
 
 
 @njit(cache=True, inline="always")
@@ -78,15 +88,9 @@ def face_flux(u: np.ndarray, s_x: np.ndarray, phi: np.ndarray, wj: np.ndarray,
         for i in range(lo, i1):
             for j in range(nj):
                 for k in range(nk):
-                    if not _face_exists(m, i, j, k, ni, nj, nk):
+                    if not face_exists(m, i, j, k, ni, nj, nk):
                         continue
-                    i2, j2, k2 = i, j, k
-                    if m == 0:
-                        i2 += 1
-                    elif m == 1:
-                        j2 += 1
-                    else:
-                        k2 += 1
+                    i2, j2, k2 = face_neighbour(m, i, j, k)
                     up = 0.0
                     uq = 0.0
                     for a in range(3):
@@ -139,15 +143,9 @@ def face_metric(s_x: np.ndarray, xi_x: np.ndarray, coef: np.ndarray, wj: np.ndar
         for i in range(lo, i1):
             for j in range(nj):
                 for k in range(nk):
-                    if not _face_exists(m, i, j, k, ni, nj, nk):
+                    if not face_exists(m, i, j, k, ni, nj, nk):
                         continue
-                    i2, j2, k2 = i, j, k
-                    if m == 0:
-                        i2 += 1
-                    elif m == 1:
-                        j2 += 1
-                    else:
-                        k2 += 1
+                    i2, j2, k2 = face_neighbour(m, i, j, k)
                     w = face_weight(m, j, k, wj, wk) * 0.5 * (coef[i, j, k] + coef[i2, j2, k2])
                     for n in range(3):
                         g = 0.0
@@ -225,15 +223,9 @@ def _face_gradient_triplets(cfm: np.ndarray, i0: int, i1: int):
         for i in range(lo, i1):
             for j in range(nj):
                 for k in range(nk):
-                    if not _face_exists(m, i, j, k, ni, nj, nk):
+                    if not face_exists(m, i, j, k, ni, nj, nk):
                         continue
-                    i2, j2, k2 = i, j, k
-                    if m == 0:
-                        i2 += 1
-                    elif m == 1:
-                        j2 += 1
-                    else:
-                        k2 += 1
+                    i2, j2, k2 = face_neighbour(m, i, j, k)
                     row = m * nnode + _flat(i, j, k, nj, nk)
                     for n in range(3):
                         c = cfm[m, n, i, j, k]

@@ -23,7 +23,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from .operators import dnode, face_weight
+from .operators import dnode, face_exists, face_neighbour, face_weight
 
 
 @njit(cache=True)
@@ -74,17 +74,9 @@ def viscous_divergence(u: np.ndarray, du: np.ndarray, s_x: np.ndarray, xi_x: np.
         for i in range(lo, i1):
             for j in range(nj):
                 for k in range(nk):
-                    if m == 1 and j == nj - 1:
+                    if not face_exists(m, i, j, k, ni, nj, nk):
                         continue
-                    if m == 2 and k == nk - 1:
-                        continue
-                    i2, j2, k2 = i, j, k
-                    if m == 0:
-                        i2 += 1
-                    elif m == 1:
-                        j2 += 1
-                    else:
-                        k2 += 1
+                    i2, j2, k2 = face_neighbour(m, i, j, k)
                     mu = mu_f[m, i, j, k]
                     if mu == 0.0:
                         continue
@@ -129,20 +121,12 @@ def scalar_diffusion(f: np.ndarray, cg: np.ndarray, mu_f: np.ndarray, i0: int, i
         for i in range(lo, i1):
             for j in range(nj):
                 for k in range(nk):
-                    if m == 1 and j == nj - 1:
-                        continue
-                    if m == 2 and k == nk - 1:
+                    if not face_exists(m, i, j, k, ni, nj, nk):
                         continue
                     mu = mu_f[m, i, j, k]
                     if mu == 0.0:
                         continue
-                    i2, j2, k2 = i, j, k
-                    if m == 0:
-                        i2 += 1
-                    elif m == 1:
-                        j2 += 1
-                    else:
-                        k2 += 1
+                    i2, j2, k2 = face_neighbour(m, i, j, k)
                     fl = 0.0
                     for n in range(3):
                         if n == m:
