@@ -51,15 +51,53 @@ def test_too_many_particles_for_the_pipe():
         pipe_bed([Species(0.003, 2000.0)], [100000], 0.025, 0.09, np.random.default_rng(0))
 
 
-def test_pipe_bed_is_inside_and_non_overlapping():
-    from scipy.spatial import cKDTree
+def periodic_overlaps(pos: np.ndarray, radius: np.ndarray, period: float) -> np.ndarray:
+    """Overlap depths (m) of every overlapping pair, x periodic (minimum image), by brute force.
+
+    All n² pairs, independent of the insertion's own binning.
+    """
+    d = pos[:, None, :] - pos[None, :, :]
+    d[..., 0] -= period * np.round(d[..., 0] / period)
+    depth = radius[:, None] + radius[None, :] - np.linalg.norm(d, axis=-1)
+    i, j = np.triu_indices(len(pos), k=1)
+    depth = depth[i, j]
+    return depth[depth > 0.0]
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2, 3])
+def test_reference_mix_inserts_without_overlap_across_the_seam(seed):
+    # The shipped settling mix in the 50 x 90 mm pipe: seeds 0-2 gave 7-11 pairs overlapping
+    # across the periodic seam by up to 2 mm before insertion tested the images.
+    from solver.cases.run import resolve_case_path
+    from solver.cases.schema import load_case
+
+    spec = load_case(resolve_case_path("settling_bed"), ranks=1)
+    mix = [Species(s.diameter, s.density) for s in spec.species]
+    radius, length = 0.5 * spec.geometry.pipe_diameter, spec.geometry.pipe_length
+    pos, idx = pipe_bed(mix, [s.count for s in spec.species], radius, length,
+                        np.random.default_rng(seed))
+    r = np.array([0.5 * s.diameter for s in mix])[idx]
+    assert len(pos) == 1600
+    assert np.all((pos[:, 0] >= 0.0) & (pos[:, 0] < length))
+    assert np.all(np.hypot(pos[:, 1], pos[:, 2]) + r <= radius + 1e-12)
+    # exact zero: insertion rejects any d < r_i + r_j, images included
+    assert periodic_overlaps(pos, r, length).size == 0
+    assert np.mean(pos[:, 2]) < 0.0      # the lower part of the pipe
+
+
+def test_periodic_box_bed_has_no_overlap_across_the_seam():
+    from solver.dem.insertion import box_bed
 
     mix = [Species(0.002, 2000.0), Species(0.003, 2000.0)]
-    pos, idx = pipe_bed(mix, [200, 100], 0.025, 0.09, np.random.default_rng(1))
+    # dense enough (solid fraction 0.22) that the seam is crowded
+    pos, idx = box_bed(mix, [300, 100], 0.05, 0.02, 0.012, np.random.default_rng(2024))
     r = np.array([0.001, 0.0015])[idx]
-    assert np.all(np.hypot(pos[:, 1], pos[:, 2]) + r <= 0.025 + 1e-12)
-    pairs = cKDTree(pos).query_pairs(0.003, output_type="ndarray")
-    d = np.linalg.norm(pos[pairs[:, 0]] - pos[pairs[:, 1]], axis=1)
-    assert np.all(d >= r[pairs[:, 0]] + r[pairs[:, 1]] - 1e-12)
-    # the lower part of the pipe: below the axis on average
-    assert np.mean(pos[:, 2]) < 0.0
+    assert periodic_overlaps(pos, r, 0.05).size == 0
+
+
+def test_overlap_check_sees_the_seam():
+    # the check itself: a pair 0.5 mm apart through the seam overlaps, in the open it does not
+    pos = np.array([[0.0002, 0.0, 0.0], [0.0897, 0.0, 0.0]])
+    r = np.array([0.001, 0.001])
+    assert periodic_overlaps(pos, r, 0.09) == pytest.approx([0.0015])
+    assert periodic_overlaps(pos, r, 1.0).size == 0

@@ -46,9 +46,9 @@ def test_restore_keeps_springs_and_slots():
     pos, idx = box_bed(MIX, [300, 100], LX, LY, 0.012, rng)
     a = _system(None, (0.0, 0.0, -9.81))
     a.add_particles(pos, idx)
-    a.run(400)
+    a.run(4000)     # ~19 ms: the lowest grains have landed and collide
     s = a.state()
-    assert set(s.fields) == set(FIELDS) and s.step_count == 400
+    assert set(s.fields) == set(FIELDS) and s.step_count == 4000
     assert s.fields["partner_n"].max() > 0            # the settling bed has springs
     assert np.abs(s.fields["slot_hist"]).max() > 0    # and wall springs
     b = _system(None, (0.0, 0.0, -9.81))
