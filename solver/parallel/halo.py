@@ -20,11 +20,61 @@ Every exchanger has ``block``: the exchanger of the grid block this rank belongs
 for the single-block ones), whose ``sum``/``gather``/``ni_global``/``i_offset`` the
 fluid's axial preconditioner uses, so that it stays exact per block; and
 ``interface_totals`` (see :class:`MPIBlockExchange`), a no-op without interfaces.
+:class:`HaloExchange` writes the contract down; ``accumulate`` is the exact transpose of
+``fill`` (what a deposition onto ghost nodes needs: each ghost's contribution summed into
+the owner nodes it was filled from).
 """
 
 from __future__ import annotations
 
+from typing import Protocol, runtime_checkable
+
 import numpy as np
+
+
+@runtime_checkable
+class HaloExchange(Protocol):
+    """What the fluid (and the coupling) may ask of an axial halo exchanger.
+
+    Arrays carry ``halo`` ghost layers on both sides of their ``ni`` owned layers along
+    axis -3 (``(..., ni + 2 halo, nj, nk)``). Every method is collective over the ranks
+    of the exchanger (every rank calls it, in the same order).
+    """
+
+    ni: int             #: owned axial node layers on this rank
+    halo: int           #: ghost layers per side
+    ni_global: int      #: axial node layers of the whole periodic domain
+    i_offset: int       #: global axial index of the first owned layer
+    rank: int
+    size: int
+    interfaces: bool    #: True if some block boundary is non-matching
+
+    def fill(self, a: np.ndarray) -> None:
+        """Overwrite the ghost layers of ``a`` with the neighbours' owned values."""
+
+    def accumulate(self, a: np.ndarray) -> None:
+        """Add the ghost layers of ``a`` into the owned layers they were filled from.
+
+        The transpose of :meth:`fill` (across a non-matching interface, the transposed
+        interpolation), so ``<fill(x), g>_ghosts = <x, accumulate(g)>_owned`` and the
+        global sum is unchanged. The ghost layers are zero afterwards.
+        """
+
+    def sum(self, x):
+        """Global sum of a scalar or an array over all ranks."""
+
+    def max(self, x):
+        """Global maximum of a scalar over all ranks."""
+
+    def gather(self, owned: np.ndarray) -> np.ndarray:
+        """Every rank's owned layers (ni, ...) in axial order, (ni_global, ...) on all."""
+
+    @property
+    def block(self) -> HaloExchange:
+        """The exchanger of this rank's grid block (itself without interfaces)."""
+
+    def interface_totals(self, left_totals):
+        """Hand flux totals leftwards across non-matching interfaces (None without)."""
 
 
 def split_axis(ni_global: int, nblocks: int) -> tuple[list[int], list[int]]:
@@ -68,6 +118,13 @@ class PeriodicExchange(_SingleBlock):
         h, n = self.halo, self.ni
         a[..., :h, :, :] = a[..., n:n + h, :, :]
         a[..., h + n:, :, :] = a[..., h:2 * h, :, :]
+
+    def accumulate(self, a: np.ndarray) -> None:
+        """Add the ghost layers into the owned layers they image; zero the ghosts."""
+        h, n = self.halo, self.ni
+        a[..., n:n + h, :, :] += a[..., :h, :, :]
+        a[..., h:2 * h, :, :] += a[..., h + n:, :, :]
+        _zero_ghosts(a, h, n)
 
     def sum(self, x):
         """Global sum (identity for one block)."""
@@ -146,6 +203,23 @@ class MPIAxialExchange(_SingleBlock, _MPIReductions):
         self.comm.Sendrecv(send, dest=self.left, sendtag=2, recvbuf=recv, source=self.right,
                            recvtag=2)
         a[..., h + n:, :, :] = recv
+
+    def accumulate(self, a: np.ndarray) -> None:
+        """Send ghost layers back to their owners and add them there; zero the ghosts."""
+        h, n = self.halo, self.ni
+        # my left ghosts image the left neighbour's last layers: the right neighbour's
+        # left ghosts are what belongs to my last layers, and vice versa
+        send = np.ascontiguousarray(a[..., :h, :, :])
+        recv = np.empty_like(send)
+        self.comm.Sendrecv(send, dest=self.left, sendtag=4, recvbuf=recv, source=self.right,
+                           recvtag=4)
+        from_right = recv.copy()
+        send = np.ascontiguousarray(a[..., h + n:, :, :])
+        self.comm.Sendrecv(send, dest=self.right, sendtag=5, recvbuf=recv, source=self.left,
+                           recvtag=5)
+        a[..., n:n + h, :, :] += from_right
+        a[..., h:2 * h, :, :] += recv
+        _zero_ghosts(a, h, n)
 
     def gather(self, owned: np.ndarray) -> np.ndarray:
         """All ranks' owned layers in axial order: (ni_global, ...)."""
@@ -270,6 +344,35 @@ class MPIBlockExchange(_MPIReductions):
         a[..., h + n:, :, :] = (self._interpolate(self.right_interp, recv, self.section)
                                 if self.right_interface else recv)
 
+    def accumulate(self, a: np.ndarray) -> None:
+        """The transpose of :meth:`fill`: ghost layers summed into their owners.
+
+        Across an interface the ghosts were interpolated, ghost = W donor, so they go back
+        as W^T ghost onto the donor's lattice; the rows of W sum to one, so the global sum
+        is unchanged. The ghost layers are zero afterwards.
+        """
+        h, n = self.halo, self.ni
+        lshape = self.sections[self._left_block]
+        rshape = self.sections[self._right_block]
+        left = a[..., :h, :, :]
+        if self.left_interface:
+            left = self._interpolate(self.left_interp.T, left, lshape)
+        from_right = self._swap(left, self.left, self.right, self.section, 6)
+        right = a[..., h + n:, :, :]
+        if self.right_interface:
+            right = self._interpolate(self.right_interp.T, right, rshape)
+        from_left = self._swap(right, self.right, self.left, self.section, 7)
+        a[..., n:n + h, :, :] += from_right
+        a[..., h:2 * h, :, :] += from_left
+        _zero_ghosts(a, h, n)
+
+    def gather(self, owned: np.ndarray) -> np.ndarray:
+        """All ranks' owned layers in axial order, for arrays on one common section.
+
+        (The blocks' own fields differ in section: :meth:`gather_blocks` collects those.)
+        """
+        return self.whole.gather(owned)
+
     def gather_blocks(self, owned: np.ndarray) -> list[np.ndarray] | None:
         """Every block's owned layers (axial order), as a list over blocks on rank 0.
 
@@ -303,6 +406,10 @@ class MPIBlockExchange(_MPIReductions):
             return None
         return recv.reshape(np.shape(left_totals))
 
+
+def _zero_ghosts(a: np.ndarray, h: int, n: int) -> None:
+    a[..., :h, :, :] = 0.0
+    a[..., h + n:, :, :] = 0.0
 
 
 def _mpi_double():
