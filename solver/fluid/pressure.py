@@ -99,7 +99,29 @@ class PressureSolver:
             reference = old.reference if keep else ReferencePreconditioner(self.ex, phi, True)
         self.op = AxialOperator(g, self.ex, cfm, singular=True,
                                 precond=old.precond if keep else None, reference=reference)
+        if not keep:
+            self.factored_phi = np.array(phi, dtype=float)
         self._nset += 1
+
+    def factorization_state(self) -> dict[str, np.ndarray | int]:
+        """What rebuilds the current preconditioner bit for bit (see :meth:`restore`)."""
+        return {"factored_phi": self.factored_phi.copy(), "n_set": self._nset}
+
+    def restore(self, phi: np.ndarray, factored_phi: np.ndarray, n_set: int) -> None:
+        """Operator for ``phi`` with the preconditioner factorized at ``factored_phi``.
+
+        The preconditioner may be older than the operator (``refactor_every`` > 1), so a
+        restart refactorizes it from the liquid fraction it was built from, then builds
+        the operator for the current one around it; ``n_set`` keeps the refactorization
+        schedule where it was.
+        """
+        self.op = None
+        self.set_phi(factored_phi)
+        if not np.array_equal(phi, factored_phi):
+            self._nset = 1     # off every refactorization multiple: keep what was built
+            self.set_phi(phi)
+            self.factored_phi = np.array(factored_phi, dtype=float)
+        self._nset = int(n_set)
 
     @property
     def A(self):

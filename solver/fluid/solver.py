@@ -23,6 +23,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
@@ -142,6 +143,9 @@ class FluidSolver:
         self._phi_version = 0
         self._diff_cache = None
         self._precs: dict = {}
+        # what each stored diffusion preconditioner was factorized from, so that a
+        # restart can refactorize the same one: name -> (mu_f, volume, drag, theta, dt)
+        self._prec_inputs: dict[str, tuple] = {}
         self._prec_dt = None
         self._nstep = 0
         self.wall_tau: list[np.ndarray] = []
@@ -350,7 +354,7 @@ class FluidSolver:
             return self._diff_cache[1]
         diff = ImplicitDiffusion(self.g, self.ex, self.cg, mu_f, phivol, self.cfg.theta, dt,
                                  drag=drag, precond=self._reuse_precond("u", dt))
-        self._precs["u"] = diff.op.precond
+        self._keep_precond("u", diff, (mu_f, phivol, drag, self.cfg.theta, dt))
         self._diff_cache = (key, diff)
         return diff
 
@@ -361,6 +365,64 @@ class FluidSolver:
                 or self._prec_dt != dt or self._nstep % every == 0):
             return None
         return self._precs[name]
+
+    def _keep_precond(self, name: str, solver: ImplicitDiffusion, inputs: tuple) -> None:
+        """Store a diffusion solver's preconditioner (and, if new, what built it)."""
+        if solver.op.precond is not self._precs.get(name):
+            self._prec_inputs[name] = inputs
+        self._precs[name] = solver.op.precond
+
+    # -- restart --------------------------------------------------------------------------
+    _STATE_ARRAYS = ("u", "p", "phi", "source", "k", "eps", "nut", "flux", "_phi_set")
+    _STATE_SCALARS = ("t", "_phi_version", "_nstep", "_prec_dt")
+
+    def state(self) -> dict[str, Any]:
+        """Everything the next steps depend on, for a bit-for-bit restart on this rank.
+
+        Fields with their halos (their shapes as above), the previous step's
+        contravariant velocity (the advection's extrapolation), the step counters, the
+        wall drag, and the inputs of the stored preconditioners: the liquid fraction the
+        pressure preconditioner was factorized at and, per diffusion solve, the face
+        viscosities, volumes and dt it was built from. Arrays are copies; the layout is
+        this rank's block, so :meth:`restore` needs the same decomposition.
+        """
+        out: dict[str, Any] = {name: getattr(self, name).copy() for name in self._STATE_ARRAYS}
+        out.update({name: getattr(self, name) for name in self._STATE_SCALARS})
+        out["uc_prev"] = None if self._uc_prev is None else self._uc_prev.copy()
+        out["wall_drag"] = None if self.wall_drag is None else self.wall_drag.copy()
+        out["pressure"] = self.pressure.factorization_state()
+        out["diffusion_preconditioners"] = {
+            name: tuple(None if a is None else np.copy(a) for a in inputs)
+            for name, inputs in self._prec_inputs.items()}
+        return out
+
+    def restore(self, state: dict[str, Any]) -> None:
+        """Continue from :meth:`state` of a solver on the same grid block and config."""
+        missing = [k for k in (*self._STATE_ARRAYS, *self._STATE_SCALARS, "uc_prev",
+                               "wall_drag", "pressure", "diffusion_preconditioners")
+                   if k not in state]
+        if missing:
+            raise ValueError(f"fluid state lacks {missing}")
+        for name in self._STATE_ARRAYS:
+            a = np.asarray(state[name], dtype=float)
+            if a.shape != getattr(self, name).shape:
+                raise ValueError(f"fluid state: {name} has shape {a.shape}, this block "
+                                 f"{getattr(self, name).shape}")
+            setattr(self, name, a.copy())
+        for name in self._STATE_SCALARS:
+            setattr(self, name, state[name])
+        self._uc_prev = None if state["uc_prev"] is None else np.array(state["uc_prev"])
+        self.wall_drag = None if state["wall_drag"] is None else np.array(state["wall_drag"])
+        ps = state["pressure"]
+        self.pressure.restore(self._phi_set, ps["factored_phi"], ps["n_set"])
+        self._diff_cache = None
+        self._precs, self._prec_inputs = {}, {}
+        for name, inputs in state["diffusion_preconditioners"].items():
+            mu_f, vol, drag, theta, dt = inputs
+            rebuilt = ImplicitDiffusion(self.g, self.ex, self.cg, mu_f, vol, theta, dt,
+                                        drag=drag)
+            self._precs[name] = rebuilt.op.precond
+            self._prec_inputs[name] = inputs
 
     def _turbulence(self, kstar, estar, nu_eff, phi_f, phivol, dt, prod_w, eps_w, du):
         g, c = self.g, self.cfg.kepsilon
@@ -380,7 +442,7 @@ class FluidSolver:
             name = "k" if f is kstar else "eps"
             solver = ImplicitDiffusion(g, self.ex, self.cg, mu, vol, self.cfg.theta_turb, dt,
                                        precond=self._reuse_precond(name, dt))
-            self._precs[name] = solver.op.precond
+            self._keep_precond(name, solver, (mu, vol, None, self.cfg.theta_turb, dt))
             v = f.copy()
             v[i0:i1] = solver.solve(f)
             fields.append(v)
