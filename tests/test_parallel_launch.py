@@ -5,11 +5,25 @@ import sys
 
 import pytest
 
-from solver.parallel.launch import mpi_env, mpiexec_path, run_mpi
+from solver.parallel.launch import MpiexecNotFound, mpi_env, mpiexec_path, run_mpi
 
 
-def test_mpiexec_is_the_wheels():
+def test_mpiexec_is_the_wheels(monkeypatch):
+    monkeypatch.delenv("SEGSIM_MPIEXEC", raising=False)
     assert os.path.dirname(mpiexec_path()) == os.path.dirname(sys.executable)
+
+
+def test_segsim_mpiexec_overrides_the_lookup(tmp_path, monkeypatch):
+    monkeypatch.setenv("SEGSIM_MPIEXEC", str(tmp_path / "nowhere"))
+    with pytest.raises(MpiexecNotFound, match="no mpiexec SEGSIM_MPIEXEC=.*nowhere"):
+        run_mpi(["mpi4py.bench", "helloworld"], 1)   # refused before anything starts
+    wrapper = tmp_path / "mpiexec"
+    wrapper.write_text("#!/bin/sh\n")
+    monkeypatch.setenv("SEGSIM_MPIEXEC", str(wrapper))
+    with pytest.raises(MpiexecNotFound, match="is not executable"):
+        mpiexec_path()
+    wrapper.chmod(0o755)
+    assert mpiexec_path() == str(wrapper)
 
 
 def test_threads_and_yield(monkeypatch):
