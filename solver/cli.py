@@ -1,4 +1,10 @@
-"""The ``segsim`` command line: ``segsim validate`` and ``segsim run``."""
+"""The ``segsim`` command line: ``segsim validate`` and ``segsim run``.
+
+Exit codes of ``segsim validate`` (docs/cli.md): 0 every measurement passed; 1 at least one
+failed (all are still run and printed); 2 a usage error: an unknown case name, a malformed
+``--set`` (no ``=``, a parameter no named case has, a value of the wrong type, or one the
+case rejects), or a bad option. ``segsim run``: see :func:`solver.cases.run.run_case_file`.
+"""
 
 from __future__ import annotations
 
@@ -17,14 +23,44 @@ def _parse_value(text: str) -> Any:
         return text
 
 
+class UsageError(ValueError):
+    """Bad command-line input: printed as ``segsim: <message>``, exit 2."""
+
+
 def _parse_sets(items: list[str]) -> dict[str, Any]:
+    """``--set KEY=VALUE`` items as {key: value}; raises :class:`UsageError` on a malformed
+    one (no ``=``, no key)."""
     out = {}
     for item in items:
         key, sep, value = item.partition("=")
-        if not sep or not key:
-            raise SystemExit(f"segsim: --set expects key=value, got {item!r}")
+        if not sep or not key.strip():
+            raise UsageError(f"--set {item}: expected KEY=VALUE (e.g. --set steps=20000)")
         out[key.strip()] = _parse_value(value.strip())
     return out
+
+
+def _validate_overrides(overrides: dict[str, Any], names: list[str], cases: dict[str, Any]
+                        ) -> dict[str, dict[str, Any]]:
+    """Per case, the overrides that are its parameters, type-checked; raises
+    :class:`UsageError` naming any key no named case has, or any value of the wrong type."""
+    from solver.validation.registry import check_parameter
+
+    unused = sorted(set(overrides) - {k for n in names for k in cases[n].defaults})
+    if unused:
+        known = ", ".join(f"{n}: {', '.join(sorted(cases[n].defaults))}" for n in names)
+        raise UsageError(f"--set {', '.join(unused)}: not a parameter of "
+                         f"{', '.join(names)} (parameters: {known})")
+    per_case = {}
+    for name in names:
+        mine = {}
+        for k, v in overrides.items():
+            if k in cases[name].defaults:
+                try:
+                    mine[k] = check_parameter(name, k, v, cases[name].defaults[k])
+                except ValueError as exc:
+                    raise UsageError(f"--set {exc}") from None
+        per_case[name] = mine
+    return per_case
 
 
 def cmd_validate(args: argparse.Namespace) -> int:
@@ -33,19 +69,27 @@ def cmd_validate(args: argparse.Namespace) -> int:
     cases = all_cases()
     names = args.names or sorted(cases)
     unknown = [n for n in names if n not in cases]
-    if unknown:
-        print(f"segsim: unknown validation case(s) {unknown}; known: {sorted(cases)}",
-              file=sys.stderr)
-        return 2
-    overrides = _parse_sets(args.set)
-    unused = set(overrides) - {k for n in names for k in cases[n].defaults}
-    if unused:
-        print(f"segsim: --set {sorted(unused)} is not a parameter of {names}", file=sys.stderr)
+    try:
+        if unknown:
+            raise UsageError(f"unknown validation case(s) {', '.join(unknown)}; known: "
+                             f"{', '.join(sorted(cases))}")
+        per_case = _validate_overrides(_parse_sets(args.set), names, cases)
+    except UsageError as exc:
+        print(f"segsim: {exc}", file=sys.stderr)
         return 2
     failed = 0
     for name in names:
-        mine = {k: v for k, v in overrides.items() if k in cases[name].defaults}
-        for m in run_case(name, reduced=args.reduced, **mine):
+        mine = per_case[name]
+        try:
+            measurements = run_case(name, reduced=args.reduced, **mine)
+        except (ValueError, TypeError, ArithmeticError) as exc:
+            if not mine:
+                raise   # a bug, not bad input: the traceback says where
+            sets = " ".join(f"--set {k}={v!r}" for k, v in mine.items())
+            print(f"segsim: {name}: {sets} rejected: {type(exc).__name__}: {exc}",
+                  file=sys.stderr)
+            return 2
+        for m in measurements:
             failed += not m.passed
             if args.json:
                 print(json.dumps(m.as_json(), default=float), flush=True)
@@ -90,6 +134,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
+    """Run ``segsim`` with ``argv`` (default ``sys.argv[1:]``); returns the exit code."""
     args = build_parser().parse_args(argv)
     return args.func(args)
 

@@ -125,8 +125,59 @@ def get_case(name: str) -> ValidationCase:
     return cases[name]
 
 
+def _kind(default: Any) -> tuple[str, Callable[[Any], bool]]:
+    """What a parameter with this default accepts: (description, test)."""
+    if isinstance(default, bool):
+        return "True or False", lambda v: isinstance(v, bool)
+    if isinstance(default, int):
+        return "an integer", lambda v: isinstance(v, int) and not isinstance(v, bool)
+    if isinstance(default, float):
+        return "a number", lambda v: isinstance(v, int | float) and not isinstance(v, bool)
+    if isinstance(default, str):
+        return "a string", lambda v: isinstance(v, str)
+    if isinstance(default, list | tuple):
+        if not default:
+            return "a list", lambda v: isinstance(v, list | tuple)
+        item, ok = _kind(default[0])
+        return (f"a list of {item.removeprefix('an ').removeprefix('a ')}s",
+                lambda v: isinstance(v, list | tuple) and all(ok(x) for x in v))
+    return "any value", lambda v: True
+
+
+def check_parameter(case: str, key: str, value: Any, default: Any) -> Any:
+    """``value`` checked against the type of the parameter's ``default`` (an integer for an
+    integer, a number for a float, a list for a list or tuple, ...); ints become floats and
+    lists tuples where the default is one.
+
+    Raises
+    ------
+    ValueError
+        naming the parameter, the case and the value, if the type does not fit.
+    """
+    what, ok = _kind(default)
+    if not ok(value):
+        raise ValueError(f"{key}: must be {what}, like its default {default!r} in case "
+                         f"{case!r} (got {value!r})")
+    if isinstance(default, float) and not isinstance(default, bool):
+        return float(value)
+    if isinstance(default, tuple):
+        return tuple(float(x) if default and isinstance(default[0], float) else x
+                     for x in value)
+    if isinstance(default, list):
+        return list(value)
+    return value
+
+
 def run_case(name: str, reduced: bool = False, **overrides: Any) -> list[Measurement]:
-    """Run one case with its defaults, then ``reduced`` overrides, then ``overrides``."""
+    """Run one case with its defaults, then ``reduced`` overrides, then ``overrides``.
+
+    Raises
+    ------
+    KeyError
+        an unknown case or parameter.
+    ValueError
+        an override of the wrong type (:func:`check_parameter`).
+    """
     case = get_case(name)
     params = dict(case.defaults)
     if reduced:
@@ -135,7 +186,8 @@ def run_case(name: str, reduced: bool = False, **overrides: Any) -> list[Measure
     if unknown:
         raise KeyError(f"case {name!r} has no parameter(s) {sorted(unknown)}; "
                        f"known: {sorted(params)}")
-    params.update(overrides)
+    params.update({k: check_parameter(name, k, v, case.defaults[k])
+                   for k, v in overrides.items()})
     # Every measurement carries the case's name; what it measures goes to "quantity".
     out = []
     for m in case.func(**params):
