@@ -70,6 +70,8 @@ class SnapshotWriter:
         root["created"] = _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds")
         for key, value in attrs.items():
             root[key] = value
+        # False until close(complete=True): also in a file whose writer was killed.
+        root["complete"] = False
         self._snaps = self._file.create_group("snapshots")
         self._file.flush()
 
@@ -104,6 +106,7 @@ class SnapshotWriter:
         for key in keys[count:]:
             del snaps[key]
         f.attrs["resumed_at"] = np.append(f.attrs.get("resumed_at", np.zeros(0)), time)
+        f.attrs["complete"] = False
         self._file, self._snaps, self.count = f, snaps, count
         f.flush()
         return self

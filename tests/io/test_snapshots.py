@@ -76,6 +76,8 @@ def test_partial_file_is_readable_after_a_hard_crash(tmp_path):
     partial = tmp_path / (PARTICLES + ".partial")
     assert np.allclose(snapshot_times(partial), [0.0, 0.5])
     assert np.all(read_snapshot(partial)["pos"] == 1.0)
+    with h5py.File(partial) as f:   # says so itself, though its writer never closed it
+        assert not bool(f.attrs["complete"])
 
 
 def test_atomic_json(tmp_path):
