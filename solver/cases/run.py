@@ -19,22 +19,35 @@ run's directory are left alone.
 A previous run of the same case that did not finish (no ``particles.h5``) but left a
 ``checkpoint.h5`` is not replaced: the message suggests ``--resume``, which continues it from
 that checkpoint (docs/cli.md, "Checkpoints and --resume"), or removing the checkpoint.
+
+A directory holding nothing but the ``error.json`` of a start that failed before it wrote
+anything else counts as empty. ``error.json`` (:mod:`solver.io.errors`) is removed when a
+run starts writing, so it always describes the last start, never an earlier one.
+
+Exit codes (docs/cli.md): 0 done; 1 the run failed (reason in ``DIR/error.json``); 2 invalid
+case or options, nothing written; 3 MPI cannot be started (no ``mpiexec``), nothing
+written; 130 / 143 interrupted by SIGINT (Ctrl-C) / SIGTERM, output resumable from its last
+checkpoint.
 """
 
 from __future__ import annotations
 
 import json
 import os
+import signal
 import sys
+import time
 from importlib import resources
 from pathlib import Path
 from typing import Any
 
 from solver.cases.schema import CaseError, CaseSpec, default_ranks, load_case
 from solver.io import checkpoint as ckpt
+from solver.io import errors
 from solver.io import snapshots as snap
 
-EXIT_OK, EXIT_FAILED, EXIT_INVALID, EXIT_INTERRUPTED = 0, 1, 2, 130
+EXIT_OK, EXIT_FAILED, EXIT_INVALID, EXIT_NO_MPI, EXIT_INTERRUPTED = 0, 1, 2, 3, 130
+EXIT_TERMINATED = 143   # 128 + SIGTERM
 
 
 def resolve_case_path(path: str | os.PathLike[str]) -> Path:
@@ -72,11 +85,19 @@ def check_output_dir(out_dir: Path, spec: CaseSpec, source: str) -> str:
         if ``out_dir`` is a file, or a non-empty directory that is not a run of this case.
     """
     if not out_dir.exists():
+        # The nearest existing ancestor must be a directory, or mkdir fails mid-run.
+        parent = out_dir.parent
+        while not parent.exists() and parent != parent.parent:
+            parent = parent.parent
+        if not parent.is_dir():
+            raise CaseError(f"{source}: output: cannot create {out_dir}: {parent} is not a "
+                            "directory")
         return "new"
     if not out_dir.is_dir():
-        raise CaseError(f"{source}: output: {out_dir} exists and is not a directory")
-    if not any(out_dir.iterdir()):
-        return "empty"
+        raise CaseError(f"{source}: output: {out_dir} exists and is not a directory; give "
+                        "another --out or [output] dir")
+    if all(errors.is_error_file(p.name) for p in out_dir.iterdir()):
+        return "empty"   # nothing, or only the report of a start that failed early
     previous = out_dir / snap.CASE_COPY
     if previous.is_file():
         try:
@@ -151,8 +172,9 @@ def check_resume(out_dir: Path, spec: CaseSpec, source: str) -> dict[str, Any]:
                         f"the checkpoint are lost; run without --resume to start again")
     try:
         n_written = len(snap.snapshot_times(partial))
-    except (OSError, KeyError) as exc:
-        raise CaseError(f"{source}: --resume: {partial} is unreadable ({exc})") from None
+    except Exception as exc:   # h5py raises OSError, KeyError, RuntimeError, ... on damage
+        raise CaseError(f"{source}: --resume: {partial} is unreadable ({exc}); run without "
+                        "--resume to start again") from None
     if n_written < int(meta["n_snapshots"]):
         raise CaseError(f"{source}: --resume: {partial} holds {n_written} snapshots, fewer "
                         f"than the {meta['n_snapshots']} written before the checkpoint")
@@ -168,6 +190,7 @@ def prepare_output_dir(out_dir: Path, case_path: str | os.PathLike[str]) -> None
     for name in (snap.PARTICLES, snap.PARTICLES + snap.PARTIAL_SUFFIX, snap.SUMMARY,
                  ckpt.CHECKPOINT, ckpt.CHECKPOINT + ckpt.TMP_SUFFIX):
         (out_dir / name).unlink(missing_ok=True)
+    errors.remove_error(out_dir)
     target = out_dir / snap.CASE_COPY
     src = Path(case_path)
     if not (target.exists() and os.path.samefile(src, target)):
@@ -188,8 +211,10 @@ def run_case_file(path: str | os.PathLike[str], ranks: int | None = None,
 
     Returns
     -------
-    Exit code: 0 done, 2 invalid case or options (nothing written), 1 the run failed (a
-    ``particles.h5.partial`` may remain, readable up to its last snapshot), 130 interrupted.
+    Exit code: 0 done, 2 invalid case or options (nothing written), 1 the run failed (the
+    reason in ``error.json``; a ``particles.h5.partial`` may remain, readable up to its last
+    snapshot), 3 no ``mpiexec`` (nothing written), 130 / 143 interrupted by SIGINT / SIGTERM
+    (resumable from the last checkpoint, if one was written).
     """
     path = resolve_case_path(path)
     try:
@@ -210,25 +235,73 @@ def run_case_file(path: str | os.PathLike[str], ranks: int | None = None,
     elif status == "rerun":
         print(f"segsim: {out_dir} holds a previous run of case {spec.case.name!r}: "
               "replacing its results", file=sys.stderr)
+    from solver.parallel.launch import MpiexecNotFound, MpiInterrupted, mpiexec_path, run_mpi
+
+    try:
+        mpiexec_path()
+    except MpiexecNotFound as exc:
+        print(f"segsim: cannot start MPI: {exc}", file=sys.stderr)
+        return EXIT_NO_MPI
     print(f"segsim: case {spec.case.name!r} from {path} ({spec.n_particles} particles) on "
           f"{n} rank(s) -> {out_dir}", file=sys.stderr, flush=True)
-
-    from solver.parallel.launch import run_mpi
-
+    launched = time.time()
     try:
         proc = run_mpi(["solver.cases.worker", str(Path(path).absolute()), "--out",
                         str(out_dir), *(["--resume"] if resume else [])], n, check=False,
                        capture=False)
-    except FileNotFoundError as exc:   # no mpiexec beside the interpreter
-        print(f"segsim: {exc}", file=sys.stderr)
-        return EXIT_FAILED
-    except KeyboardInterrupt:   # mpiexec got the Ctrl-C too and stops the ranks
-        print(f"\nsegsim: interrupted; unfinished output (if any) is in {out_dir}",
-              file=sys.stderr)
-        return EXIT_INTERRUPTED
+    except MpiexecNotFound as exc:   # removed since the check above
+        print(f"segsim: cannot start MPI: {exc}", file=sys.stderr)
+        return EXIT_NO_MPI
+    except OSError as exc:   # there, but not runnable (not an executable, say)
+        print(f"segsim: cannot start MPI: {exc}", file=sys.stderr)
+        return EXIT_NO_MPI
+    except MpiInterrupted as exc:   # passed on to the ranks, which stopped at a check
+        if exc.returncode == EXIT_OK:
+            print(f"segsim: {signal.Signals(exc.signum).name} arrived as the run finished; "
+                  "its results are complete", file=sys.stderr)
+            return EXIT_OK
+        return _report_stop(out_dir, launched, 128 + exc.signum)
     if proc.returncode in (EXIT_OK, EXIT_INVALID):
         return proc.returncode
+    if proc.returncode in (EXIT_INTERRUPTED, EXIT_TERMINATED):   # the ranks were signalled
+        return _report_stop(out_dir, launched, proc.returncode)
+    report = _fresh_error(out_dir, launched)
+    if report is not None:
+        where = (f" at t = {report['time_s']:.6g} s (step {report['step']})"
+                 if report.get("time_s") is not None else "")
+        print(f"segsim: the run failed on rank {report.get('rank')}{where}: "
+              f"{report.get('error_type')}: {report.get('message')} (details in "
+              f"{out_dir / errors.ERROR})", file=sys.stderr)
     partial = out_dir / (snap.PARTICLES + snap.PARTIAL_SUFFIX)
     kept = f"; unfinished output kept as {partial}" if partial.exists() else ""
     print(f"segsim: the run failed (mpiexec exit {proc.returncode}){kept}", file=sys.stderr)
     return EXIT_FAILED
+
+
+def _fresh_error(out_dir: Path, since: float) -> dict[str, Any] | None:
+    """``error.json`` if this start wrote it (at or after ``since``, s since the epoch)."""
+    report = errors.read_error(out_dir)
+    if report is None or float(report.get("created_unix", 0.0)) < since - 1.0:
+        return None
+    return report
+
+
+def _report_stop(out_dir: Path, launched: float, code: int) -> int:
+    """Say what an interrupted run left behind; returns ``code`` (128 + signal number)."""
+    checkpoint = out_dir / ckpt.CHECKPOINT
+    try:
+        at = ckpt.read_checkpoint_meta(checkpoint)["time"] if checkpoint.is_file() else None
+    except ValueError:
+        at = None
+    report = _fresh_error(out_dir, launched)
+    stopped = (f" at t = {report['time_s']:.6g} s" if report and report.get("time_s")
+               is not None else "")
+    if not out_dir.is_dir():
+        print("\nsegsim: interrupted before the run started; nothing was written",
+              file=sys.stderr)
+        return code
+    then = (f"; continue it with --resume (from its checkpoint at t = {at:.6g} s)"
+            if at is not None else "; no checkpoint was written, so run it again to start over")
+    print(f"\nsegsim: interrupted{stopped}; unfinished output is in {out_dir}{then}",
+          file=sys.stderr)
+    return code

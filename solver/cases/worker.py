@@ -18,17 +18,25 @@ With ``--resume``, steps 2 and 3 become: rank 0 checks the checkpoint (same case
 it, every rank restores its slab's particles from it (any rank count), and rank 0 reopens
 ``particles.h5.partial``, dropping the snapshots written after the checkpoint.
 
-Exit codes: 0 done, 2 invalid case, 1 anything else (a traceback is printed, and the run is
-aborted on every rank so that no rank waits forever in a collective).
+Exit codes: 0 done, 2 invalid case, 1 anything else: the failing rank writes the reason to
+``DIR/error.json`` (:mod:`solver.io.errors`; only once the output directory was accepted),
+prints the traceback, and the run is aborted on every rank so that no rank waits forever in
+a collective. 130 (SIGINT) or 143 (SIGTERM): interrupted. Inside the time loop a signal only
+sets a flag, which the ranks compare at the next kinetic-energy check (one ``allreduce``);
+there all stop together, rank 0 closes ``particles.h5.partial`` cleanly and writes
+``error.json`` with status "interrupted", the checkpoint stays as it was (``--resume``
+continues from it). A second signal, or one outside the loop, stops at once (Abort).
 """
 
 from __future__ import annotations
 
 import argparse
 import math
+import signal
 import sys
 import time
 import traceback
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -38,6 +46,10 @@ import solver
 from solver.cases.schema import CaseError, CaseSpec, load_case, to_contact, to_species, to_walls
 
 EXIT_OK, EXIT_FAILED, EXIT_INVALID = 0, 1, 2
+# Signals a run stops for, cleanly at the next check; exit code 128 + the signal number.
+STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
+# summary.json "stop_reason"
+STOP_AT_REST, STOP_MAX_TIME, STOP_END_TIME = "at_rest", "max_time", "end_time"
 
 # How often (s of simulated time, at most) the kinetic energy is checked and the bar redrawn.
 CHECK_INTERVAL = 0.005
@@ -82,22 +94,68 @@ class _Progress:
             self.bar.close()
 
 
+@dataclass
+class RunContext:
+    """What :func:`main` needs to report a failure; :func:`run_worker` fills it in.
+
+    ``out_dir`` is set only once the output directory was accepted (a failure before that
+    writes no ``error.json``, so a foreign directory is never touched).
+    """
+
+    out_dir: Path | None = None
+    case: str | None = None
+    system: Any = None
+    checkpoint_time: float | None = None   # s; the checkpoint --resume would continue from
+
+
+class StopRequest:
+    """SIGINT/SIGTERM handler: inside the time loop (``cooperative``) it only records the
+    signal, checked by all ranks together at the next check; otherwise, or for a second
+    signal, it raises KeyboardInterrupt at once."""
+
+    def __init__(self) -> None:
+        self.signum: int | None = None
+        self.cooperative = False
+
+    def __call__(self, signum: int, frame: Any) -> None:
+        if self.cooperative and self.signum is None:
+            self.signum = signum
+            return
+        self.signum = self.signum or signum
+        raise KeyboardInterrupt(signal.Signals(signum).name)
+
+    def install(self) -> None:
+        for sig in STOP_SIGNALS:
+            signal.signal(sig, self)
+
+    @property
+    def exit_code(self) -> int:
+        return 128 + (self.signum or signal.SIGINT)
+
+
 def _rank0_print(comm: Any, *args: Any) -> None:
     if comm.Get_rank() == 0:
         print(*args, file=sys.stderr, flush=True)
 
 
-def run_worker(case_path: str, out: str, comm: Any, resume: bool = False) -> int:
+def run_worker(case_path: str, out: str, comm: Any, resume: bool = False,
+               ctx: RunContext | None = None, stop: StopRequest | None = None) -> int:
     """Run one case on the ranks of ``comm`` (an mpi4py communicator); returns the exit code.
 
-    ``resume``: continue from ``out/checkpoint.h5`` instead of inserting a new bed. See the
-    module docstring for the order of work.
+    ``resume``: continue from ``out/checkpoint.h5`` instead of inserting a new bed. ``ctx``
+    is filled in for the caller's error report; ``stop`` (installed as the SIGINT/SIGTERM
+    handler by the caller) is made cooperative during the time loop. See the module
+    docstring for the order of work.
     """
     from solver.cases import run as run_mod
     from solver.dem.insertion import pipe_bed
     from solver.dem.system import DemSystem, Domain
     from solver.io import checkpoint as ckpt
+    from solver.io import errors
     from solver.io import snapshots as snap
+
+    ctx = ctx if ctx is not None else RunContext()
+    stop = stop if stop is not None else StopRequest()
 
     rank = comm.Get_rank()
     wall_start = time.perf_counter()
@@ -136,11 +194,13 @@ def run_worker(case_path: str, out: str, comm: Any, resume: bool = False) -> int
     if payload[0] == "invalid":
         _rank0_print(comm, payload[1])
         return EXIT_INVALID
+    ctx.out_dir, ctx.case = out_dir, spec.case.name   # accepted: a failure may report here
 
     try:
         system = DemSystem(species, to_contact(spec), Domain(0.0, g.pipe_length, periodic=True),
                            walls=to_walls(spec), gravity=(0.0, 0.0, -9.81), dt=spec.run.dt,
                            comm=comm)
+        ctx.system = system
     except ValueError as exc:   # the same on every rank: the set-up is deterministic
         _rank0_print(comm, f"{case_path}: {exc}")
         return EXIT_INVALID
@@ -148,10 +208,14 @@ def run_worker(case_path: str, out: str, comm: Any, resume: bool = False) -> int
     if resume:
         state, meta = payload[1]
         if meta["dt"] != system.dt:   # e.g. another segsim version's default dt
-            _rank0_print(comm, f"{case_path}: --resume: the checkpoint was run with dt = "
-                               f"{meta['dt']!r} s, this case now gives {system.dt!r} s")
+            _rank0_print(comm, f"{case_path}: run.dt: --resume: the checkpoint was run with "
+                               f"dt = {meta['dt']!r} s, this case now gives {system.dt!r} s "
+                               "(a default dt of another segsim version?); resume with the "
+                               "version that started it, or run without --resume to start "
+                               "again")
             return EXIT_INVALID
         system.restore(state)
+        ctx.checkpoint_time = float(meta["time"])
         del state, payload
     else:
         pos, idx = payload[1]
@@ -161,8 +225,9 @@ def run_worker(case_path: str, out: str, comm: Any, resume: bool = False) -> int
     writer = None
     if rank == 0 and resume:
         writer = snap.SnapshotWriter.resume(out_dir, int(meta["n_snapshots"]), system.time)
+        errors.remove_error(out_dir)   # the reason the run stopped before: superseded now
     elif rank == 0:
-        run_mod.prepare_output_dir(out_dir, case_path)
+        run_mod.prepare_output_dir(out_dir, case_path)   # removes error.json too
         writer = snap.SnapshotWriter(out_dir, {
             "case_name": spec.case.name, "case_kind": spec.case.kind,
             "description": spec.case.description,
@@ -202,6 +267,7 @@ def run_worker(case_path: str, out: str, comm: Any, resume: bool = False) -> int
             "next_snapshot": next_snap[0], "next_checkpoint": next_ckpt[0],
             "ke_count": ke_count,
         })
+        ctx.checkpoint_time = system.time
 
     threshold = ((spec.run.ke_per_particle or default_ke_threshold(spec))
                  if spec.run.settle else None)
@@ -211,8 +277,17 @@ def run_worker(case_path: str, out: str, comm: Any, resume: bool = False) -> int
     # Checks divide the snapshot interval, so snapshots fall on its multiples (to within dt).
     n_checks = max(1, math.ceil(interval / CHECK_INTERVAL - 1e-9))
     check_every = max(interval / n_checks, system.dt)
-    steps_per_check = max(1, round(check_every / system.dt))
     bar = _Progress(rank == 0, target, threshold)
+
+    def steps_to_next_check() -> int:
+        """Check j is at the step nearest to j * check_every: on the absolute step count,
+        so checks never drift from those multiples (a fixed step count per check would,
+        by up to dt/2 a check) and a resumed run finds the same ones."""
+        now = system.step_count
+        j = int(now * system.dt / check_every) + 1
+        while round(j * check_every / system.dt) <= now:
+            j += 1
+        return round(j * check_every / system.dt) - now
 
     def on_check(t: float, ke: float) -> None:
         bar.update(t, ke)
@@ -221,6 +296,8 @@ def run_worker(case_path: str, out: str, comm: Any, resume: bool = False) -> int
             while next_snap[0] <= t + 0.5 * system.dt:
                 next_snap[0] += interval
 
+    stop_reason = STOP_MAX_TIME if spec.run.settle else STOP_END_TIME
+    interrupted = False
     try:
         if not resume:
             snapshot()   # t = 0: the inserted state
@@ -228,32 +305,45 @@ def run_worker(case_path: str, out: str, comm: Any, resume: bool = False) -> int
         # The loop of solver.dem.insertion.settle (stop when KE/particle < threshold, after
         # at least 5 checks, or at the target time), written on the absolute time so that a
         # resumed run re-enters it exactly where the checkpoint was taken.
-        while system.time < target:
-            system.run(steps_per_check)
+        stop.cooperative = True
+        while system.time < target - 0.5 * system.dt:
+            system.run(steps_to_next_check())
             ke = system.kinetic_energy() / ke_count
             on_check(system.time, ke)
             if ke < rest and system.time > 5 * check_every:
+                stop_reason = STOP_AT_REST
                 break
             # After the stop test: a checkpoint always means "the loop goes on".
             if system.time >= next_ckpt[0] - 0.5 * system.dt:
                 checkpoint()
+            # A signal on any rank stops all of them here, together (module docstring).
+            if comm.allreduce(stop.signum or 0) > 0:
+                interrupted = True
+                break
+        stop.cooperative = False
         simulated = system.time
         loop_time = time.perf_counter() - loop_start
-        if abs(system.time - last_snap[0]) > 0.5 * system.dt:
-            snapshot()   # the final state, unless it was just written
-        # Collectives: every rank takes part before rank 0 goes on alone.
-        n_total = system.n_particles
-        final_ke = system.kinetic_energy() / max(1, n_total)
+        if not interrupted:
+            if abs(system.time - last_snap[0]) > 0.5 * system.dt:
+                snapshot()   # the final state, unless it was just written
+            # Collectives: every rank takes part before rank 0 goes on alone.
+            n_total = system.n_particles
+            final_ke = system.kinetic_energy() / max(1, n_total)
     except BaseException:
+        stop.cooperative = False
         if writer is not None:
             writer.close(complete=False)   # keeps the .partial name: clearly unfinished
         raise
     finally:
         bar.close()
+    if interrupted:   # every rank is here, after the same check
+        if writer is not None:
+            writer.close(complete=False)
+        return _interrupted(comm, ctx, stop, errors)
     if writer is None:   # ranks > 0 are done; rank 0 writes the summary
         return EXIT_OK
     writer.close(complete=True)
-    settled = threshold is not None and final_ke < threshold
+    settled = stop_reason == STOP_AT_REST
     summary = {
         "case": spec.case.name,
         "kind": spec.case.kind,
@@ -266,6 +356,7 @@ def run_worker(case_path: str, out: str, comm: Any, resume: bool = False) -> int
         "dt_s": system.dt,
         "settle": spec.run.settle,
         "settled": settled if spec.run.settle else None,
+        "stop_reason": stop_reason,
         "settling_time_s": simulated if settled else None,
         "ke_threshold_per_particle_J": threshold,
         "final_kinetic_energy_J": final_ke * n_total,
@@ -294,6 +385,53 @@ def run_worker(case_path: str, out: str, comm: Any, resume: bool = False) -> int
     return EXIT_OK
 
 
+def _interrupted(comm: Any, ctx: RunContext, stop: StopRequest, errors: Any) -> int:
+    """All ranks stopped together at a check on a signal: rank 0 reports; returns 128 + n."""
+    system = ctx.system
+    name = signal.Signals(stop.signum or signal.SIGINT).name
+    if comm.Get_rank() == 0 and ctx.out_dir is not None:
+        at = (f"; resume with --resume from the checkpoint at t = {ctx.checkpoint_time:.6g} s"
+              if ctx.checkpoint_time is not None else "; no checkpoint yet: nothing to resume")
+        errors.write_error(ctx.out_dir, errors.error_report(
+            None, status=errors.STATUS_INTERRUPTED, exit_code=stop.exit_code, rank=0,
+            ranks=comm.Get_size(), time_s=system.time, step=system.step_count,
+            checkpoint_time_s=ctx.checkpoint_time, case=ctx.case, signal_name=name,
+            message=f"stopped by {name} at t = {system.time:.6g} s{at}"))
+        print(f"segsim: {name}: stopped at t = {system.time:.6g} s (step "
+              f"{system.step_count}){at}", file=sys.stderr, flush=True)
+    return stop.exit_code
+
+
+def _report_failure(exc: BaseException, comm: Any, ctx: RunContext, stop: StopRequest
+                    ) -> int:
+    """Print the traceback and write ``error.json`` (if the output directory was accepted);
+    returns the exit code to abort with: 1, or 128 + n for a signal."""
+    from solver.io import errors
+
+    rank = comm.Get_rank()
+    signalled = isinstance(exc, KeyboardInterrupt)
+    code = stop.exit_code if signalled else EXIT_FAILED
+    print(f"segsim: rank {rank} {'interrupted' if signalled else 'failed'}:", file=sys.stderr)
+    traceback.print_exception(exc)
+    sys.stderr.flush()
+    if ctx.out_dir is None:
+        return code
+    system = ctx.system
+    try:
+        errors.write_error(ctx.out_dir, errors.error_report(
+            exc, status=errors.STATUS_INTERRUPTED if signalled else errors.STATUS_FAILED,
+            exit_code=code, rank=rank, ranks=comm.Get_size(),
+            time_s=system.time if system is not None else None,
+            step=system.step_count if system is not None else None,
+            checkpoint_time_s=ctx.checkpoint_time, case=ctx.case,
+            signal_name=(signal.Signals(stop.signum or signal.SIGINT).name if signalled
+                         else None)), rank=rank)
+    except OSError as err:   # e.g. the disk is full: the traceback above is all there is
+        print(f"segsim: rank {rank}: could not write {errors.ERROR}: {err}", file=sys.stderr,
+              flush=True)
+    return code
+
+
 def main(argv: list[str] | None = None) -> int:
     """Parse ``CASE --out DIR [--resume]`` and run on MPI.COMM_WORLD; abort all on a crash."""
     p = argparse.ArgumentParser(prog="python -m solver.cases.worker")
@@ -301,21 +439,23 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--out", required=True)
     p.add_argument("--resume", action="store_true")
     args = p.parse_args(argv)
+    stop = StopRequest()
+    stop.install()
     from mpi4py import MPI
 
     comm = MPI.COMM_WORLD
+    ctx = RunContext()
     try:
-        return run_worker(args.case, args.out, comm, resume=args.resume)
-    except BaseException:
+        return run_worker(args.case, args.out, comm, resume=args.resume, ctx=ctx, stop=stop)
+    except BaseException as exc:
         # One rank failing would leave the others blocked in a collective: abort them all.
-        print(f"segsim: rank {comm.Get_rank()} failed:", file=sys.stderr)
-        traceback.print_exc()
-        sys.stderr.flush()
-        # mpiexec forwards our stderr through its proxies; an immediate Abort can kill
-        # them before the traceback is through (seen on a loaded machine), so wait a bit
-        time.sleep(1.0)
-        comm.Abort(EXIT_FAILED)
-        return EXIT_FAILED
+        # The reason is in error.json (written and synced first), not only on stderr, which
+        # mpiexec's proxies may not get through before the Abort kills them.
+        for sig in STOP_SIGNALS:   # a second Ctrl-C must not cut the report short
+            signal.signal(sig, signal.SIG_IGN)
+        code = _report_failure(exc, comm, ctx, stop)
+        comm.Abort(code)
+        return code
 
 
 if __name__ == "__main__":

@@ -7,6 +7,8 @@ Bad cases must fail with exit code 2, name the field, and create nothing; a tiny
 from __future__ import annotations
 
 import json
+import os
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -51,9 +53,15 @@ def write_case(path: Path, n_s: int = 24, n_l: int = 12, e: float = 0.5, extra: 
     return path
 
 
-def segsim_run(*args: str, cwd: Path, timeout: float = 120) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "solver.cli", "run", *args], cwd=cwd,
-                          capture_output=True, text=True, timeout=timeout)
+def segsim_run(*args: str, cwd: Path, timeout: float = 120, python: str = sys.executable,
+               env: dict[str, str] | None = None) -> subprocess.CompletedProcess:
+    return subprocess.run([python, "-m", "solver.cli", "run", *args], cwd=cwd,
+                          capture_output=True, text=True, timeout=timeout, env=env)
+
+
+def tree(d: Path) -> dict[str, bytes]:
+    """Every file under ``d`` (relative path -> contents)."""
+    return {str(p.relative_to(d)): p.read_bytes() for p in sorted(d.rglob("*")) if p.is_file()}
 
 
 @pytest.mark.parametrize(("kw", "extra", "expected"), [
@@ -77,6 +85,80 @@ def test_bad_toml_exits_2(tmp_path):
     proc = segsim_run(str(case), cwd=tmp_path)
     assert proc.returncode == 2 and "invalid TOML" in proc.stderr
     assert sorted(p.name for p in tmp_path.iterdir()) == ["broken.toml"]
+
+
+@pytest.mark.parametrize("sub", ["", "sub"])
+def test_output_path_that_is_a_file_exits_2_and_writes_nothing(tmp_path, sub):
+    # --out names a file, or a directory inside a file (mkdir would fail mid-run)
+    case = write_case(tmp_path / "case.toml")
+    target = tmp_path / "results"
+    target.write_text("my notes")
+    before = tree(tmp_path)
+    out = target / sub if sub else target
+    proc = segsim_run(str(case), "--out", str(out), cwd=tmp_path)
+    assert proc.returncode == 2, proc.stderr
+    assert f"{case}: output: " in proc.stderr and str(out) in proc.stderr
+    assert "is not a directory" in proc.stderr
+    assert tree(tmp_path) == before
+
+
+def test_an_error_report_alone_does_not_block_the_directory(tmp_path):
+    # A start that failed before writing anything else leaves only error.json: the next
+    # run may use the directory (and removes the report when it starts writing).
+    from solver.cases.run import check_output_dir
+    from solver.cases.schema import load_case
+
+    case = write_case(tmp_path / "case.toml")
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / "error.json").write_text("{}")
+    (out / ".error.json.1.tmp").write_text("{")
+    spec = load_case(case)
+    assert check_output_dir(out, spec, str(case)) == "empty"
+    (out / "notes.txt").write_text("mine")
+    with pytest.raises(ValueError, match="is not empty"):
+        check_output_dir(out, spec, str(case))
+
+
+def venv_without_mpiexec(root: Path) -> Path:
+    """A venv sharing this one's packages but with no mpiexec in bin/; returns its python."""
+    env = root / "venv-without-mpiexec"
+    (env / "bin").mkdir(parents=True)
+    shutil.copy(Path(sys.prefix) / "pyvenv.cfg", env / "pyvenv.cfg")
+    (env / "bin" / "python").symlink_to(Path(sys.executable).resolve())
+    (env / "lib").symlink_to(Path(sys.prefix) / "lib")
+    return env / "bin" / "python"
+
+
+@pytest.mark.skipif(sys.prefix == sys.base_prefix, reason="needs to run in a venv")
+def test_missing_mpiexec_exits_3_and_writes_nothing(tmp_path):
+    python = venv_without_mpiexec(tmp_path / "env")
+    case = write_case(tmp_path / "case.toml")
+    env = {k: v for k, v in os.environ.items() if k != "SEGSIM_MPIEXEC"}
+    before = tree(tmp_path)
+    proc = segsim_run(str(case), "--out", "out", cwd=tmp_path, python=str(python), env=env)
+    assert proc.returncode == 3, proc.stderr
+    assert f"cannot start MPI: no mpiexec beside {python}" in proc.stderr
+    assert "pip install mpich" in proc.stderr
+    assert tree(tmp_path) == before
+
+
+@pytest.mark.parametrize("executable", [False, True])
+def test_segsim_mpiexec_that_cannot_run_exits_3(tmp_path, monkeypatch, executable):
+    case = write_case(tmp_path / "case.toml")
+    fake = tmp_path / "bin" / "mpiexec"
+    if executable:   # there and executable, but not a program the kernel can start
+        fake.parent.mkdir()
+        fake.write_bytes(b"\x7fELF-not-really")
+        fake.chmod(0o755)
+    monkeypatch.setenv("SEGSIM_MPIEXEC", str(fake))
+    before = tree(tmp_path)
+    proc = segsim_run(str(case), "--out", "out", cwd=tmp_path)
+    assert proc.returncode == 3, proc.stderr
+    assert "cannot start MPI: " in proc.stderr
+    if not executable:
+        assert f"no mpiexec SEGSIM_MPIEXEC={fake}" in proc.stderr
+    assert tree(tmp_path) == before
 
 
 def test_foreign_output_dir_is_refused(tmp_path):
@@ -125,6 +207,8 @@ def check_run(out: Path, n: int, ranks: int) -> None:
     assert summary["n_particles"] == n and summary["ranks"] == ranks
     assert summary["time_simulated_s"] == pytest.approx(0.01, abs=1e-4)
     assert summary["n_snapshots"] == 5 and summary["final_kinetic_energy_J"] > 0
+    assert summary["settle"] is False and summary["settled"] is None
+    assert summary["stop_reason"] == "end_time" and summary["settling_time_s"] is None
 
 
 @pytest.mark.mpi
@@ -161,8 +245,8 @@ def test_default_output_dir_is_runs_case_name(tmp_path):
 
 
 CRASH = """
-# Test-only fault injection, loaded by every rank through PYTHONPATH: the writer rank
-# fails in its {after}th call of DemSystem.run, after some snapshots were written.
+# Test-only fault injection, loaded by every rank through PYTHONPATH: rank {rank} fails in
+# its {after}th call of DemSystem.run, after some snapshots were written.
 from solver.dem import system as _system
 
 _run = _system.DemSystem.run
@@ -171,7 +255,7 @@ _calls = [0]
 
 def _failing_run(self, n_steps):
     _calls[0] += 1
-    if _calls[0] >= {after} and self.topo.rank == 0:
+    if _calls[0] >= {after} and self.topo.rank == {rank}:
         raise RuntimeError("injected failure")
     return _run(self, n_steps)
 
@@ -181,25 +265,49 @@ _system.DemSystem.run = _failing_run
 
 
 @pytest.mark.mpi
-def test_crash_keeps_a_readable_partial_file(tmp_path, monkeypatch):
+@pytest.mark.parametrize("failing_rank", [0, 1])
+def test_crash_keeps_a_readable_partial_file(tmp_path, monkeypatch, failing_rank):
+    # Rank 0 is the writer; rank 1 failing leaves rank 0 waiting in a collective, so only
+    # the Abort stops it. Either way the failing rank's report is in error.json.
     hook = tmp_path / "hook"
     hook.mkdir()
-    (hook / "sitecustomize.py").write_text(CRASH.format(after=3))
+    (hook / "sitecustomize.py").write_text(CRASH.format(after=3, rank=failing_rank))
     monkeypatch.setenv("PYTHONPATH", str(hook))
     case = write_case(tmp_path / "case.toml")
     out = tmp_path / "out"
     proc = segsim_run(str(case), "--ranks", "2", "--out", str(out), cwd=tmp_path)
     assert proc.returncode == 1, proc.stderr
-    # the whole stderr on failure: this once failed in a full suite run without the
-    # injected traceback and could not be reproduced since
-    assert "injected failure" in proc.stderr, proc.stderr
-    assert "particles.h5.partial" in proc.stderr, proc.stderr
-    assert sorted(p.name for p in out.iterdir()) == ["case.toml", "particles.h5.partial"]
+    assert sorted(p.name for p in out.iterdir()) == ["case.toml", "error.json",
+                                                     "particles.h5.partial"]
     partial = out / "particles.h5.partial"
     times = snapshot_times(partial)
     assert len(times) == 3 and np.all(np.diff(times) > 0)   # t = 0 and two checks
     with h5py.File(partial) as f:
         assert not bool(f.attrs["complete"])
+
+    report = json.loads((out / "error.json").read_text())
+    assert report["status"] == "failed" and report["exit_code"] == 1
+    assert report["error_type"] == "RuntimeError" and report["message"] == "injected failure"
+    assert "RuntimeError: injected failure" in report["traceback"]
+    assert "_failing_run" in report["traceback"]     # the frame that raised
+    assert report["rank"] == failing_rank and report["ranks"] == 2
+    assert report["case"] == "tiny" and report["checkpoint_time_s"] is None
+    # It failed at the start of the third check: where the last snapshot was taken.
+    last = read_snapshot(partial)
+    assert report["time_s"] == last["time"] and report["step"] == last["step"]
+    assert not list(out.glob(".error.json.*"))        # no temporary file left
+    # segsim run itself reports it, from the file (not from the ranks' stderr)
+    assert (f"the run failed on rank {failing_rank} at t = {last['time']:.6g} s "
+            f"(step {last['step']}): RuntimeError: injected failure") in proc.stderr
+    assert "particles.h5.partial" in proc.stderr, proc.stderr
+
+    if failing_rank == 1:
+        return
+    # The same case again: a re-run, which must not leave the old report beside its results.
+    monkeypatch.delenv("PYTHONPATH")
+    proc = segsim_run(str(case), "--ranks", "1", "--out", str(out), cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr
+    check_run(out, 36, 1)   # exactly case.toml, particles.h5, summary.json
 
 
 def test_bare_name_finds_the_shipped_case(tmp_path, monkeypatch):

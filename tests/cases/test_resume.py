@@ -11,11 +11,15 @@ checkpoint too). Bad resumes exit 2 and leave the directory as it was.
 from __future__ import annotations
 
 import json
+import os
 import shutil
+import signal
 import subprocess
 import sys
+import time
 from pathlib import Path
 
+import h5py
 import numpy as np
 import pytest
 
@@ -96,8 +100,6 @@ def files(d: Path) -> dict[str, bytes]:
 @pytest.fixture(scope="module")
 def work(tmp_path_factory) -> Path:
     """Case file, hook, and the uninterrupted and killed runs on 1 and 2 ranks."""
-    import os
-
     root = tmp_path_factory.mktemp("resume")
     (root / "case.toml").write_text(CASE.format(e=0.5))
     (root / "other.toml").write_text(CASE.format(e=0.9))
@@ -211,3 +213,150 @@ def test_resume_errors_exit_2_and_write_nothing(work):
     assert proc.returncode == 2
     assert "belongs to another case" in proc.stderr and "contact.restitution" in proc.stderr
     assert files(out) == before
+
+
+@pytest.mark.mpi
+def test_resume_with_a_missing_short_or_truncated_partial_file_exits_2(work):
+    # The checkpoint says 4 snapshots were written before it; particles.h5.partial must
+    # hold them. Each damaged copy is refused before anything runs, and left as it was.
+    def refused(out: Path, expected: str) -> None:
+        before = files(out)
+        proc = segsim_run("case.toml", "--out", str(out), "--resume", cwd=work)
+        assert proc.returncode == 2, proc.stderr
+        assert "--resume" in proc.stderr and expected in proc.stderr, proc.stderr
+        assert "particles.h5.partial" in proc.stderr
+        assert files(out) == before
+
+    out = fresh_copy(work, "killed1", "nopartial")
+    (out / "particles.h5.partial").unlink()
+    refused(out, "is missing")
+
+    out = fresh_copy(work, "killed1", "shortpartial")
+    with h5py.File(out / "particles.h5.partial", "r+") as f:
+        for key in sorted(f["snapshots"])[3:]:   # keep 3 of 5
+            del f["snapshots"][key]
+    refused(out, "holds 3 snapshots, fewer than the 4 written before the checkpoint")
+
+    out = fresh_copy(work, "killed1", "truncatedpartial")
+    partial = out / "particles.h5.partial"
+    partial.write_bytes(partial.read_bytes()[: partial.stat().st_size // 2])
+    refused(out, "is unreadable")
+
+
+@pytest.mark.mpi
+def test_resume_with_another_time_step_exits_2(work):
+    # As if the checkpoint came from a segsim whose default dt differed: the case file
+    # (default dt, same hash) now gives another step. Found by the worker, before it writes.
+    out = fresh_copy(work, "killed1", "otherdt")
+    with h5py.File(out / CHECKPOINT, "r+") as f:
+        dt = float(f.attrs["dt"])
+        f.attrs["dt"] = dt * 1.01
+    before = files(out)
+    proc = segsim_run("case.toml", "--ranks", "1", "--out", str(out), "--resume", cwd=work)
+    assert proc.returncode == 2, proc.stderr
+    assert "run.dt" in proc.stderr and f"dt = {dt * 1.01!r} s" in proc.stderr, proc.stderr
+    assert f"{dt!r} s" in proc.stderr
+    assert files(out) == before
+
+
+PAUSE = """
+# Test-only: rank 0 pauses at the start of its {at}th call of DemSystem.run (after touching
+# {flag!r}) until the worker's SIGINT/SIGTERM handler (solver.cases.worker.StopRequest) has
+# recorded a signal, so that a signal sent meanwhile arrives at a known step.
+import signal
+import time
+from pathlib import Path
+
+from solver.dem import system as _system
+
+_run = _system.DemSystem.run
+_calls = [0]
+
+
+def _paused_run(self, n_steps):
+    _calls[0] += 1
+    if _calls[0] == {at} and self.topo.rank == 0:
+        Path({flag!r}).touch()
+        handler = signal.getsignal(signal.SIGINT)
+        deadline = time.monotonic() + 120
+        while getattr(handler, "signum", None) is None and time.monotonic() < deadline:
+            time.sleep(0.01)
+    return _run(self, n_steps)
+
+
+_system.DemSystem.run = _paused_run
+"""
+
+
+def processes_mentioning(text: str) -> list[str]:
+    """Command lines of the live processes that contain ``text``."""
+    found = []
+    for d in Path("/proc").iterdir():
+        if d.name.isdigit():
+            try:
+                cmd = (d / "cmdline").read_bytes().replace(b"\0", b" ").decode("utf-8", "replace")
+            except OSError:
+                continue
+            if text in cmd:
+                found.append(cmd)
+    return found
+
+
+@pytest.mark.mpi
+@pytest.mark.parametrize(("sig", "code"), [(signal.SIGINT, 130), (signal.SIGTERM, 143)],
+                         ids=["SIGINT", "SIGTERM"])
+def test_an_interrupted_run_stops_cleanly_and_resumes(work, sig, code):
+    # Paused in the 9th check (t 0.040 -> 0.045 s), after the checkpoint at 0.03 s, and
+    # signalled there: SIGINT to the whole process group, as a terminal's Ctrl-C is;
+    # SIGTERM to `segsim run` alone, as a service would stop it.
+    out, flag, hook = (work / f"{w}-{sig.name}" for w in ("interrupted", "paused", "hook"))
+    hook.mkdir()
+    (hook / "sitecustomize.py").write_text(PAUSE.format(at=KILL_AT, flag=str(flag)))
+    env = {**os.environ, "PYTHONPATH": str(hook)}
+    proc = subprocess.Popen([sys.executable, "-m", "solver.cli", "run", "case.toml", "--ranks",
+                             "2", "--out", str(out)], cwd=work, env=env, text=True,
+                            stderr=subprocess.PIPE, start_new_session=True)
+    deadline = time.monotonic() + 120
+    while not flag.exists() and proc.poll() is None and time.monotonic() < deadline:
+        time.sleep(0.02)
+    assert flag.exists(), proc.communicate()[1]
+    if sig == signal.SIGINT:
+        os.killpg(proc.pid, sig)
+    else:
+        proc.send_signal(sig)
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == code, err
+    deadline = time.monotonic() + 10
+    while processes_mentioning(str(out)) and time.monotonic() < deadline:
+        time.sleep(0.1)
+    assert not processes_mentioning(str(out))   # no rank left running
+    _, meta = read_checkpoint(out / CHECKPOINT)
+    assert meta["time"] == pytest.approx(0.03, abs=1e-5)
+    assert f"continue it with --resume (from its checkpoint at t = {meta['time']:.6g} s)" in err
+
+    # Stopped together at the end of that check: the partial file closed cleanly with the
+    # snapshots up to 0.04 s, the checkpoint of 0.03 s as it was, and the reason.
+    assert sorted(p.name for p in out.iterdir()) == ["case.toml", CHECKPOINT, "error.json",
+                                                     "particles.h5.partial"]
+    np.testing.assert_allclose(snapshot_times(out / "particles.h5.partial"), TIMES[:5],
+                               atol=1e-5)
+    with h5py.File(out / "particles.h5.partial") as f:
+        assert not bool(f.attrs["complete"])
+    report = json.loads((out / "error.json").read_text())
+    assert report["status"] == "interrupted" and report["exit_code"] == code
+    assert report["signal"] == sig.name and report["traceback"] is None
+    assert report["time_s"] == pytest.approx(0.045, abs=1e-5)
+    assert report["step"] == round(KILL_AT * 0.005 / meta["dt"])
+    assert report["checkpoint_time_s"] == meta["time"]
+    if sig != signal.SIGINT:
+        return
+
+    # --resume continues it (and removes the report): as if never interrupted.
+    proc2 = segsim_run("case.toml", "--ranks", "2", "--out", str(out), "--resume", cwd=work)
+    assert proc2.returncode == 0, proc2.stderr
+    check_finished(out, 2)   # exactly case.toml, particles.h5, summary.json
+    ref = work / "ref2" / "particles.h5"
+    for i in range(len(TIMES)):
+        got, want = read_snapshot(out / "particles.h5", i), read_snapshot(ref, i)
+        assert got["step"] == want["step"]
+        assert np.max(np.abs(got["pos"] - want["pos"])) <= 1e-10 * np.max(np.abs(want["pos"]))
