@@ -45,3 +45,27 @@ def test_threads_and_yield(monkeypatch):
 def test_two_ranks_see_each_other():
     proc = run_mpi(["mpi4py.bench", "helloworld"], 2, timeout=60)
     assert proc.stdout.count("Hello, World!") == 2
+
+
+@pytest.mark.mpi
+def test_a_timeout_stops_the_ranks(tmp_path):
+    import subprocess
+    import time
+
+    token = f"segsim-timeout-{tmp_path.name}"
+    start = time.monotonic()
+    with pytest.raises(subprocess.TimeoutExpired):
+        run_mpi(["timeit", "-n", "1", "-r", "1", f"import time; time.sleep(60)  # {token}"], 2,
+                timeout=2)
+    assert time.monotonic() - start < 20
+    time.sleep(0.5)
+    left = [p for p in os.listdir("/proc") if p.isdigit() and _cmdline_has(p, token)]
+    assert not left   # mpiexec passed the SIGTERM on: no rank sleeps on
+
+
+def _cmdline_has(pid: str, text: str) -> bool:
+    try:
+        with open(f"/proc/{pid}/cmdline", "rb") as f:
+            return text.encode() in f.read()
+    except OSError:
+        return False

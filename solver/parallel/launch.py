@@ -133,6 +133,17 @@ def _wait_after_signal(proc: subprocess.Popen, signum: int
             continue
 
 
+def _stop(proc: subprocess.Popen) -> None:
+    """SIGTERM to mpiexec (Hydra passes it on to the ranks), SIGKILL if it outlives
+    ``_TERM_GRACE``; so that giving up on a run never leaves its ranks behind."""
+    proc.terminate()
+    try:
+        proc.communicate(timeout=_TERM_GRACE)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        proc.communicate()
+
+
 def run_mpi(module_args: list[str], ranks: int, *, timeout: float | None = None,
             threads_per_rank: int | None = None, check: bool = True,
             capture: bool = True) -> subprocess.CompletedProcess:
@@ -162,18 +173,13 @@ def run_mpi(module_args: list[str], ranks: int, *, timeout: float | None = None,
     with proc, _termination_raises():
         try:
             out, err = proc.communicate(timeout=timeout)
-        except subprocess.TimeoutExpired:
-            proc.terminate()
-            try:
-                proc.communicate(timeout=_TERM_GRACE)
-            except subprocess.TimeoutExpired:
-                proc.kill()
-                proc.communicate()
-            raise
         except (KeyboardInterrupt, _Signalled) as exc:
             signum = exc.signum if isinstance(exc, _Signalled) else signal.SIGINT
             out, err = _wait_after_signal(proc, signum)
             raise MpiInterrupted(signum, proc.returncode, out, err) from None
+        except BaseException:   # the timeout, or anything raised in us (pytest-timeout)
+            _stop(proc)
+            raise
     result = subprocess.CompletedProcess(cmd, proc.returncode, out, err)
     if check and result.returncode != 0:
         raise RuntimeError(
