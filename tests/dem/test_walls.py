@@ -83,3 +83,58 @@ def test_bad_wall_mesh_rejected():
         WallMesh(np.zeros((4, 3)), np.array([[0, 1, 2, 9]]))
     with pytest.raises(ValueError, match="degenerate"):
         WallMesh(np.zeros((4, 3)), np.array([[0, 1, 2, 3]])).triangles()
+
+
+def _force_on(x, y, z, walls, length=0.02, vel=(0.0, 0.0, 0.0)):
+    """Contact force (N) on one sphere S at (x, y, z) after one step, x periodic on [0, L)."""
+    contact = ContactModel(k_n=5000.0, restitution=0.5, friction=0.0)
+    system = DemSystem([S], contact, Domain(0.0, length, True), walls=walls, gravity=(0, 0, 0),
+                       dt=1e-9)
+    system.add_particles([[x, y, z]], [0], vel=[vel])
+    system.run(1)
+    return system.gather()["force"][0]
+
+
+@pytest.mark.parametrize("dx", [0.0, 1e-4, 5e-4, -1e-4, -5e-4, -1e-3])
+def test_floor_contact_across_the_seam(dx):
+    # 1 mm floor faces under a 2 mm sphere at x = dx (mod L): the faces it reaches lie on
+    # both sides of the seam, those across it only as periodic images. Exactly one contact
+    # of k_n δ, the same force as the same spot of the face grid in mid-domain.
+    length, cell, overlap = 0.02, 0.001, 1e-5
+    walls = box_walls(length, 0.02, None, cell)
+    z = 0.001 - overlap
+    at_seam = _force_on(dx % length, 0.0105, z, walls, length)
+    inside = _force_on(0.01 + dx, 0.0105, z, walls, length)
+    assert at_seam[2] == pytest.approx(5000.0 * overlap, rel=1e-9)
+    assert np.abs(at_seam[:2]).max() < 1e-12
+    assert np.allclose(at_seam, inside, rtol=1e-9, atol=1e-15)
+
+
+@pytest.mark.parametrize("side", ["face beyond x = L, grain past the seam",
+                                  "face beyond x = 0, grain before the seam"])
+def test_wall_face_across_the_seam(side):
+    # A baffle (a plane x = const facing +x or -x) a little inside one end of the periodic
+    # axis; the grain sits just across the seam at the other end: it touches only the
+    # baffle's image. One contact, along x, of k_n δ, equal to the same contact in
+    # mid-domain, and no force at all with the baffle out of reach.
+    length, r, overlap = 0.02, 0.001, 2e-5
+    if side.startswith("face beyond x = L"):
+        xf, normal, x = length - 3e-4, +1.0, r - 3e-4 - overlap        # grain near x = 0
+    else:
+        xf, normal, x = 3e-4, -1.0, length - (r - 3e-4 - overlap)      # grain near x = L
+    edge_u, edge_v = ([0, 0.02, 0], [0, 0, 0.02]) if normal > 0 else ([0, 0, 0.02],
+                                                                       [0, 0.02, 0])
+    baffle = plane_wall([xf, 0.0, 0.0], edge_u, edge_v, 5, 5)
+    got = _force_on(x, 0.0105, 0.0095, baffle, length)
+    assert got[0] == pytest.approx(normal * 5000.0 * overlap, rel=1e-9)
+    assert np.abs(got[1:]).max() < 1e-12
+    # the same geometry in mid-domain: the grain and the baffle image it touched (at
+    # xf - normal L) both moved by normal L/2, so neither is near an end any more
+    shifted = plane_wall([xf - 0.5 * normal * length, 0.0, 0.0], edge_u, edge_v, 5, 5)
+    x_mid = x + 0.5 * normal * length
+    assert 0.25 * length < x_mid < 0.75 * length
+    mid = _force_on(x_mid, 0.0105, 0.0095, shifted, length)
+    assert np.allclose(got, mid, rtol=1e-9, atol=1e-15)
+    # a grain whose gap to the image is just open feels nothing
+    away = x + normal * (overlap + 1e-6)
+    assert np.abs(_force_on(away % length, 0.0105, 0.0095, baffle, length)).max() == 0.0
