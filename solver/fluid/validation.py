@@ -244,6 +244,60 @@ def blob_phi(grid: FluidGrid, t: float, speed: float, length: float,
     return 1.0 - depth * g
 
 
+def blob_flow(n_cross: int, n_axial: int, blob_speed: float, u_centre: float,
+              length: float = 0.09, nu: float = 1e-4):
+    """The continuity case's set-up: Poiseuille flow, a low-Phi blob moving along x.
+
+    Returns (solver at t = 0, dt [s] (the blob moves half an axial cell per step),
+    phi_at(t) -> (NI, nj, nk) the prescribed liquid fraction at time t [s]).
+    """
+    grid = pipe_grid(n_cross, n_axial, length=length, beta=BETA)
+    force = 4.0 * nu * u_centre / RADIUS**2
+    s = single_block(grid, FluidConfig(nu=nu), uniform_drive(lambda t: force))
+    u0 = np.zeros((3,) + grid.shape)
+    u0[0] = analytic.poiseuille_velocity(_radius(grid), RADIUS, force, nu)
+    s.set_velocity(u0)
+    s.set_liquid_fraction(blob_phi(grid, 0.0, blob_speed, length))
+    return s, 0.5 * length / n_axial / blob_speed, (
+        lambda t: blob_phi(grid, t, blob_speed, length))
+
+
+def volume_budget(flux: np.ndarray, dvol: np.ndarray, dt: float, i0: int, i1: int
+                  ) -> tuple[float, float]:
+    """Liquid-volume balance of every axial, j- and k-slab from the solver's face fluxes.
+
+    The control volumes are the prefix slabs of owned dual cells along each direction
+    m: {p : p_m <= c} for every c (an axial slab from the first owned row, or all cells
+    up to the j- or k-face plane c + 1/2 over the whole owned block). The change of
+    their liquid volume over the step, sum V (Phi^{n+1} - Phi^n) of the prescribed Phi,
+    must equal dt times the net inflow through their boundary planes, summed here from
+    the face fluxes alone (walls carry none) -- independently of the solver's
+    ``divergence`` kernel, so a wrong face flux, a missing face or a wrong orientation
+    shows up as a residual.
+
+    Parameters
+    ----------
+    flux : (3, NI, nj, nk) the solver's face volume fluxes F^{n+1} [m^3/s] (rows
+        i0 - 1 .. i1 - 1 of the axial faces are used, see ``operators``).
+    dvol : (NI, nj, nk) V (Phi^{n+1} - Phi^n) [m^3] at the nodes (rows i0 .. i1 - 1).
+    dt : step [s]. i0, i1 : owned rows.
+
+    Returns
+    -------
+    (max over slabs of |dVol + dt * net outflow| [m^3], max over slabs of |dVol| [m^3]).
+    """
+    dv = dvol[i0:i1]
+    q = flux[0, i0 - 1:i1].sum(axis=(1, 2))            # axial plane fluxes, faces i0-1/2..
+    ends = flux[0, i1 - 1] - flux[0, i0 - 1]           # (nj, nk) outflow through both ends
+    change = [np.cumsum(dv.sum(axis=(1, 2))), np.cumsum(dv.sum(axis=(0, 2))),
+              np.cumsum(dv.sum(axis=(0, 1)))]
+    outflow = [q[1:] - q[0],
+               flux[1, i0:i1].sum(axis=(0, 2)) + np.cumsum(ends.sum(axis=1)),
+               flux[2, i0:i1].sum(axis=(0, 1)) + np.cumsum(ends.sum(axis=0))]
+    res = max(float(np.abs(c + dt * o).max()) for c, o in zip(change, outflow, strict=True))
+    return res, max(float(np.abs(c).max()) for c in change)
+
+
 @validation_case("continuity", reduced={"n_cross": 12, "n_axial": 24, "steps": 12},
                  n_cross=16, n_axial=32, steps=40, blob_speed=0.02, u_centre=0.01)
 def continuity(n_cross: int, n_axial: int, steps: int, blob_speed: float,
@@ -255,26 +309,26 @@ def continuity(n_cross: int, n_axial: int, steps: int, blob_speed: float,
       continuity dPhi/dt + div(Phi u) = 0 relative to the flux through a cell (< 1e-8);
     - ``continuity_vs_dphi``: ||D F + V dPhi/dt||_2 / ||V dPhi/dt||_2 (< 1e-8, the solver
       reaching 1e-8 of its right-hand side, which is dominated by dPhi/dt);
-    - ``liquid_volume``: drift of sum(Phi V) relative to the blob's deficit (< 1e-10).
+    - ``liquid_volume_budget``: the liquid volume that entered every axial, j- and
+      k-slab through its boundary planes over the step, dt times the solver's face
+      fluxes (``volume_budget``), against the change of the prescribed sum(Phi V) in it,
+      relative to the largest such change (< 1e-8: the pressure solve's relative
+      tolerance; the slab sums add up the cell residuals, which partly cancel).
+
+    The first two use the solver's ``divergence``; the third only the face fluxes. The
+    total of the prescribed liquid volume (``prescribed_volume_drift`` in the params,
+    relative to the blob's deficit) describes the test field, not the solver: the blob
+    is resolved so that it is constant to round-off, which the projection needs.
     """
-    length = 0.09
-    nu = 1e-4
-    grid = pipe_grid(n_cross, n_axial, length=length, beta=BETA)
-    force = 4.0 * nu * u_centre / RADIUS**2
-    s = single_block(grid, FluidConfig(nu=nu), uniform_drive(lambda t: force))
-    r = _radius(grid)
-    u0 = np.zeros((3,) + grid.shape)
-    u0[0] = analytic.poiseuille_velocity(r, RADIUS, force, nu)
-    s.set_velocity(u0)
-    s.set_liquid_fraction(blob_phi(grid, 0.0, blob_speed, length))
-    dt = 0.5 * length / n_axial / blob_speed  # blob moves half an axial cell per step
+    s, dt, phi_at = blob_flow(n_cross, n_axial, blob_speed, u_centre)
+    grid = s.g
     own = slice(s.i0, s.i1)
     vol0 = float((s.phi * s.vol)[own].sum())
     deficit = float(((1.0 - s.phi) * s.vol)[own].sum())
-    worst = worst2 = drift = 0.0
+    worst = worst2 = budget = drift = 0.0
     iters = []
     for _ in range(steps):
-        phi_new = blob_phi(grid, s.t + dt, blob_speed, length)
+        phi_new = phi_at(s.t + dt)
         phi_old = s.phi.copy()
         info = s.step(dt, phi_new=phi_new)
         net = np.zeros(grid.shape)
@@ -283,14 +337,17 @@ def continuity(n_cross: int, n_axial: int, steps: int, blob_speed: float,
         res = net[own] + dphi
         worst = max(worst, info.continuity_residual)
         worst2 = max(worst2, float(np.linalg.norm(res) / np.linalg.norm(dphi)))
+        err, scale = volume_budget(s.flux, (phi_new - phi_old) * s.vol, dt, s.i0, s.i1)
+        budget = max(budget, err / scale)
         drift = max(drift, abs(float((s.phi * s.vol)[own].sum()) - vol0) / deficit)
         iters.append(info.pressure_iterations)
     p = {"n_cross": n_cross, "n_axial": n_axial, "steps": steps,
-         "phi_min": float(s.phi.min()), "pressure_iterations_mean": float(np.mean(iters))}
+         "phi_min": float(s.phi.min()), "pressure_iterations_mean": float(np.mean(iters)),
+         "prescribed_volume_drift": drift}
     return [
         Measurement("continuity", worst, 0.0, 1e-8, p, absolute=True),
         Measurement("continuity_vs_dphi", worst2, 0.0, 1e-8, p, absolute=True),
-        Measurement("liquid_volume", drift, 0.0, 1e-10, p, absolute=True),
+        Measurement("liquid_volume_budget", budget, 0.0, 1e-8, p, absolute=True),
     ]
 
 
