@@ -6,8 +6,9 @@ checked across fields (does the mix fit in the pipe, can the pipe be cut into th
 slabs). Any problem becomes one :class:`CaseError` whose message names the file and the
 dotted path of the field, e.g. ``case.toml: species[1].diameter: must be > 0 (got -0.002)``.
 
-Pydantic stays at this edge: :func:`to_species`, :func:`to_contact` and
-:func:`to_walls` turn a validated :class:`CaseSpec` into the solver's frozen dataclasses.
+Pydantic stays at this edge: :func:`to_species` and :func:`to_contact` turn a validated
+:class:`CaseSpec` into the solver's frozen dataclasses; :mod:`solver.cases.setup` builds
+the grid, walls and particles from it.
 
 Units are SI throughout: m, kg/m³, s, N/m, J. docs/cli.md lists every field.
 """
@@ -23,9 +24,14 @@ from typing import TYPE_CHECKING, Annotated, Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
+from solver import reference
+
+# The grid package's defaults, repeated as plain numbers so that validating a case does not
+# import numpy-heavy modules; tests/cases/test_case_schema.py checks that they agree.
+N_CROSS, N_AXIAL, FIRST_CELL = 32, 48, 1.0e-3
+
 if TYPE_CHECKING:
     from solver.dem.contact import ContactModel, Species
-    from solver.dem.walls import WallMesh
 
 # Densest random packing of spheres: a mix whose solid volume exceeds this fraction of the
 # pipe cannot be placed at all (the insertion itself may give up earlier, see run-time).
@@ -57,14 +63,28 @@ class CaseSection(_Section):
 
 
 class GeometrySection(_Section):
-    """``[geometry]``: the pipe (axis along x, horizontal; z up), periodic at both ends."""
+    """``[geometry]``: the pipe (axis along x, horizontal; z up), periodic at both ends, and
+    its boundary-fitted grid, whose wall cell faces are the DEM's walls."""
 
-    pipe_diameter: PositiveFloat = Field(0.05, description="inner diameter (m)")
-    pipe_length: PositiveFloat = Field(0.09, description="length along the axis (m)")
-    wall_faces_around: Annotated[int, Field(ge=8, le=4096)] = Field(
-        64, description="wall quads around the circumference")
-    wall_faces_along: Annotated[int, Field(ge=1, le=4096)] = Field(
-        18, description="wall quads along the axis")
+    pipe_diameter: PositiveFloat = Field(reference.PIPE_DIAMETER, description="inner diameter (m)")
+    pipe_length: PositiveFloat = Field(reference.PIPE_LENGTH,
+                                       description="length along the axis (m)")
+    n_cross: Annotated[int, Field(ge=4, le=256)] = Field(
+        N_CROSS, description="grid cells along each side of the section (4 n_cross wall faces "
+                             "around the circumference)")
+    n_axial: Annotated[int, Field(ge=4, le=4096)] = Field(
+        N_AXIAL, description="grid cells along the axis")
+    first_cell: PositiveFloat | None = Field(
+        FIRST_CELL, description="wall-normal height of the first grid cell (m); none: uniform")
+
+
+#: Fields that existed once, with what replaced them (named in the error message).
+REMOVED_FIELDS = {
+    ("geometry", "wall_faces_around"): "removed: the walls are the boundary grid's wall "
+                                       "faces; set geometry.n_cross (4 n_cross faces around)",
+    ("geometry", "wall_faces_along"): "removed: the walls are the boundary grid's wall "
+                                      "faces; set geometry.n_axial (faces along the axis)",
+}
 
 
 class SpeciesSection(_Section):
@@ -288,6 +308,9 @@ def _describe(err: dict[str, Any]) -> str:
     if kind == "too_short":
         return f"needs at least {ctx.get('min_length')} entr(y/ies)"
     if kind == "extra_forbidden":
+        removed = REMOVED_FIELDS.get(tuple(p for p in err["loc"] if isinstance(p, str)))
+        if removed is not None:
+            return removed
         model = _model_at(err["loc"])
         allowed = sorted(model.model_fields) if model is not None else []
         name = str(err["loc"][-1])
@@ -381,12 +404,3 @@ def to_contact(spec: CaseSpec) -> ContactModel:
     return ContactModel(k_n=c.k_n, k_t_ratio=c.k_t_ratio, restitution=c.restitution,
                         restitution_wall=c.restitution_wall, friction=c.friction,
                         friction_wall=c.friction_wall)
-
-
-def to_walls(spec: CaseSpec) -> WallMesh:
-    """The pipe's inner surface as a :class:`~solver.dem.walls.WallMesh` (axis y = z = 0)."""
-    from solver.dem.walls import cylinder_walls
-
-    g = spec.geometry
-    return cylinder_walls(0.5 * g.pipe_diameter, g.pipe_length, g.wall_faces_around,
-                          g.wall_faces_along, x0=0.0)

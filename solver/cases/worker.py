@@ -31,6 +31,7 @@ continues from it). A second signal, or one outside the loop, stops at once (Abo
 from __future__ import annotations
 
 import argparse
+import json
 import math
 import signal
 import sys
@@ -40,10 +41,9 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
 import solver
-from solver.cases.schema import CaseError, CaseSpec, load_case, to_contact, to_species, to_walls
+from solver.cases.schema import CaseError, CaseSpec, load_case, to_species
+from solver.model import Model, ModelState
 
 EXIT_OK, EXIT_FAILED, EXIT_INVALID = 0, 1, 2
 # Signals a run stops for, cleanly at the next check; exit code 128 + the signal number.
@@ -148,25 +148,22 @@ def run_worker(case_path: str, out: str, comm: Any, resume: bool = False,
     docstring for the order of work.
     """
     from solver.cases import run as run_mod
-    from solver.dem.insertion import pipe_bed
-    from solver.dem.system import DemSystem, Domain
+    from solver.cases import setup
     from solver.io import checkpoint as ckpt
-    from solver.io import errors
-    from solver.io import snapshots as snap
 
     ctx = ctx if ctx is not None else RunContext()
     stop = stop if stop is not None else StopRequest()
-
     rank = comm.Get_rank()
     wall_start = time.perf_counter()
     try:
         spec = load_case(case_path, ranks=comm.Get_size())
+        grid = setup.build_grid(spec)   # deterministic: every rank builds the same
     except CaseError as exc:
         _rank0_print(comm, exc)
         return EXIT_INVALID
-    species = to_species(spec)
-    g = spec.geometry
-    radius = 0.5 * g.pipe_diameter
+    except ValueError as exc:
+        _rank0_print(comm, f"{case_path}: {exc}")
+        return EXIT_INVALID
 
     # Rank 0 checks the output directory (read-only) and inserts the bed, or with --resume
     # reads the checkpoint; the result is broadcast, so every rank adds the same global set
@@ -180,10 +177,7 @@ def run_worker(case_path: str, out: str, comm: Any, resume: bool = False,
                 payload = ("ok", ckpt.read_checkpoint(out_dir / ckpt.CHECKPOINT))
             else:
                 run_mod.check_output_dir(out_dir, spec, case_path)
-                rng = np.random.default_rng(spec.run.seed)
-                pos, idx = pipe_bed(species, [s.count for s in spec.species], radius,
-                                    g.pipe_length, rng, x0=0.0)
-                payload = ("ok", (pos, idx))
+                payload = ("ok", setup.initial_bed(spec, grid))
         except CaseError as exc:
             payload = ("invalid", str(exc))
         except ValueError as exc:   # the mix does not fit: pipe_bed names "species counts"
@@ -197,192 +191,214 @@ def run_worker(case_path: str, out: str, comm: Any, resume: bool = False,
     ctx.out_dir, ctx.case = out_dir, spec.case.name   # accepted: a failure may report here
 
     try:
-        system = DemSystem(species, to_contact(spec), Domain(0.0, g.pipe_length, periodic=True),
-                           walls=to_walls(spec), gravity=(0.0, 0.0, -9.81), dt=spec.run.dt,
-                           comm=comm)
-        ctx.system = system
+        model = setup.build_model(spec, grid, comm)
+        ctx.system = model
     except ValueError as exc:   # the same on every rank: the set-up is deterministic
         _rank0_print(comm, f"{case_path}: {exc}")
         return EXIT_INVALID
     meta: dict[str, Any] = {}
     if resume:
         state, meta = payload[1]
-        if meta["dt"] != system.dt:   # e.g. another segsim version's default dt
+        if meta["dt"] != model.dt:   # e.g. another segsim version's default dt
             _rank0_print(comm, f"{case_path}: run.dt: --resume: the checkpoint was run with "
-                               f"dt = {meta['dt']!r} s, this case now gives {system.dt!r} s "
+                               f"dt = {meta['dt']!r} s, this case now gives {model.dt!r} s "
                                "(a default dt of another segsim version?); resume with the "
                                "version that started it, or run without --resume to start "
                                "again")
             return EXIT_INVALID
-        system.restore(state)
+        model.restore(ModelState(state.time, state.step_count, particles=state))
         ctx.checkpoint_time = float(meta["time"])
         del state, payload
     else:
-        pos, idx = payload[1]
-        system.add_particles(pos, idx)
-    physics_json, physics_hash = ckpt.case_identity(spec.physics())
+        model.particles.add_particles(*payload[1])
+    run = CaseRun(spec, case_path, model, out_dir, comm, ctx, stop, meta if resume else None)
+    return run.execute(wall_start)
 
-    writer = None
-    if rank == 0 and resume:
-        writer = snap.SnapshotWriter.resume(out_dir, int(meta["n_snapshots"]), system.time)
-        errors.remove_error(out_dir)   # the reason the run stopped before: superseded now
-    elif rank == 0:
-        run_mod.prepare_output_dir(out_dir, case_path)   # removes error.json too
-        writer = snap.SnapshotWriter(out_dir, {
-            "case_name": spec.case.name, "case_kind": spec.case.kind,
-            "description": spec.case.description,
-            "species_names": [s.name for s in spec.species],
-            "species_diameter": [s.diameter for s in spec.species],
-            "species_density": [s.density for s in spec.species],
-            "n_particles": spec.n_particles, "dt": system.dt, "ranks": comm.Get_size(),
-        })
 
-    # Loop state that a checkpoint carries, so that a resumed run goes on exactly like this.
-    interval = spec.run.snapshot_interval
-    ck_interval = spec.run.checkpoint_interval
-    last_snap = [float(meta.get("last_snapshot", math.nan))]
-    next_snap = [float(meta.get("next_snapshot", interval))]
-    next_ckpt = [float(meta.get("next_checkpoint", ck_interval))]
-    # KE per particle divides by the count at the start, as settle() does.
-    ke_count = int(meta.get("ke_count", max(1, system.n_particles)))
-    step0, system_t0 = system.step_count, system.time
+class CaseRun:
+    """The time loop of one case (:class:`~solver.simulation.Simulation`) and its outputs.
 
-    def snapshot() -> None:
-        data = system.gather()   # collective
-        last_snap[0] = system.time
-        if writer is not None:
-            writer.write(system.time, system.step_count, data)
+    Callbacks, in this order at an event: ``check`` (kinetic energy, progress bar, the
+    at-rest stop), ``snapshot`` (particles to ``particles.h5``), ``signals`` (the
+    cooperative signal check, one ``allreduce``); then, if the run goes on, ``checkpoint``
+    (``checkpoint.h5``). Rank 0
+    writes; every rank takes part in the gathers. ``resume_meta``: the checkpoint's
+    attributes when resuming, whose loop state the schedules continue from.
+    """
 
-    def checkpoint() -> None:
-        state = system.gather_state()   # collective; the next step rebuilds the lists
-        while next_ckpt[0] <= system.time + 0.5 * system.dt:
-            next_ckpt[0] += ck_interval
-        if writer is None:
+    def __init__(self, spec: CaseSpec, case_path: str, model: Model, out_dir: Path, comm: Any,
+                 ctx: RunContext, stop: StopRequest, resume_meta: dict[str, Any] | None):
+        from solver.io import checkpoint as ckpt
+        from solver.io import errors
+        from solver.io import snapshots as snap
+        from solver.simulation import Simulation, TimeInterval
+
+        self.spec, self.model, self.out_dir, self.comm = spec, model, out_dir, comm
+        self.ctx, self.stop = ctx, stop
+        self.meta = resume_meta or {}
+        self.resumed = resume_meta is not None
+        self.rank = comm.Get_rank()
+        self.physics_json, self.physics_hash = ckpt.case_identity(spec.physics())
+        self.writer = None
+        if self.rank == 0 and self.resumed:
+            self.writer = snap.SnapshotWriter.resume(out_dir, int(self.meta["n_snapshots"]),
+                                                     model.time)
+            errors.remove_error(out_dir)   # the reason the run stopped before: superseded
+        elif self.rank == 0:
+            from solver.cases import run as run_mod
+
+            run_mod.prepare_output_dir(out_dir, case_path)   # removes error.json too
+            self.writer = snap.SnapshotWriter(out_dir, {
+                "case_name": spec.case.name, "case_kind": spec.case.kind,
+                "description": spec.case.description,
+                "species_names": [s.name for s in spec.species],
+                "species_diameter": [s.diameter for s in spec.species],
+                "species_density": [s.density for s in spec.species],
+                "n_particles": spec.n_particles, "dt": model.dt, "ranks": comm.Get_size(),
+            })
+        self.threshold = ((spec.run.ke_per_particle or default_ke_threshold(spec))
+                          if spec.run.settle else None)
+        interval = spec.run.snapshot_interval
+        # Checks divide the snapshot interval, so snapshots fall on checks.
+        n_checks = max(1, math.ceil(interval / CHECK_INTERVAL - 1e-9))
+        self.check_every = max(interval / n_checks, model.dt)
+        self.sim = Simulation(model, spec.run.target_time)
+        self.sim.add_callback("check", self._check, TimeInterval(self.check_every))
+        self.sim.add_callback("snapshot", self._snapshot, TimeInterval(interval))
+        self.sim.add_callback("signals", self._signals, TimeInterval(self.check_every))
+        self.sim.add_checkpoint("checkpoint", self._checkpoint,
+                                TimeInterval(spec.run.checkpoint_interval))
+        if self.resumed:
+            self.sim.restore_loop(json.loads(self.meta["loop_state"]))
+        self.last_snapshot = float(self.meta.get("last_snapshot", math.nan))
+        # KE per particle divides by the count at the start, as settle() does.
+        self.ke_count = int(self.meta.get("ke_count", max(1, model.n_particles)))
+        self.bar = _Progress(self.rank == 0, spec.run.target_time, self.threshold)
+        self.interrupted = False
+
+    # -- callbacks (collective: every rank runs each at the same step) --------------------
+    def _check(self, sim: Any) -> None:
+        model = self.model
+        ke = model.kinetic_energy() / self.ke_count
+        self.bar.update(model.time, ke)
+        rest = self.threshold if self.threshold is not None else 0.0
+        if ke < rest and model.time > 5 * self.check_every:
+            sim.stop(STOP_AT_REST)
+
+    def _signals(self, sim: Any) -> None:
+        # A signal on any rank stops all of them here, together (module docstring). Last
+        # at an event: no rank runs on while rank 0 still writes what the event gathered.
+        if self.comm.allreduce(self.stop.signum or 0) > 0:
+            self.interrupted = True
+            sim.stop("interrupted")
+
+    def _snapshot(self, sim: Any = None) -> None:
+        model = self.model
+        data = model.particles.gather()
+        self.last_snapshot = model.time
+        if self.writer is not None:
+            self.writer.write(model.time, model.step_count, data)
+
+    def _checkpoint(self, sim: Any) -> None:
+        from solver.io import checkpoint as ckpt
+
+        state = self.model.state()   # collective; the next DEM step rebuilds its lists
+        if self.writer is None:
             return
-        assert state is not None
-        ckpt.write_checkpoint(out_dir / ckpt.CHECKPOINT, state, {
-            "case_name": spec.case.name, "case_physics": physics_json,
-            "case_hash": physics_hash, "dt": system.dt, "ranks": comm.Get_size(),
-            "n_snapshots": writer.count, "last_snapshot": last_snap[0],
-            "next_snapshot": next_snap[0], "next_checkpoint": next_ckpt[0],
-            "ke_count": ke_count,
+        ckpt.write_checkpoint(self.out_dir / ckpt.CHECKPOINT, state.particles, {
+            "case_name": self.spec.case.name, "case_physics": self.physics_json,
+            "case_hash": self.physics_hash, "dt": self.model.dt,
+            "ranks": self.comm.Get_size(), "n_snapshots": self.writer.count,
+            "last_snapshot": self.last_snapshot, "ke_count": self.ke_count,
+            "loop_state": json.dumps(sim.loop_state()),
         })
-        ctx.checkpoint_time = system.time
+        self.ctx.checkpoint_time = self.model.time
 
-    threshold = ((spec.run.ke_per_particle or default_ke_threshold(spec))
-                 if spec.run.settle else None)
-    # A fixed-time run is the settling loop with a threshold no kinetic energy is below.
-    rest = threshold if threshold is not None else 0.0
-    target = spec.run.target_time
-    # Checks divide the snapshot interval, so snapshots fall on its multiples (to within dt).
-    n_checks = max(1, math.ceil(interval / CHECK_INTERVAL - 1e-9))
-    check_every = max(interval / n_checks, system.dt)
-    bar = _Progress(rank == 0, target, threshold)
+    # -- the run ---------------------------------------------------------------------------
+    def execute(self, wall_start: float) -> int:
+        """Run the loop, then write the final snapshot and ``summary.json``; exit code."""
+        from solver.io import errors
 
-    def steps_to_next_check() -> int:
-        """Check j is at the step nearest to j * check_every: on the absolute step count,
-        so checks never drift from those multiples (a fixed step count per check would,
-        by up to dt/2 a check) and a resumed run finds the same ones."""
-        now = system.step_count
-        j = int(now * system.dt / check_every) + 1
-        while round(j * check_every / system.dt) <= now:
-            j += 1
-        return round(j * check_every / system.dt) - now
-
-    def on_check(t: float, ke: float) -> None:
-        bar.update(t, ke)
-        if t >= next_snap[0] - 0.5 * system.dt:
-            snapshot()
-            while next_snap[0] <= t + 0.5 * system.dt:
-                next_snap[0] += interval
-
-    stop_reason = STOP_MAX_TIME if spec.run.settle else STOP_END_TIME
-    interrupted = False
-    try:
-        if not resume:
-            snapshot()   # t = 0: the inserted state
-        loop_start = time.perf_counter()
-        # The loop of solver.dem.insertion.settle (stop when KE/particle < threshold, after
-        # at least 5 checks, or at the target time), written on the absolute time so that a
-        # resumed run re-enters it exactly where the checkpoint was taken.
-        stop.cooperative = True
-        while system.time < target - 0.5 * system.dt:
-            system.run(steps_to_next_check())
-            ke = system.kinetic_energy() / ke_count
-            on_check(system.time, ke)
-            if ke < rest and system.time > 5 * check_every:
-                stop_reason = STOP_AT_REST
-                break
-            # After the stop test: a checkpoint always means "the loop goes on".
-            if system.time >= next_ckpt[0] - 0.5 * system.dt:
-                checkpoint()
-            # A signal on any rank stops all of them here, together (module docstring).
-            if comm.allreduce(stop.signum or 0) > 0:
-                interrupted = True
-                break
-        stop.cooperative = False
-        simulated = system.time
-        loop_time = time.perf_counter() - loop_start
-        if not interrupted:
-            if abs(system.time - last_snap[0]) > 0.5 * system.dt:
-                snapshot()   # the final state, unless it was just written
-            # Collectives: every rank takes part before rank 0 goes on alone.
-            n_total = system.n_particles
-            final_ke = system.kinetic_energy() / max(1, n_total)
-    except BaseException:
-        stop.cooperative = False
-        if writer is not None:
-            writer.close(complete=False)   # keeps the .partial name: clearly unfinished
-        raise
-    finally:
-        bar.close()
-    if interrupted:   # every rank is here, after the same check
-        if writer is not None:
-            writer.close(complete=False)
-        return _interrupted(comm, ctx, stop, errors)
-    if writer is None:   # ranks > 0 are done; rank 0 writes the summary
+        model, spec = self.model, self.spec
+        step0, t0 = model.step_count, model.time
+        try:
+            if not self.resumed:
+                self._snapshot()   # t = 0: the inserted state
+            loop_start = time.perf_counter()
+            self.stop.cooperative = True
+            reason = self.sim.run()
+            self.stop.cooperative = False
+            loop_time = time.perf_counter() - loop_start
+            if not self.interrupted:
+                if abs(model.time - self.last_snapshot) > 0.5 * model.dt:
+                    self._snapshot()   # the final state, unless it was just written
+                # Collectives: every rank takes part before rank 0 goes on alone.
+                n_total = model.n_particles
+                final_ke = model.kinetic_energy() / max(1, n_total)
+        except BaseException:
+            self.stop.cooperative = False
+            if self.writer is not None:
+                self.writer.close(complete=False)   # keeps the .partial name: unfinished
+            raise
+        finally:
+            self.bar.close()
+        if self.interrupted:   # every rank is here, after the same check
+            if self.writer is not None:
+                self.writer.close(complete=False)
+            return _interrupted(self.comm, self.ctx, self.stop, errors)
+        if self.writer is None:   # ranks > 0 are done; rank 0 writes the summary
+            return EXIT_OK
+        self.writer.close(complete=True)
+        if reason == "stop_time":
+            reason = STOP_MAX_TIME if spec.run.settle else STOP_END_TIME
+        self._summary(reason, n_total, final_ke, step0, t0, loop_time, wall_start)
         return EXIT_OK
-    writer.close(complete=True)
-    settled = stop_reason == STOP_AT_REST
-    summary = {
-        "case": spec.case.name,
-        "kind": spec.case.kind,
-        "segsim_version": solver.__version__,
-        "ranks": comm.Get_size(),
-        "n_particles": n_total,
-        "species_counts": {s.name: s.count for s in spec.species},
-        "time_simulated_s": system.time,
-        "steps": system.step_count,
-        "dt_s": system.dt,
-        "settle": spec.run.settle,
-        "settled": settled if spec.run.settle else None,
-        "stop_reason": stop_reason,
-        "settling_time_s": simulated if settled else None,
-        "ke_threshold_per_particle_J": threshold,
-        "final_kinetic_energy_J": final_ke * n_total,
-        "n_snapshots": writer.count,
-        "resumed_from": ({"time_s": system_t0, "step": step0, "ranks": meta["ranks"]}
-                         if resume else None),
-        "wall_time_s": time.perf_counter() - wall_start,
-        # this worker's steps only: a resumed run did the others before
-        "us_per_particle_step": (1e6 * loop_time
-                                 / max(1, (system.step_count - step0) * n_total)),
-    }
-    snap.write_json_atomic(out_dir / snap.SUMMARY, summary)
-    # The run is complete: its checkpoint has nothing left to resume.
-    (out_dir / ckpt.CHECKPOINT).unlink(missing_ok=True)
-    print(f"segsim: {spec.case.name}: {n_total} particles, {system.time:.4g} s "
-          f"simulated in {summary['wall_time_s']:.1f} s on {comm.Get_size()} rank(s); "
-          f"wrote {writer.count} snapshots to {out_dir / snap.PARTICLES}",
-          file=sys.stderr, flush=True)
-    if n_total != spec.n_particles:   # particles escaped through a wall gap, say
-        print(f"segsim: warning: {n_total} particles at the end, {spec.n_particles} inserted",
-              file=sys.stderr, flush=True)
-    if spec.run.settle and not settled:
-        print(f"segsim: warning: the bed did not come to rest within max_time {target:g} s "
-              f"(KE/particle {final_ke:.2e} J, threshold {threshold:.1e} J)",
-              file=sys.stderr, flush=True)
-    return EXIT_OK
+
+    def _summary(self, reason: str, n_total: int, final_ke: float, step0: int, t0: float,
+                 loop_time: float, wall_start: float) -> None:
+        from solver.io import checkpoint as ckpt
+        from solver.io import snapshots as snap
+
+        model, spec = self.model, self.spec
+        settled = reason == STOP_AT_REST
+        summary = {
+            "case": spec.case.name,
+            "kind": spec.case.kind,
+            "segsim_version": solver.__version__,
+            "ranks": self.comm.Get_size(),
+            "n_particles": n_total,
+            "species_counts": {s.name: s.count for s in spec.species},
+            "time_simulated_s": model.time,
+            "steps": model.step_count,
+            "dt_s": model.dt,
+            "settle": spec.run.settle,
+            "settled": settled if spec.run.settle else None,
+            "stop_reason": reason,
+            "settling_time_s": model.time if settled else None,
+            "ke_threshold_per_particle_J": self.threshold,
+            "final_kinetic_energy_J": final_ke * n_total,
+            "n_snapshots": self.writer.count,
+            "resumed_from": ({"time_s": t0, "step": step0, "ranks": self.meta["ranks"]}
+                             if self.resumed else None),
+            "wall_time_s": time.perf_counter() - wall_start,
+            # this worker's steps only: a resumed run did the others before
+            "us_per_particle_step": (1e6 * loop_time
+                                     / max(1, (model.step_count - step0) * n_total)),
+        }
+        snap.write_json_atomic(self.out_dir / snap.SUMMARY, summary)
+        # The run is complete: its checkpoint has nothing left to resume.
+        (self.out_dir / ckpt.CHECKPOINT).unlink(missing_ok=True)
+        print(f"segsim: {spec.case.name}: {n_total} particles, {model.time:.4g} s "
+              f"simulated in {summary['wall_time_s']:.1f} s on {self.comm.Get_size()} "
+              f"rank(s); wrote {self.writer.count} snapshots to "
+              f"{self.out_dir / snap.PARTICLES}", file=sys.stderr, flush=True)
+        if n_total != spec.n_particles:   # particles escaped through a wall gap, say
+            print(f"segsim: warning: {n_total} particles at the end, {spec.n_particles} "
+                  "inserted", file=sys.stderr, flush=True)
+        if spec.run.settle and not settled:
+            print(f"segsim: warning: the bed did not come to rest within max_time "
+                  f"{spec.run.target_time:g} s (KE/particle {final_ke:.2e} J, threshold "
+                  f"{self.threshold:.1e} J)", file=sys.stderr, flush=True)
 
 
 def _interrupted(comm: Any, ctx: RunContext, stop: StopRequest, errors: Any) -> int:

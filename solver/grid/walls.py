@@ -49,3 +49,21 @@ def wall_quads(grid: PeriodicGrid) -> tuple[np.ndarray, np.ndarray]:
 def periodic_extent(grid: PeriodicGrid) -> tuple[float, float]:
     """(x0, L): the DEM's periodic axial interval is x0 ≤ x < x0 + L, m."""
     return float(grid.x0), float(grid.length)
+
+
+def inscribed_radius(grid: PeriodicGrid) -> float:
+    """Radius (m) of the largest axis-centred cylinder (axis y = z = 0) inside the wall faces.
+
+    The wall nodes lie on the pipe's circle and the faces are the chords between them, so
+    a sphere centred within ``inscribed_radius - r`` of the axis touches no wall face.
+    Taken over every node plane's perimeter polygon (exact for a prism).
+    """
+    ni, nj, nk, _ = grid.nodes.shape
+    ring = perimeter_indices(nj, nk)
+    yz = grid.nodes[:, ring[:, 0], ring[:, 1], 1:]            # (ni, P, 2)
+    a, b = yz, np.roll(yz, -1, axis=1)
+    edge = b - a
+    # closest point of each segment to the axis: a + t (b - a), t clipped to [0, 1]
+    t = np.clip(-(a * edge).sum(-1) / np.maximum((edge * edge).sum(-1), 1e-300), 0.0, 1.0)
+    closest = a + t[..., None] * edge
+    return float(np.sqrt((closest**2).sum(-1)).min())

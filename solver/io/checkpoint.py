@@ -4,8 +4,9 @@ Layout::
 
     /             attrs: format ("segsim-checkpoint"), version, segsim_version, created (UTC),
                          time (s), step, and the run's own keys (see
-                         :func:`solver.cases.worker.run_worker`): case_name, case_physics
-                         (JSON), case_hash (sha256 of it), dt (s), ranks, n_snapshots, ...
+                         :class:`solver.cases.worker.CaseRun`): case_name, case_physics
+                         (JSON), case_hash (sha256 of it), dt (s), ranks, n_snapshots,
+                         loop_state (JSON: the time loop's schedules), ...
     /particles/   one dataset per per-particle field of :data:`solver.dem.system.FIELDS`,
                   one row per particle (rows rank by rank, each in its owned order)
 
@@ -34,7 +35,7 @@ if TYPE_CHECKING:
 CHECKPOINT = "checkpoint.h5"
 TMP_SUFFIX = ".tmp"
 FORMAT = "segsim-checkpoint"
-VERSION = 1
+VERSION = 2   # 2: the loop state is one JSON attribute, loop_state
 
 
 def case_identity(physics: Mapping[str, Any]) -> tuple[str, str]:

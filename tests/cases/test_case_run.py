@@ -23,6 +23,8 @@ TINY = """
 [case]
 name = "tiny"
 
+[geometry]
+{geometry}
 [[species]]
 name = "S"
 diameter = 0.002
@@ -47,9 +49,13 @@ seed = 3
 """
 
 
-def write_case(path: Path, n_s: int = 24, n_l: int = 12, e: float = 0.5, extra: str = ""
-               ) -> Path:
-    path.write_text(TINY.format(n_s=n_s, n_l=n_l, e=e) + extra)
+# A coarse grid (its wall faces are the walls): generated in 0.1 s, not the default's 3 s.
+COARSE = "n_cross = 16\nn_axial = 24\n"
+
+
+def write_case(path: Path, n_s: int = 24, n_l: int = 12, e: float = 0.5, extra: str = "",
+               geometry: str = COARSE) -> Path:
+    path.write_text(TINY.format(n_s=n_s, n_l=n_l, e=e, geometry=geometry) + extra)
     return path
 
 
@@ -68,6 +74,7 @@ def tree(d: Path) -> dict[str, bytes]:
     ({"e": 1.5}, "", "contact.restitution: must be <= 1"),
     ({"n_s": 60_000}, "", "species: "),
     ({}, "\n[output]\ndirectory = 'x'\n", "output.directory: unknown field"),
+    ({"geometry": "wall_faces_around = 64\n"}, "", "geometry.wall_faces_around: removed"),
 ])
 def test_bad_case_exits_2_names_field_and_writes_nothing(tmp_path, kw, extra, expected):
     case = write_case(tmp_path / "bad.toml", extra=extra, **kw)
@@ -176,8 +183,8 @@ def test_mix_that_cannot_be_inserted_exits_2_and_writes_nothing(tmp_path):
     # 2 mm spheres at 45% of a small pipe: below the 64% schema bound, so the case passes
     # validation, but random sequential insertion jams (~38%): the worker must say
     # "species" and create nothing.
-    extra = "\n[geometry]\npipe_diameter = 0.02\npipe_length = 0.02\n"
-    case = write_case(tmp_path / "dense.toml", n_s=675, n_l=0, extra=extra)
+    geometry = COARSE + "pipe_diameter = 0.02\npipe_length = 0.02\n"
+    case = write_case(tmp_path / "dense.toml", n_s=675, n_l=0, geometry=geometry)
     proc = segsim_run(str(case), "--ranks", "1", "--out", "out", cwd=tmp_path)
     assert proc.returncode == 2, proc.stderr
     assert "species" in proc.stderr

@@ -190,3 +190,57 @@ def test_bad_toml_names_file_and_line(tmp_path):
 def test_missing_file(tmp_path):
     with pytest.raises(CaseError, match="no such case file"):
         load_case(tmp_path / "nope.toml")
+
+
+@pytest.mark.parametrize("field, replacement", [("wall_faces_around", "geometry.n_cross"),
+                                                ("wall_faces_along", "geometry.n_axial")])
+def test_removed_wall_fields_name_their_replacement(field, replacement):
+    data = base()
+    data["geometry"] = {field: 64}
+    msg = error_of(data)
+    assert f"case.toml: geometry.{field}: removed" in msg and replacement in msg
+
+
+def test_grid_defaults_are_the_grid_packages():
+    # the schema repeats them so that validating a case does not import the grid package
+    from solver.cases import schema
+    from solver.grid import pipe
+
+    assert (schema.N_CROSS, schema.N_AXIAL, schema.FIRST_CELL) == (
+        pipe.N_CROSS, pipe.N_AXIAL, pipe.FIRST_CELL)
+    g = parse_case(base()).geometry
+    assert (g.n_cross, g.n_axial, g.first_cell) == (pipe.N_CROSS, pipe.N_AXIAL, pipe.FIRST_CELL)
+
+
+def test_the_model_takes_its_walls_and_box_from_the_grid():
+    # the DEM walls are the grid's wall faces, the periodic box the grid's extent, and the
+    # bed lies inside the faceted wall
+    import numpy as np
+
+    from solver.cases import setup
+    from solver.grid.walls import inscribed_radius, periodic_extent, wall_quads
+
+    data = base()
+    data["geometry"] = {"n_cross": 8, "n_axial": 8, "first_cell": None}
+    spec = parse_case(data)
+    grid = setup.build_grid(spec)
+    model = setup.build_model(spec, grid)
+    vertices, quads = wall_quads(grid)
+    assert np.array_equal(model.walls.vertices, vertices)
+    assert np.array_equal(model.walls.quads, quads) and len(quads) == 8 * 32
+    x0, length = periodic_extent(grid)
+    box = model.particles.domain
+    assert (box.x0, box.length, box.periodic) == (x0, length, True)
+    pos, idx = setup.initial_bed(spec, grid)
+    r = np.array([0.001, 0.0015])[idx]
+    assert np.all(np.hypot(pos[:, 1], pos[:, 2]) + r <= inscribed_radius(grid) + 1e-12)
+    assert np.all((pos[:, 0] >= x0) & (pos[:, 0] < x0 + length))
+
+
+def test_a_grid_that_cannot_be_generated_names_geometry():
+    from solver.cases import setup
+
+    data = base()
+    data["geometry"] = {"n_cross": 8, "n_axial": 4, "first_cell": 1e-5}   # folds the TFI start
+    with pytest.raises(ValueError, match="^geometry: the grid cannot be generated"):
+        setup.build_grid(parse_case(data))

@@ -26,6 +26,8 @@ CASE = """
 name = "settle-small"
 
 [geometry]
+n_cross = 16               # a coarse grid: its wall faces are the walls
+n_axial = 24
 pipe_diameter = 0.02
 pipe_length = 0.03
 

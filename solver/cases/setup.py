@@ -1,0 +1,70 @@
+"""From a validated case spec to a :class:`~solver.model.Model`: grid, walls, bed, phases.
+
+The data flows one way: case spec → :func:`build_grid` → :func:`initial_bed` (rank 0, the
+random part) → :func:`build_model` → the time loop. Every step here is deterministic given
+the spec (the bed given its seed), so all ranks build the same grid and walls.
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from solver.cases.schema import CaseSpec, to_contact, to_species
+
+if TYPE_CHECKING:
+    from solver.grid.domain import PeriodicGrid
+    from solver.model import Model
+
+
+def build_grid(spec: CaseSpec) -> PeriodicGrid:
+    """The pipe's boundary-fitted grid (``solver.grid.pipe.make_pipe``), axis y = z = 0.
+
+    Raises ValueError (naming ``geometry``) when the grid cannot be generated, e.g. wall
+    clustering too strong for the resolution.
+    """
+    from solver.grid.pipe import make_pipe
+
+    g = spec.geometry
+    try:
+        return make_pipe(diameter=g.pipe_diameter, length=g.pipe_length, n_axial=g.n_axial,
+                         n_cross=g.n_cross, first_cell=g.first_cell)
+    except (ValueError, RuntimeError) as exc:
+        raise ValueError(f"geometry: the grid cannot be generated: {exc}") from None
+
+
+def initial_bed(spec: CaseSpec, grid: PeriodicGrid) -> tuple[np.ndarray, np.ndarray]:
+    """A random non-overlapping bed (seed ``run.seed``) inside the grid's wall faces.
+
+    Returns positions (n, 3) m and species indices (n,). The particles stay clear of the
+    faceted wall (within its inscribed cylinder) and span the grid's periodic extent.
+    Raises ValueError naming the species counts if the mix cannot be placed.
+    """
+    from solver.dem.insertion import pipe_bed
+    from solver.grid.walls import inscribed_radius, periodic_extent
+
+    x0, length = periodic_extent(grid)
+    rng = np.random.default_rng(spec.run.seed)
+    return pipe_bed(to_species(spec), [s.count for s in spec.species], inscribed_radius(grid),
+                    length, rng, x0=x0)
+
+
+def build_model(spec: CaseSpec, grid: PeriodicGrid, comm: Any = None) -> Model:
+    """The DEM model of a case: the grid's wall faces as walls, periodic along its extent.
+
+    ``comm``: the mpi4py communicator of the ranks (None: one rank, no MPI). No particles
+    yet: add the :func:`initial_bed` or restore a checkpoint. Raises ValueError for a
+    set-up the DEM refuses (e.g. a slab thinner than the contact range).
+    """
+    from solver.dem.system import DemSystem, Domain
+    from solver.dem.walls import WallMesh
+    from solver.grid.walls import periodic_extent, wall_quads
+    from solver.model import Model
+    from solver.reference import GRAVITY
+
+    x0, length = periodic_extent(grid)
+    walls = WallMesh(*wall_quads(grid))
+    system = DemSystem(to_species(spec), to_contact(spec), Domain(x0, length, periodic=True),
+                       walls=walls, gravity=(0.0, 0.0, -GRAVITY), dt=spec.run.dt, comm=comm)
+    return Model(grid, walls, particles=system)

@@ -1,0 +1,116 @@
+"""What is simulated: the grid, its walls, the particles and (optionally) the liquid.
+
+A :class:`Model` is built from a case spec by :func:`solver.cases.setup.build_model` and
+advanced by a :class:`solver.simulation.Simulation`. It owns the phases and the clock they
+share, and :meth:`Model.state` / :meth:`Model.restore` carry everything a bit-for-bit resume
+needs. Two-way coupling (``solver.coupling``) will be the third component; until it lands a
+model holds particles or liquid, not both.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    from solver.dem.system import DemState, DemSystem
+    from solver.dem.walls import WallMesh
+    from solver.fluid.solver import FluidSolver
+    from solver.grid.domain import PeriodicGrid
+
+
+@dataclass
+class ModelState:
+    """A model's state at one step.
+
+    ``particles``: the global particle state (gathered on rank 0 by :meth:`Model.state`,
+    None on the other ranks; restorable on any rank count). ``liquid``: this rank's
+    ``FluidSolver.state()`` (restorable on the same decomposition only).
+    """
+
+    time: float
+    step_count: int
+    particles: DemState | None = None
+    liquid: dict[str, Any] | None = None
+
+
+class Model:
+    """The phases of a case on this rank, sharing one clock.
+
+    Parameters
+    ----------
+    grid : the boundary-fitted grid of the whole periodic pipe (m).
+    walls : the grid's wall faces as the DEM sees them.
+    particles : the DEM system (None for a liquid-only model).
+    liquid : the liquid solver of this rank's block (None for a DEM-only model).
+    liquid_dt : the liquid's step (s) when there are no particles to set the step.
+    """
+
+    def __init__(self, grid: PeriodicGrid, walls: WallMesh | None = None,
+                 particles: DemSystem | None = None, liquid: FluidSolver | None = None,
+                 liquid_dt: float | None = None):
+        if particles is None and liquid is None:
+            raise ValueError("a model needs particles, a liquid, or both")
+        if particles is not None and liquid is not None:
+            raise NotImplementedError("particles and liquid together need the coupling")
+        if liquid is not None and not (liquid_dt and liquid_dt > 0.0):
+            raise ValueError("a liquid-only model needs liquid_dt > 0 (s)")
+        self.grid = grid
+        self.walls = walls
+        self.particles = particles
+        self.liquid = liquid
+        self._liquid_dt = liquid_dt
+        self._liquid_steps = 0
+
+    # -- the clock ------------------------------------------------------------------------
+    @property
+    def dt(self) -> float:
+        """The model's time step (s): the DEM step, or the liquid's for a liquid-only one."""
+        return self.particles.dt if self.particles is not None else float(self._liquid_dt)
+
+    @property
+    def time(self) -> float:
+        return self.particles.time if self.particles is not None else self.liquid.t
+
+    @property
+    def step_count(self) -> int:
+        return self.particles.step_count if self.particles is not None else self._liquid_steps
+
+    def advance(self, n_steps: int) -> None:
+        """Take ``n_steps`` steps of :attr:`dt` (collective over the model's ranks)."""
+        if self.particles is not None:
+            self.particles.run(n_steps)
+            return
+        for _ in range(n_steps):
+            self.liquid.step(self._liquid_dt)
+            self._liquid_steps += 1
+
+    # -- restart --------------------------------------------------------------------------
+    def state(self) -> ModelState:
+        """Everything a bitwise resume needs (collective: every rank calls it)."""
+        return ModelState(
+            self.time, self.step_count,
+            particles=None if self.particles is None else self.particles.gather_state(),
+            liquid=None if self.liquid is None else self.liquid.state())
+
+    def restore(self, state: ModelState) -> None:
+        """Continue from ``state``: the particle part given whole to every rank."""
+        if (self.particles is None) != (state.particles is None):
+            raise ValueError("the state's particles do not match this model's")
+        if (self.liquid is None) != (state.liquid is None):
+            raise ValueError("the state's liquid does not match this model's")
+        if self.particles is not None:
+            self.particles.restore(state.particles)
+        if self.liquid is not None:
+            self.liquid.restore(state.liquid)
+            self._liquid_steps = int(state.step_count)
+
+    # -- diagnostics ----------------------------------------------------------------------
+    @property
+    def n_particles(self) -> int:
+        """Particles in the whole domain (collective)."""
+        return 0 if self.particles is None else self.particles.n_particles
+
+    def kinetic_energy(self) -> float:
+        """Kinetic energy of all particles (J, collective)."""
+        return 0.0 if self.particles is None else self.particles.kinetic_energy()
