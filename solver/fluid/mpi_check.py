@@ -1,18 +1,20 @@
 """Decomposition checks: run the fluid on an axially split pipe over MPI ranks.
 
     mpiexec -n R python -m solver.fluid.mpi_check OUT.npz [--steps 100] [--n-cross 8]
-        [--n-axial 16] [--turbulence laminar|k-epsilon] [--nonmatching 8,12/1,1]
+        [--n-axial 16] [--turbulence laminar|k-epsilon] [--counts 3,8,5]
+        [--nonmatching 8,12/1,1]
         [--poiseuille [--nu --u-centre --t-end-diffusion] | --interface-check | --bench]
 
-Each rank owns one axial block (``solver.parallel.halo.MPIAxialExchange``), or, with
-``--nonmatching CELLS/RANKS``, part of one of the grid blocks of different sections
-(``multiblock.nonmatching_pipe``). The default flow is the low-Phi blob case of the
-continuity validation (a moving 3D liquid-fraction field with a Poiseuille start, so all
-three velocity components and the pressure are non-trivial); rank 0 writes the gathered
-velocity, pressure (and k, eps) to OUT.npz. ``run(..., comm=None)`` runs it serially
-in-process. ``--poiseuille`` (steady laminar flow on the non-matching pipe),
-``--interface-check`` (operator checks of the non-matching pipe) and ``--bench`` (the
-timed reference flow, OUT a JSON file) are the other modes.
+Each rank owns one axial block (``solver.parallel.halo.MPIAxialExchange``: near-equal
+parts, the first ``n_axial mod R`` ranks one layer more, or the layers per rank given by
+``--counts``), or, with ``--nonmatching CELLS/RANKS``, part of one of the grid blocks of
+different sections (``multiblock.nonmatching_pipe``). The default flow is the low-Phi
+blob case of the continuity validation (a moving 3D liquid-fraction field with a
+Poiseuille start, so all three velocity components and the pressure are non-trivial);
+rank 0 writes the gathered velocity, pressure (and k, eps) to OUT.npz. ``run(...,
+comm=None)`` runs it serially in-process. ``--poiseuille`` (steady laminar flow on the
+non-matching pipe), ``--interface-check`` (operator checks of the non-matching pipe) and
+``--bench`` (the timed reference flow, OUT a JSON file) are the other modes.
 """
 
 from __future__ import annotations
@@ -29,7 +31,8 @@ RADIUS = 0.025
 
 
 def _setup(n_cross: int, n_axial: int, comm, nonmatching: tuple[tuple[int, ...],
-                                                                 tuple[int, ...]] | None):
+                                                                 tuple[int, ...]] | None,
+           counts: tuple[int, ...] | None = None):
     from solver.grid.pipe import make_pipe
     from solver.parallel.halo import MPIAxialExchange, PeriodicExchange
 
@@ -42,22 +45,33 @@ def _setup(n_cross: int, n_axial: int, comm, nonmatching: tuple[tuple[int, ...],
         return nonmatching_pipe(comm, nonmatching[0], nonmatching[1], n_axial, halo=halo,
                                 **kw)
     pg = make_pipe(n_axial=n_axial, n_cross=n_cross, **kw)
-    ex = PeriodicExchange(n_axial, halo) if comm is None else MPIAxialExchange(comm, n_axial,
-                                                                               halo)
+    if comm is None:
+        ex = PeriodicExchange(n_axial, halo)
+    else:
+        ex = MPIAxialExchange(comm, n_axial, halo,
+                              counts=None if counts is None else list(counts))
     return from_periodic_grid(pg, halo, ex.i_offset, ex.ni), ex
 
 
 def run(n_cross: int, n_axial: int, steps: int, turbulence: str = "laminar",
-        comm=None, nonmatching=None) -> dict[str, np.ndarray] | None:
+        comm=None, nonmatching=None, counts=None) -> dict[str, np.ndarray] | None:
     """Run the check problem; returns the gathered fields (on rank 0 / serially).
 
     ``nonmatching`` = (section cells per block, ranks per block) runs it on a pipe of
     axial blocks with different sections (``multiblock.nonmatching_pipe``); the fields
-    are then returned per block (``u_b0``, ``p_b0``, ...).
+    are then returned per block (``u_b0``, ``p_b0``, ...). ``counts``: axial node layers
+    per rank (ring order; default near-equal parts).
+
+    Besides the fields (``u`` (3, n_axial, nj, nk) [m/s], ``p``, ``k``, ``eps`` (n_axial,
+    nj, nk)) and per-step diagnostics, the single-block run returns the layout:
+    ``layout`` (ranks, 2) = (first global layer, layers) of every rank, and ``x_owned``
+    (n_axial,) the axial coordinate [m] of every rank's owned node layers in rank order
+    (gathered without the exchanger's offsets), so a caller can check that the ranks
+    cover every layer exactly once.
     """
     from .validation import blob_phi
 
-    grid, ex = _setup(n_cross, n_axial, comm, nonmatching)
+    grid, ex = _setup(n_cross, n_axial, comm, nonmatching, counts)
     turb = turbulence == "k-epsilon"
     nu = 1.004e-6 if turb else 1e-4
     u_c = 0.5 if turb else 0.01
@@ -98,6 +112,12 @@ def run(n_cross: int, n_axial: int, steps: int, turbulence: str = "laminar",
                 out[f"{key}_b{b}"] = part
     for key in [k for k in out if k == "u" or k.startswith("u_b")]:
         out[key] = np.moveaxis(out[key], -1, 0)
+    if nonmatching is None:
+        mine = (ex.i_offset, ex.ni, grid.x[0, own, 0, 0].copy())
+        parts = [mine] if comm is None else comm.gather(mine, root=0)
+        if ex.rank == 0:
+            out["layout"] = np.array([[p[0], p[1]] for p in parts], dtype=np.int64)
+            out["x_owned"] = np.concatenate([p[2] for p in parts])
     return out if ex.rank == 0 else None
 
 
@@ -242,6 +262,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--n-cross", type=int, default=8)
     ap.add_argument("--n-axial", type=int, default=16)
     ap.add_argument("--turbulence", default="laminar")
+    ap.add_argument("--counts", metavar="N0,N1,...",
+                    help="axial node layers per rank (default: near-equal parts)")
     ap.add_argument("--nonmatching", metavar="CELLS/RANKS",
                     help="blocks with different sections, e.g. 8,12/1,1 (cells per "
                          "section side / ranks per block)")
@@ -280,7 +302,9 @@ def main(argv: list[str] | None = None) -> int:
         res = poiseuille_nonmatching(world_comm(), *nonmatching, a.n_axial, a.nu, a.u_centre,
                                      a.t_end_diffusion)
     else:
-        res = run(a.n_cross, a.n_axial, a.steps, a.turbulence, world_comm(), nonmatching)
+        counts = None if not a.counts else tuple(int(v) for v in a.counts.split(","))
+        res = run(a.n_cross, a.n_axial, a.steps, a.turbulence, world_comm(), nonmatching,
+                  counts)
     if res is not None:
         np.savez(a.out, **res)
     return 0

@@ -480,17 +480,27 @@ def turbulent_pipe(reynolds: tuple[float, ...], n_cross: int,
 
 
 # -- domain decomposition -----------------------------------------------------------------
-@validation_case("decomposition-fluid", reduced={"ranks": (2, 4)}, ranks=(1, 2, 4),
-                 steps=100, n_cross=8, n_axial=16, turbulence="laminar",
-                 nonmatching=(8, 12))
+@validation_case("decomposition-fluid", reduced={"ranks": (2, 4), "counts": ()},
+                 ranks=(1, 2, 3, 4), steps=100, n_cross=8, n_axial=16, turbulence="laminar",
+                 nonmatching=(8, 12), counts=((3, 8, 5),))
 def decomposition_fluid(ranks: tuple[int, ...], steps: int, n_cross: int, n_axial: int,
-                        turbulence: str, nonmatching: tuple[int, ...]) -> list[Measurement]:
-    """1, 2 and 4 axial blocks over MPI give the serial flow field after 100 steps.
+                        turbulence: str, nonmatching: tuple[int, ...],
+                        counts: tuple[tuple[int, ...], ...]) -> list[Measurement]:
+    """1, 2, 3 and 4 axial blocks over MPI give the serial flow field after 100 steps.
 
-    The problem is the moving low-Phi blob (3D velocity and pressure). Measured:
-    max |u_R - u_serial| / max |u_serial| and the same for p, limit 1e-8 (issue). The
+    The problem is the moving low-Phi blob (3D velocity and pressure; with
+    ``turbulence="k-epsilon"`` also k and eps). Measured: max |u_R - u_serial| / max
+    |u_serial| and the same for p, limit 1e-8 (issue); k and eps, which are positive and
+    vary by orders of magnitude, node by node: max |k_R - k_serial| / k_serial. The
     preconditioner is global and the reductions differ only in summation order, so
     round-off level (~1e-15) is expected.
+
+    Layouts: ``ranks`` R splits the n_axial layers into near-equal parts (16 over 3 ranks
+    is 6, 5, 5: the remainder branch of the split), ``counts`` gives the layers per rank
+    explicitly (e.g. (3, 8, 5): a part as thin as the halo). For each layout
+    ``layers_R``: the ranks' owned node layers, gathered in rank order, are the serial
+    grid's layers, each exactly once (their axial coordinates equal, to 0), and the
+    parts are the requested ones.
 
     Non-matching split: the pipe as two grid blocks with ``nonmatching`` section cells
     (``multiblock.nonmatching_pipe``), one rank per block against two ranks per block;
@@ -508,16 +518,37 @@ def decomposition_fluid(ranks: tuple[int, ...], steps: int, n_cross: int, n_axia
     keys = ("u", "p") + (("k", "eps") if turbulence == "k-epsilon" else ())
     out = []
     p = {"steps": steps, "n_cross": n_cross, "n_axial": n_axial, "turbulence": turbulence}
+    if turbulence == "k-epsilon":  # how far the serial k-eps field is from its uniform start
+        nut = 0.09 * ref["k"] ** 2 / ref["eps"]
+        p.update(k_max_over_min=float(ref["k"].max() / ref["k"].min()),
+                 eps_max_over_min=float(ref["eps"].max() / ref["eps"].min()),
+                 nut_max_over_nu=float(nut.max() / 1.004e-6))
 
     def differences(got, want, suffix, params):
         for key in keys:
             parts = [k for k in want if k == key or k.startswith(key + "_b")]
-            err = max(float(np.abs(got[k] - want[k]).max() / np.abs(want[k]).max())
-                      for k in parts)
+            if key in ("k", "eps"):
+                err = max(float((np.abs(got[k] - want[k]) / want[k]).max()) for k in parts)
+            else:
+                err = max(float(np.abs(got[k] - want[k]).max() / np.abs(want[k]).max())
+                          for k in parts)
             out.append(Measurement(f"{key}_{suffix}", err, 0.0, 1e-8, params, absolute=True))
 
+    def coverage(got, nr, layout, suffix, params):
+        """Owned layers in rank order = the serial layers, each once; parts as requested."""
+        sizes = got["layout"][:, 1]
+        ok = (len(sizes) == nr and int(sizes.sum()) == n_axial
+              and np.array_equal(got["layout"][:, 0], np.cumsum(sizes) - sizes)
+              and (sizes.max() - sizes.min() <= 1 if layout is None
+                   else sizes.tolist() == list(layout)))
+        same = got["x_owned"].shape == ref["x_owned"].shape
+        x_err = float(np.abs(got["x_owned"] - ref["x_owned"]).max()) if same else np.inf
+        out.append(Measurement(f"layers_{suffix}", x_err, 0.0, 0.0,
+                               {**params, "layout": sizes.tolist()}, absolute=True,
+                               passed_override=bool(ok and x_err == 0.0)))
+
     def launch(tmp, nr, extra):
-        path = Path(tmp) / f"r{nr}{'nm' if extra else ''}.npz"
+        path = Path(tmp) / f"r{nr}{len(extra)}.npz"
         run_mpi(["solver.fluid.mpi_check", str(path), "--steps", str(steps), "--n-cross",
                  str(n_cross), "--n-axial", str(n_axial), "--turbulence", turbulence]
                 + extra, nr, timeout=900)
@@ -525,7 +556,14 @@ def decomposition_fluid(ranks: tuple[int, ...], steps: int, n_cross: int, n_axia
 
     with tempfile.TemporaryDirectory() as tmp:
         for nr in ranks:
-            differences(launch(tmp, nr, []), ref, f"ranks{nr}", {"ranks": nr, **p})
+            got = launch(tmp, nr, [])
+            differences(got, ref, f"ranks{nr}", {"ranks": nr, **p})
+            coverage(got, nr, None, f"ranks{nr}", {"ranks": nr, **p})
+        for layout in counts:
+            name = "counts" + "_".join(str(c) for c in layout)
+            got = launch(tmp, len(layout), ["--counts", ",".join(str(c) for c in layout)])
+            differences(got, ref, name, {"ranks": len(layout), **p})
+            coverage(got, len(layout), layout, name, {"ranks": len(layout), **p})
         if nonmatching:
             cells = ",".join(str(c) for c in nonmatching)
             nb = len(nonmatching)
