@@ -87,7 +87,7 @@ def run_poiseuille(n_cross: int, n_axial: int, nu: float, u_centre: float,
     return s, force, worst_div
 
 
-@validation_case("poiseuille", reduced={"n_cross": 16, "nonmatching": (16, 24)}, n_cross=24,
+@validation_case("poiseuille", reduced={"n_cross": 20, "nonmatching": (24, 28)}, n_cross=24,
                  n_axial=4, nu=1e-4, u_centre=0.01, t_end_diffusion=2.5,
                  nonmatching=(24, 32))
 def poiseuille(n_cross: int, n_axial: int, nu: float, u_centre: float,
@@ -102,6 +102,11 @@ def poiseuille(n_cross: int, n_axial: int, nu: float, u_centre: float,
     flow rate within 0.5% (the same limit: the interface must not spoil the accuracy),
     continuity to 1e-8, and the same volume flux through every axial face of both
     blocks to 1e-10 (the interface flux is single-valued, so mass is conserved across it).
+
+    Grids: the error is second order in the section cells (centreline +0.37% at 16 cells,
+    +0.23% at 20, +0.16% at 24; on a non-matching pipe the coarser block's: +0.43% on
+    16 / 24, +0.25% on 20 / 24, +0.17% on 24 / 28), so the reduced size keeps 20 cells
+    and 24 / 28 blocks, within half the 0.5% limit.
     """
     s, force, worst_div = run_poiseuille(n_cross, n_axial, nu, u_centre, t_end_diffusion)
     g = s.g
@@ -444,8 +449,8 @@ def log_law_deviation(s: FluidSolver, u_tau: float, nu: float,
     return float(np.mean(np.abs(up - ll) / ll)), int(sel.sum())
 
 
-@validation_case("turbulent-pipe", reduced={"n_cross": 16, "t_max_relax": 6.0},
-                 reynolds=(2e4, 1e5), n_cross=20, t_max_relax=10.0)
+@validation_case("turbulent-pipe", reduced={"n_cross": 28, "t_max_relax": 6.0},
+                 reynolds=(2e4, 1e5), n_cross=32, t_max_relax=10.0)
 def turbulent_pipe(reynolds: tuple[float, ...], n_cross: int,
                    t_max_relax: float) -> list[Measurement]:
     """Steady turbulent pipe flow, k-epsilon + wall functions, vs Colebrook/Blasius.
@@ -453,6 +458,13 @@ def turbulent_pipe(reynolds: tuple[float, ...], n_cross: int,
     Friction factor f = 2 F D / U_b^2 at the measured Re within 10% of Colebrook (and of
     Blasius, valid to 1e5); mean deviation of u+ from the log law within 10% over the
     log-layer nodes (u_tau from the force balance u_tau^2 = F R / 2).
+
+    Grids (uniform section parameters, so the first-node y+ falls with refinement): f
+    rises towards Colebrook as the section is refined, mostly through the wall cell's
+    height relative to R (the P node at the middle of a wall side sits at 0.15 R with 16
+    cells). At 16 cells f was 9.0% below Blasius at Re 2e4, within 1% of the limit; 28
+    cells (reduced) and 32 (full) keep every f and log-law deviation below half the
+    limit (docs/fluid.md).
     """
     out = []
     nu = 1.004e-6

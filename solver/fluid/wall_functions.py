@@ -14,9 +14,21 @@ wall shear with the direction of the velocity at P. Imposing it through the face
 viscosity instead would give the stress nu_w u_P |grad xi|_face, which differs from
 nu_w u_P / y_P by the metric of the stretched first cell.
 In P's k equation the wall face is adiabatic and the production is
-P_k = (tau_w/rho) u_k / (kappa y_P); epsilon at P is fixed to C_mu^{3/4} k_P^{3/2} /
-(kappa y_P). A node next to two walls (square corner) takes P_k and epsilon from the
-nearer wall and the shear of each wall through its own face.
+P_k = (tau_w/rho) u_k / (kappa y_P) on both branches of y* (as the standard wall functions
+are usually implemented: only the stress switches to the laminar law); epsilon at P is
+fixed to C_mu^{3/4} k_P^{3/2} / (kappa y_P). A node next to two walls (square corner)
+takes P_k and epsilon from the nearer wall and the shear of each wall through its own
+face.
+
+Switching P_k off below y* = 11.225 made the steady state depend on the start: y* is
+built from k_P, so a P node with low k gets no production and keeps its low k. On the
+pipe grids the P nodes next to the four corner-derived wall points lie at y+ ~ 5, and
+the 16-cell turbulent pipe at Re 2e4 settled with 8 of its 60 P nodes laminar from the
+1/7-power-law start and none from a log-law start (f 0.02388 against 0.02415); at 28
+cells the 1/7 start kept drifting (f 0.0255 after 6 relaxation times, 0.0274 after a
+run to 1e-6 per relaxation time or at most 40 of them).
+With P_k on both branches both starts give the same state (f 0.02415 at 16 cells,
+0.02550 at 28 cells, converged to 1e-6 per relaxation time).
 """
 
 from __future__ import annotations
@@ -123,7 +135,7 @@ class WallFunctions:
             tau = nu_w * ut / s.y
             taus.append(tau)
             mine = _strip(self.owner, s.m, s.p) == s_id
-            pk = np.where(turb, tau * uk / (c.kappa * s.y), 0.0)
+            pk = tau * uk / (c.kappa * s.y)  # both branches (module docstring)
             ep = c.c_mu**0.75 * kp**1.5 / (c.kappa * s.y)
             _strip(prod, s.m, s.p)[mine] = pk[mine]
             _strip(eps_p, s.m, s.p)[mine] = ep[mine]

@@ -105,3 +105,25 @@ def test_wall_function_recovers_log_law_stress_and_equilibrium_values():
     np.testing.assert_allclose(eps_p[3, 1, kk], u_tau**3 / (c.kappa * yp), rtol=1e-12)
     np.testing.assert_allclose(prod[3, 1, kk], eps_p[3, 1, kk], rtol=1e-12)  # P_k = eps
     assert np.all(mu_f[1, :, 0, 1:-1] == 0.0)  # the wall face carries no viscous flux
+
+
+def test_wall_function_keeps_production_below_the_laminar_switch():
+    # y* = u_k y_P / nu < 11.225: the stress follows the laminar law (nu_w = nu), but the
+    # P-node production stays tau_w u_k / (kappa y_P); switched off, a P node with low k
+    # would never regain it and the steady state depended on the start (module docstring)
+    g = affine_box(4, 11, 11, (0.02, 0.05, 0.05), halo=3)
+    c = KEpsilonConstants()
+    nu, yp = 1e-6, 0.005
+    wf = WallFunctions(g, nu, c)
+    u = np.zeros((3,) + g.shape)
+    u[0] = 0.01
+    k = np.full(g.shape, 1e-6)
+    uk = c.c_mu**0.25 * np.sqrt(1e-6)
+    assert uk * yp / nu < 11.225
+    drag, prod, eps_p, taus = wf.apply(u, k, np.ones((3,) + g.shape), np.ones((3,) + g.shape))
+    kk = slice(2, -2)
+    tau = nu * 0.01 / yp
+    np.testing.assert_allclose(taus[0][3, kk], tau, rtol=1e-12)
+    np.testing.assert_allclose(prod[3, 1, kk], tau * uk / (c.kappa * yp), rtol=1e-12)
+    np.testing.assert_allclose(eps_p[3, 1, kk], c.c_mu**0.75 * 1e-9 / (c.kappa * yp),
+                               rtol=1e-12)
