@@ -29,7 +29,7 @@ from pathlib import Path
 import numpy as np
 
 
-def bed_phi(grid, t: float) -> np.ndarray:
+def bed_liquid_fraction(grid, t: float) -> np.ndarray:
     """A bed-like liquid fraction: 0.45 below z ~ -R/3, smooth transition, axial wave."""
     x, _, z = grid.x
     r = 0.025
@@ -51,10 +51,11 @@ def pressure_iterations(n_cross: int, n_axial: int, steps: int) -> float:
     s = FluidSolver(g, PeriodicExchange(g.ni, 3), FluidConfig(),
                     uniform_drive(lambda t: 0.15 * omega * np.cos(omega * t)))
     dt = 1e-3
-    s.set_liquid_fraction(bed_phi(g, 0.0))
+    s.set_liquid_fraction(bed_liquid_fraction(g, 0.0))
     its = []
     for _ in range(steps):
-        its.append(s.step(dt, phi_new=bed_phi(g, s.t + dt)).pressure_iterations)
+        info = s.step(dt, liquid_fraction_new=bed_liquid_fraction(g, s.t + dt))
+        its.append(info.pressure_iterations)
     return float(np.mean(its))
 
 

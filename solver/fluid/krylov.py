@@ -217,7 +217,7 @@ class ReferencePreconditioner:
     the way their own operator sees them).
     """
 
-    def __init__(self, exchange, phi: np.ndarray, singular: bool):
+    def __init__(self, exchange, liquid_fraction: np.ndarray, singular: bool):
         ref = exchange.reference
         rg = ref.grid
         self.ex = exchange.whole
@@ -225,9 +225,10 @@ class ReferencePreconditioner:
         self.prolong = ref.from_ref
         self.restrict = ref.from_ref.T.tocsr()
         i0, i1 = rg.halo, rg.halo + rg.ni
-        phi_ref = _apply_section(ref.to_ref, phi.reshape(phi.shape[0], -1))
+        on_ref = _apply_section(ref.to_ref,
+                                liquid_fraction.reshape(liquid_fraction.shape[0], -1))
         cfm = np.zeros((3, 3) + rg.shape)
-        face_metric(rg.s_x, rg.xi_x, np.ascontiguousarray(phi_ref.reshape(rg.shape)), rg.wj,
+        face_metric(rg.s_x, rg.xi_x, np.ascontiguousarray(on_ref.reshape(rg.shape)), rg.wj,
                     rg.wk, i0, i1, cfm)
         self.fft = build_fft_preconditioner(self.ex, cfm, i0, i1, None, None, singular)
 

@@ -69,7 +69,7 @@ def run(n_cross: int, n_axial: int, steps: int, turbulence: str = "laminar",
     (gathered without the exchanger's offsets), so a caller can check that the ranks
     cover every layer exactly once.
     """
-    from .validation import blob_phi
+    from .validation import blob_liquid_fraction
 
     grid, ex = _setup(n_cross, n_axial, comm, nonmatching, counts)
     turb = turbulence == "k-epsilon"
@@ -86,16 +86,16 @@ def run(n_cross: int, n_axial: int, steps: int, turbulence: str = "laminar",
         s.k[:] = 1e-4
         s.eps[:] = 0.09**0.75 * 1e-6 / (0.07 * RADIUS)
     speed = 0.02
-    s.set_liquid_fraction(blob_phi(grid, 0.0, speed, LENGTH))
+    s.set_liquid_fraction(blob_liquid_fraction(grid, 0.0, speed, LENGTH))
     dt = 0.25 * LENGTH / n_axial / speed
     iters, diff_iters, cont, volume = [], [], [], []
     for _ in range(steps):
         h = min(dt, s.stable_dt())  # CFL limit (a global max: same on every decomposition)
-        info = s.step(h, phi_new=blob_phi(grid, s.t + h, speed, LENGTH))
+        info = s.step(h, liquid_fraction_new=blob_liquid_fraction(grid, s.t + h, speed, LENGTH))
         iters.append(info.pressure_iterations)
         diff_iters.append(info.diffusion_iterations)
         cont.append(info.continuity_residual)
-        volume.append(ex.sum(float((s.phi * s.vol)[s.i0:s.i1].sum())))
+        volume.append(ex.sum(float((s.liquid_fraction * s.vol)[s.i0:s.i1].sum())))
     own = slice(s.i0, s.i1)
     fields = {"u": np.ascontiguousarray(np.moveaxis(s.u[:, own], 0, -1)),
               "p": np.ascontiguousarray(s.p[own]), "k": np.ascontiguousarray(s.k[own]),
@@ -178,7 +178,7 @@ def interface_check(comm, n_cross: tuple[int, ...], n_axial: int) -> dict | None
     """
     from .multiblock import nonmatching_pipe
     from .pressure import PressureSolver
-    from .validation import BETA, blob_phi
+    from .validation import BETA, blob_liquid_fraction
 
     out = {}
     for level, scale in enumerate((1, 2)):
@@ -187,7 +187,7 @@ def interface_check(comm, n_cross: tuple[int, ...], n_axial: int) -> dict | None
                                     diameter=2 * RADIUS, length=LENGTH, first_cell=None,
                                     beta=BETA)
         ps = PressureSolver(grid, ex)
-        ps.set_phi(blob_phi(grid, 0.0, 0.0, LENGTH))
+        ps.set_liquid_fraction(blob_liquid_fraction(grid, 0.0, 0.0, LENGTH))
         rng = np.random.default_rng(ex.rank)
         b = rng.standard_normal(ps.nown)
         _, info = ps.solve(b)

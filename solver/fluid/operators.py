@@ -74,7 +74,7 @@ def face_weight(m: int, j: int, k: int, wj: np.ndarray, wk: np.ndarray) -> float
 
 
 @njit(cache=True)
-def face_flux(u: np.ndarray, s_x: np.ndarray, phi: np.ndarray, wj: np.ndarray,
+def face_flux(u: np.ndarray, s_x: np.ndarray, liquid_fraction: np.ndarray, wj: np.ndarray,
               wk: np.ndarray, i0: int, i1: int, out: np.ndarray) -> None:
     """Momentum-interpolated volume fluxes ``out`` (3, NI, nj, nk) [m^3/s].
 
@@ -96,8 +96,8 @@ def face_flux(u: np.ndarray, s_x: np.ndarray, phi: np.ndarray, wj: np.ndarray,
                     for a in range(3):
                         up += s_x[m, a, i, j, k] * u[a, i, j, k]
                         uq += s_x[m, a, i2, j2, k2] * u[a, i2, j2, k2]
-                    phf = 0.5 * (phi[i, j, k] + phi[i2, j2, k2])
-                    out[m, i, j, k] = face_weight(m, j, k, wj, wk) * phf * 0.5 * (up + uq)
+                    lf_face = 0.5 * (liquid_fraction[i, j, k] + liquid_fraction[i2, j2, k2])
+                    out[m, i, j, k] = face_weight(m, j, k, wj, wk) * lf_face * 0.5 * (up + uq)
 
 
 @njit(cache=True)

@@ -41,7 +41,7 @@ class PressureConfig:
     tol : relative residual target ||b - A phi|| / ||b||.
     maxiter : BiCGSTAB iteration cap (a failure to converge raises).
     refactor_every : rebuild the FFT/LU preconditioner from the current Phi every this many
-        ``set_phi`` calls (1 = always, 0 = only the first time).
+        ``set_liquid_fraction`` calls (1 = always, 0 = only the first time).
     """
 
     tol: float = 1e-8
@@ -80,14 +80,14 @@ class PressureSolver:
         self._n_total = exchange.sum(float(self.nown))
         self.interface_share = axial_face_share(grid, self.i1 - 1)
         self._nset = 0
-        self.set_phi(np.ones(self.shape))
+        self.set_liquid_fraction(np.ones(self.shape))
 
-    def set_phi(self, phi: np.ndarray) -> None:
-        """(Re)build G and A for the liquid fraction ``phi`` (NI, nj, nk), halo filled."""
+    def set_liquid_fraction(self, liquid_fraction: np.ndarray) -> None:
+        """(Re)build G and A for the liquid fraction (NI, nj, nk), halo filled."""
         g = self.grid
         cfm = np.zeros((3, 3) + self.shape)
-        face_metric(g.s_x, g.xi_x, np.ascontiguousarray(phi), g.wj, g.wk, self.i0, self.i1,
-                    cfm)
+        face_metric(g.s_x, g.xi_x, np.ascontiguousarray(liquid_fraction), g.wj, g.wk, self.i0,
+                    self.i1, cfm)
         every = self.cfg.refactor_every
         old = self.op
         keep = old is not None and not (every > 0 and self._nset % every == 0)
@@ -96,19 +96,22 @@ class PressureSolver:
             if getattr(self.ex, "reference", None) is None:
                 raise ValueError("a pressure solve across non-matching interfaces needs the "
                                  "exchange's reference lattice (multiblock.nonmatching_pipe)")
-            reference = old.reference if keep else ReferencePreconditioner(self.ex, phi, True)
+            reference = (old.reference if keep
+                         else ReferencePreconditioner(self.ex, liquid_fraction, True))
         self.op = AxialOperator(g, self.ex, cfm, singular=True,
                                 precond=old.precond if keep else None, reference=reference)
         if not keep:
-            self.factored_phi = np.array(phi, dtype=float)
+            self.factored_liquid_fraction = np.array(liquid_fraction, dtype=float)
         self._nset += 1
 
     def factorization_state(self) -> dict[str, np.ndarray | int]:
         """What rebuilds the current preconditioner bit for bit (see :meth:`restore`)."""
-        return {"factored_phi": self.factored_phi.copy(), "n_set": self._nset}
+        return {"factored_liquid_fraction": self.factored_liquid_fraction.copy(),
+                "n_set": self._nset}
 
-    def restore(self, phi: np.ndarray, factored_phi: np.ndarray, n_set: int) -> None:
-        """Operator for ``phi`` with the preconditioner factorized at ``factored_phi``.
+    def restore(self, liquid_fraction: np.ndarray, factored_liquid_fraction: np.ndarray,
+                n_set: int) -> None:
+        """Operator for ``liquid_fraction``, preconditioner factorized at the other Phi.
 
         The preconditioner may be older than the operator (``refactor_every`` > 1), so a
         restart refactorizes it from the liquid fraction it was built from, then builds
@@ -116,11 +119,11 @@ class PressureSolver:
         schedule where it was.
         """
         self.op = None
-        self.set_phi(factored_phi)
-        if not np.array_equal(phi, factored_phi):
+        self.set_liquid_fraction(factored_liquid_fraction)
+        if not np.array_equal(liquid_fraction, factored_liquid_fraction):
             self._nset = 1     # off every refactorization multiple: keep what was built
-            self.set_phi(phi)
-            self.factored_phi = np.array(factored_phi, dtype=float)
+            self.set_liquid_fraction(liquid_fraction)
+            self.factored_liquid_fraction = np.array(factored_liquid_fraction, dtype=float)
         self._nset = int(n_set)
 
     @property

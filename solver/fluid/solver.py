@@ -105,7 +105,7 @@ class FluidSolver:
     drive : F(t) -> (3,) body force per unit mass [m/s^2].
 
     State (``(NI, nj, nk)`` scalars, ``(3, NI, nj, nk)`` vectors, halos filled):
-    ``u`` [m/s], ``p`` [Pa], ``k`` [m^2/s^2], ``eps`` [m^2/s^3], ``phi`` liquid fraction,
+    ``u`` [m/s], ``p`` [Pa], ``k`` [m^2/s^2], ``eps`` [m^2/s^3], ``liquid_fraction`` Phi,
     ``source`` R [N/m^3], ``t`` [s], ``flux`` F^{n+1} face volume fluxes [m^3/s].
     """
 
@@ -121,7 +121,7 @@ class FluidSolver:
         self.i0, self.i1 = grid.halo, grid.halo + grid.ni
         self.u = np.zeros((3,) + shp)
         self.p = np.zeros(shp)
-        self.phi = np.ones(shp)
+        self.liquid_fraction = np.ones(shp)
         self.source = np.zeros((3,) + shp)
         c = self.cfg.kepsilon
         self.k = np.full(shp, 1e-8)
@@ -139,8 +139,8 @@ class FluidSolver:
         self.interior = np.zeros(shp, bool)
         self.interior[self.i0:self.i1, 1:-1, 1:-1] = True
         self.pressure = PressureSolver(grid, exchange, self.cfg.pressure)
-        self._phi_set = self.phi.copy()
-        self._phi_version = 0
+        self._liquid_fraction_set = self.liquid_fraction.copy()
+        self._liquid_fraction_version = 0
         self._diff_cache = None
         self._precs: dict = {}
         # what each stored diffusion preconditioner was factorized from, so that a
@@ -164,13 +164,13 @@ class FluidSolver:
         self.fill(self.u)
         self._uc_prev = None
 
-    def set_liquid_fraction(self, phi: np.ndarray) -> None:
+    def set_liquid_fraction(self, liquid_fraction: np.ndarray) -> None:
         """Set Phi (NI, nj, nk) at the current time (no continuity source this step)."""
-        self.phi[:] = phi
-        self.fill(self.phi)
-        self.pressure.set_phi(self.phi)
-        self._phi_set = self.phi.copy()
-        self._phi_version += 1
+        self.liquid_fraction[:] = liquid_fraction
+        self.fill(self.liquid_fraction)
+        self.pressure.set_liquid_fraction(self.liquid_fraction)
+        self._liquid_fraction_set = self.liquid_fraction.copy()
+        self._liquid_fraction_version += 1
 
     def momentum_budget(self) -> tuple[float, float]:
         """Axial momentum budget of the owned block [m^4/s^2]: (drive, loss).
@@ -181,21 +181,21 @@ class FluidSolver:
         cancel, so only the faces to the wall nodes remain). Equal at steady state.
         """
         i0, i1 = self.i0, self.i1
-        phivol = self.phi * self.vol
+        liquid_volume = self.liquid_fraction * self.vol
         inner = self.interior
         fx = float(self.drive(self.t)[0])
         if self.turbulent and self.wall_drag is not None:
-            vol = self.walls.lumped_volume(phivol)
+            vol = self.walls.lumped_volume(liquid_volume)
             drive = fx * float(vol[inner].sum())
             loss = float((self.wall_drag * self.u[0])[inner].sum())
         else:
             mu_f = np.zeros((3,) + self.g.shape)
-            face_average(self.phi * self.cfg.nu, i0, i1, mu_f)
+            face_average(self.liquid_fraction * self.cfg.nu, i0, i1, mu_f)
             out = np.zeros(self.g.shape)
             from .viscous import scalar_diffusion
 
             scalar_diffusion(np.ascontiguousarray(self.u[0]), self.cg, mu_f, i0, i1, out)
-            drive = fx * float(phivol[inner].sum())
+            drive = fx * float(liquid_volume[inner].sum())
             loss = -float(out[inner].sum())
         return float(self.ex.sum(drive)), float(self.ex.sum(loss))
 
@@ -228,19 +228,20 @@ class FluidSolver:
         return self.cfg.nu + self.nut
 
     # -- the step -------------------------------------------------------------------------
-    def step(self, dt: float | None = None, phi_new: np.ndarray | None = None) -> StepInfo:
-        """Advance one step; ``phi_new`` is the liquid fraction at t^{n+1} (halo filled)."""
+    def step(self, dt: float | None = None, liquid_fraction_new: np.ndarray | None = None
+             ) -> StepInfo:
+        """Advance one step; ``liquid_fraction_new`` is Phi at t^{n+1} (halo filled)."""
         g, cfg = self.g, self.cfg
         i0, i1 = self.i0, self.i1
         if dt is None:
             dt = self.stable_dt()
-        phi_old = self.phi.copy()
-        if phi_new is not None:
-            if not np.array_equal(phi_new, self.phi):
-                self._phi_version += 1
-            self.phi[:] = phi_new
-            self.fill(self.phi)
-        phi = self.phi
+        liquid_fraction_old = self.liquid_fraction.copy()
+        if liquid_fraction_new is not None:
+            if not np.array_equal(liquid_fraction_new, self.liquid_fraction):
+                self._liquid_fraction_version += 1
+            self.liquid_fraction[:] = liquid_fraction_new
+            self.fill(self.liquid_fraction)
+        liquid_fraction = self.liquid_fraction
         nu_eff = self._nu_eff()
 
         # 1. semi-Lagrangian advection
@@ -263,24 +264,25 @@ class FluidSolver:
             self.fill(kstar, estar)
 
         # 2. diffusion (theta scheme on the Laplacian part) + body forces
-        phi_f = np.zeros((3,) + g.shape)
-        face_average(phi, i0, i1, phi_f)
+        liquid_fraction_face = np.zeros((3,) + g.shape)
+        face_average(liquid_fraction, i0, i1, liquid_fraction_face)
         mu_f = np.zeros((3,) + g.shape)
-        face_average(phi * nu_eff, i0, i1, mu_f)
+        face_average(liquid_fraction * nu_eff, i0, i1, mu_f)
         if self.turbulent:
-            drag, prod_w, eps_w, self.wall_tau = self.walls.apply(ustar, kstar, mu_f, phi_f)
+            drag, prod_w, eps_w, self.wall_tau = self.walls.apply(ustar, kstar, mu_f,
+                                                                  liquid_fraction_face)
             self.wall_drag = drag
         else:
             drag = None
-        phivol = phi * self.vol
-        mvol = phivol if drag is None else self.walls.lumped_volume(phivol)
+        liquid_volume = liquid_fraction * self.vol
+        mvol = liquid_volume if drag is None else self.walls.lumped_volume(liquid_volume)
         diff = self._momentum_diffusion(mu_f, mvol, dt, drag)
         du = np.zeros((3, 3) + g.shape)
         velocity_gradients(ustar, i0 - 1, i1 + 1, du)
         trans = np.zeros_like(self.u)
-        if self.turbulent or self._phi_version > 0 or np.ptp(phi) > 0:
+        if self.turbulent or self._liquid_fraction_version > 0 or np.ptp(liquid_fraction) > 0:
             gmu = np.zeros_like(self.u)
-            node_gradient(np.ascontiguousarray(phi * nu_eff), g.xi_x, i0, i1, gmu)
+            node_gradient(np.ascontiguousarray(liquid_fraction * nu_eff), g.xi_x, i0, i1, gmu)
             transpose_stress(du, g.xi_x, gmu, self.vol, i0, i1, trans)
         force = self.drive(self.t + 0.5 * dt)
         unew = ustar.copy()
@@ -293,23 +295,23 @@ class FluidSolver:
         ustar = unew
 
         # 3. projection
-        if not np.array_equal(phi, self._phi_set):
-            self.pressure.set_phi(phi)
-            self._phi_set = phi.copy()
+        if not np.array_equal(liquid_fraction, self._liquid_fraction_set):
+            self.pressure.set_liquid_fraction(liquid_fraction)
+            self._liquid_fraction_set = liquid_fraction.copy()
         fstar = np.zeros_like(self.u)
-        face_flux(ustar, g.s_x, phi, g.wj, g.wk, i0, i1, fstar)
+        face_flux(ustar, g.s_x, liquid_fraction, g.wj, g.wk, i0, i1, fstar)
         match_interface_flux(self.ex, fstar, i0, i1, self.pressure.interface_share)
         div = np.zeros(g.shape)
         divergence(fstar, i0, i1, div)
-        dphi = (phi - phi_old) * self.vol / dt
-        b = (div + dphi)[i0:i1].ravel() / dt
+        volume_rate = (liquid_fraction - liquid_fraction_old) * self.vol / dt
+        b = (div + volume_rate)[i0:i1].ravel() / dt
         sol, info = self.pressure.solve(b)
         pphi = np.zeros(g.shape)
         pphi[i0:i1] = sol.reshape((g.ni,) + g.shape[1:])
         self.fill(pphi)
         self.flux = fstar - dt * self.pressure.face_gradient(pphi)
         divergence(self.flux, i0, i1, div)
-        cont = self._continuity_residual(div + dphi, dphi)
+        cont = self._continuity_residual(div + volume_rate, volume_rate)
         grad = np.zeros_like(self.u)
         node_gradient(pphi, g.xi_x, i0, i1, grad)
         unew = ustar - dt * grad
@@ -320,7 +322,8 @@ class FluidSolver:
 
         # 4. k-epsilon
         if self.turbulent:
-            self._turbulence(kstar, estar, nu_eff, phi_f, phivol, dt, prod_w, eps_w, du)
+            self._turbulence(kstar, estar, nu_eff, liquid_fraction_face, liquid_volume, dt,
+                             prod_w, eps_w, du)
 
         self.t += dt
         self._prec_dt = dt
@@ -328,7 +331,7 @@ class FluidSolver:
         return StepInfo(self.t, dt, info.iterations, info.residual, cont,
                         diff.iterations)
 
-    def _continuity_residual(self, net: np.ndarray, dphi: np.ndarray) -> float:
+    def _continuity_residual(self, net: np.ndarray, volume_rate: np.ndarray) -> float:
         """max |D F + V dPhi/dt| over max of the gross flux through a dual cell.
 
         The gross flux (sum of |F| over the cell's faces plus |V dPhi/dt|) is the scale
@@ -337,7 +340,7 @@ class FluidSolver:
         """
         i0, i1 = self.i0, self.i1
         a = np.abs(self.flux)
-        gross = a.sum(axis=0) + np.abs(dphi)
+        gross = a.sum(axis=0) + np.abs(volume_rate)
         gross[1:] += a[0, :-1]
         gross[:, 1:] += a[1, :, :-1]
         gross[:, :, 1:] += a[2, :, :, :-1]
@@ -345,16 +348,16 @@ class FluidSolver:
         den = self.ex.max(float(gross[i0:i1].max()))
         return num / den if den > 0 else num
 
-    def _momentum_diffusion(self, mu_f: np.ndarray, phivol: np.ndarray,
+    def _momentum_diffusion(self, mu_f: np.ndarray, liquid_volume: np.ndarray,
                             dt: float, drag: np.ndarray | None) -> ImplicitDiffusion:
         """The momentum diffusion solver; reused while dt, Phi and nu_eff are unchanged."""
-        key = (dt, self._phi_version)
+        key = (dt, self._liquid_fraction_version)
         if (not self.turbulent and self._diff_cache is not None
                 and self._diff_cache[0] == key):
             return self._diff_cache[1]
-        diff = ImplicitDiffusion(self.g, self.ex, self.cg, mu_f, phivol, self.cfg.theta, dt,
+        diff = ImplicitDiffusion(self.g, self.ex, self.cg, mu_f, liquid_volume, self.cfg.theta, dt,
                                  drag=drag, precond=self._reuse_precond("u", dt))
-        self._keep_precond("u", diff, (mu_f, phivol, drag, self.cfg.theta, dt))
+        self._keep_precond("u", diff, (mu_f, liquid_volume, drag, self.cfg.theta, dt))
         self._diff_cache = (key, diff)
         return diff
 
@@ -373,8 +376,9 @@ class FluidSolver:
         self._precs[name] = solver.op.precond
 
     # -- restart --------------------------------------------------------------------------
-    _STATE_ARRAYS = ("u", "p", "phi", "source", "k", "eps", "nut", "flux", "_phi_set")
-    _STATE_SCALARS = ("t", "_phi_version", "_nstep", "_prec_dt")
+    _STATE_ARRAYS = ("u", "p", "liquid_fraction", "source", "k", "eps", "nut", "flux",
+                     "_liquid_fraction_set")
+    _STATE_SCALARS = ("t", "_liquid_fraction_version", "_nstep", "_prec_dt")
 
     def state(self) -> dict[str, Any]:
         """Everything the next steps depend on, for a bit-for-bit restart on this rank.
@@ -414,7 +418,8 @@ class FluidSolver:
         self._uc_prev = None if state["uc_prev"] is None else np.array(state["uc_prev"])
         self.wall_drag = None if state["wall_drag"] is None else np.array(state["wall_drag"])
         ps = state["pressure"]
-        self.pressure.restore(self._phi_set, ps["factored_phi"], ps["n_set"])
+        self.pressure.restore(self._liquid_fraction_set, ps["factored_liquid_fraction"],
+                              ps["n_set"])
         self._diff_cache = None
         self._precs, self._prec_inputs = {}, {}
         for name, inputs in state["diffusion_preconditioners"].items():
@@ -424,21 +429,22 @@ class FluidSolver:
             self._precs[name] = rebuilt.op.precond
             self._prec_inputs[name] = inputs
 
-    def _turbulence(self, kstar, estar, nu_eff, phi_f, phivol, dt, prod_w, eps_w, du):
+    def _turbulence(self, kstar, estar, nu_eff, liquid_fraction_face, liquid_volume, dt,
+                    prod_w, eps_w, du):
         g, c = self.g, self.cfg.kepsilon
         i0, i1 = self.i0, self.i1
         nu = self.cfg.nu
         k_old, e_old = self.k, self.eps
         mu_k = np.zeros((3,) + g.shape)
         mu_e = np.zeros((3,) + g.shape)
-        face_average(self.phi * (nu + self.nut / c.sigma_k), i0, i1, mu_k)
-        face_average(self.phi * (nu + self.nut / c.sigma_e), i0, i1, mu_e)
+        face_average(self.liquid_fraction * (nu + self.nut / c.sigma_k), i0, i1, mu_k)
+        face_average(self.liquid_fraction * (nu + self.nut / c.sigma_e), i0, i1, mu_e)
         self.walls.k_wall_faces(mu_k)
         self.walls.k_wall_faces(mu_e)
         fields = []
         # k at P stands for the wall layer as P's momentum does (wall half cell lumped)
-        kvol = self.walls.lumped_volume(phivol)
-        for f, mu, vol in ((kstar, mu_k, kvol), (estar, mu_e, phivol)):
+        kvol = self.walls.lumped_volume(liquid_volume)
+        for f, mu, vol in ((kstar, mu_k, kvol), (estar, mu_e, liquid_volume)):
             name = "k" if f is kstar else "eps"
             solver = ImplicitDiffusion(g, self.ex, self.cg, mu, vol, self.cfg.theta_turb, dt,
                                        precond=self._reuse_precond(name, dt))
@@ -459,7 +465,7 @@ class FluidSolver:
         source_update(knew, enew, k_old, e_old, prod, dt, c.c1, c.c2, c.k_min, c.eps_min)
         enew[isp] = np.maximum(c.c_mu**0.75 * knew[isp]**1.5
                                / (c.kappa * self.walls.ymin[isp]), c.eps_min)
-        del eps_w, nu_eff, phi_f
+        del eps_w, nu_eff, liquid_fraction_face
         # wall nodes: copy the first interior values (not solved; used only in averages)
         for arr in (knew, enew):
             arr[:, 0, :] = arr[:, 1, :]

@@ -230,7 +230,7 @@ def womersley(alphas: tuple[float, ...], n_coarse: int,
 
 
 # -- variable liquid fraction -------------------------------------------------------------
-def blob_phi(grid: FluidGrid, t: float, speed: float, length: float,
+def blob_liquid_fraction(grid: FluidGrid, t: float, speed: float, length: float,
              depth: float = 0.6, sigma_x: float = 0.012, sigma_r: float = 0.008,
              centre: tuple[float, float, float] = (0.045, 0.0, -0.008)) -> np.ndarray:
     """Liquid fraction 1 - depth exp(-...) of a Gaussian blob moving along x at ``speed``.
@@ -254,7 +254,7 @@ def blob_flow(n_cross: int, n_axial: int, blob_speed: float, u_centre: float,
     """The continuity case's set-up: Poiseuille flow, a low-Phi blob moving along x.
 
     Returns (solver at t = 0, dt [s] (the blob moves half an axial cell per step),
-    phi_at(t) -> (NI, nj, nk) the prescribed liquid fraction at time t [s]).
+    liquid_fraction_at(t) -> (NI, nj, nk) the prescribed liquid fraction at time t [s]).
     """
     grid = pipe_grid(n_cross, n_axial, length=length, beta=BETA)
     force = 4.0 * nu * u_centre / RADIUS**2
@@ -262,9 +262,9 @@ def blob_flow(n_cross: int, n_axial: int, blob_speed: float, u_centre: float,
     u0 = np.zeros((3,) + grid.shape)
     u0[0] = analytic.poiseuille_velocity(_radius(grid), RADIUS, force, nu)
     s.set_velocity(u0)
-    s.set_liquid_fraction(blob_phi(grid, 0.0, blob_speed, length))
+    s.set_liquid_fraction(blob_liquid_fraction(grid, 0.0, blob_speed, length))
     return s, 0.5 * length / n_axial / blob_speed, (
-        lambda t: blob_phi(grid, t, blob_speed, length))
+        lambda t: blob_liquid_fraction(grid, t, blob_speed, length))
 
 
 def volume_budget(flux: np.ndarray, dvol: np.ndarray, dt: float, i0: int, i1: int
@@ -325,29 +325,31 @@ def continuity(n_cross: int, n_axial: int, steps: int, blob_speed: float,
     relative to the blob's deficit) describes the test field, not the solver: the blob
     is resolved so that it is constant to round-off, which the projection needs.
     """
-    s, dt, phi_at = blob_flow(n_cross, n_axial, blob_speed, u_centre)
+    s, dt, liquid_fraction_at = blob_flow(n_cross, n_axial, blob_speed, u_centre)
     grid = s.g
     own = slice(s.i0, s.i1)
-    vol0 = float((s.phi * s.vol)[own].sum())
-    deficit = float(((1.0 - s.phi) * s.vol)[own].sum())
+    vol0 = float((s.liquid_fraction * s.vol)[own].sum())
+    deficit = float(((1.0 - s.liquid_fraction) * s.vol)[own].sum())
     worst = worst2 = budget = drift = 0.0
     iters = []
     for _ in range(steps):
-        phi_new = phi_at(s.t + dt)
-        phi_old = s.phi.copy()
-        info = s.step(dt, phi_new=phi_new)
+        liquid_fraction_new = liquid_fraction_at(s.t + dt)
+        liquid_fraction_old = s.liquid_fraction.copy()
+        info = s.step(dt, liquid_fraction_new=liquid_fraction_new)
         net = np.zeros(grid.shape)
         divergence(s.flux, s.i0, s.i1, net)
-        dphi = ((s.phi - phi_old) * s.vol / dt)[own]
-        res = net[own] + dphi
+        volume_rate = ((s.liquid_fraction - liquid_fraction_old) * s.vol / dt)[own]
+        res = net[own] + volume_rate
         worst = max(worst, info.continuity_residual)
-        worst2 = max(worst2, float(np.linalg.norm(res) / np.linalg.norm(dphi)))
-        err, scale = volume_budget(s.flux, (phi_new - phi_old) * s.vol, dt, s.i0, s.i1)
+        worst2 = max(worst2, float(np.linalg.norm(res) / np.linalg.norm(volume_rate)))
+        err, scale = volume_budget(s.flux, (liquid_fraction_new - liquid_fraction_old) * s.vol,
+                                   dt, s.i0, s.i1)
         budget = max(budget, err / scale)
-        drift = max(drift, abs(float((s.phi * s.vol)[own].sum()) - vol0) / deficit)
+        drift = max(drift, abs(float((s.liquid_fraction * s.vol)[own].sum()) - vol0) / deficit)
         iters.append(info.pressure_iterations)
     p = {"n_cross": n_cross, "n_axial": n_axial, "steps": steps,
-         "phi_min": float(s.phi.min()), "pressure_iterations_mean": float(np.mean(iters)),
+         "liquid_fraction_min": float(s.liquid_fraction.min()),
+         "pressure_iterations_mean": float(np.mean(iters)),
          "prescribed_volume_drift": drift}
     return [
         Measurement("continuity", worst, 0.0, 1e-8, p, absolute=True),

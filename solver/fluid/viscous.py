@@ -141,14 +141,14 @@ def scalar_diffusion(f: np.ndarray, cg: np.ndarray, mu_f: np.ndarray, i0: int, i
                         out[i2, j2, k2] -= fl
 
 
-def diffusion_stable_dt(cg: np.ndarray, mu_f: np.ndarray, phi_vol: np.ndarray) -> float:
+def diffusion_stable_dt(cg: np.ndarray, mu_f: np.ndarray, liquid_volume: np.ndarray) -> float:
     """Largest explicit step for the diffusion operator (Gershgorin bound, RK2 limit 2).
 
     Parameters
     ----------
     cg : (3, 3, NI, nj, nk) face coefficients.
     mu_f : (3, NI, nj, nk) face diffusivities.
-    phi_vol : (NI, nj, nk) Phi V of the nodes (only interior entries are used).
+    liquid_volume : (NI, nj, nk) Phi V of the nodes (only interior entries are used).
     """
     # Row sum of |coefficients| of the 2D/3D stencil: each face adds ~ 2 mu (|C^mm| +
     # sum_n |C^mn|) to its two nodes.
@@ -157,7 +157,7 @@ def diffusion_stable_dt(cg: np.ndarray, mu_f: np.ndarray, phi_vol: np.ndarray) -
     tot[1:] += face[0, :-1]
     tot[:, 1:] += face[1, :, :-1]
     tot[:, :, 1:] += face[2, :, :, :-1]
-    inner = tot[:, 1:-1, 1:-1] / phi_vol[:, 1:-1, 1:-1]
+    inner = tot[:, 1:-1, 1:-1] / liquid_volume[:, 1:-1, 1:-1]
     lam = 2.0 * float(inner.max())
     return np.inf if lam == 0.0 else 2.0 / lam
 
@@ -179,14 +179,14 @@ class ImplicitDiffusion:
     grid, exchange : block geometry and halo exchanger.
     cg : (3, 3, NI, nj, nk) face metric coefficients (weights included).
     mu_f : (3, NI, nj, nk) face diffusivities Phi_f nu_f [m^2/s].
-    phivol : (NI, nj, nk) Phi V [m^3].
+    liquid_volume : (NI, nj, nk) Phi V [m^3].
     theta : implicitness (1/2 Crank-Nicolson, 1 backward Euler).
     dt : time step [s].
     drag : optional (NI, nj, nk) implicit linear drag coefficient [m^3/s].
     precond : optional FFT-mode preconditioner of an earlier operator to reuse.
     """
 
-    def __init__(self, grid, exchange, cg: np.ndarray, mu_f: np.ndarray, phivol: np.ndarray,
+    def __init__(self, grid, exchange, cg: np.ndarray, mu_f: np.ndarray, liquid_volume: np.ndarray,
                  theta: float, dt: float, tol: float = 1e-10, maxiter: int = 100,
                  drag: np.ndarray | None = None, precond=None):
         from .krylov import build_fft_preconditioner
@@ -195,12 +195,12 @@ class ImplicitDiffusion:
         self.ex = exchange
         self.cg = cg
         self.mu_f = np.ascontiguousarray(mu_f)
-        self.phivol = phivol
+        self.liquid_volume = liquid_volume
         self.theta = theta
         self.dt = dt
         self.tol = tol
         self.maxiter = maxiter
-        self.diag = phivol if drag is None else phivol + dt * drag
+        self.diag = liquid_volume if drag is None else liquid_volume + dt * drag
         self.wall = ~grid.interior_mask()
         self.i0, self.i1 = grid.halo, grid.halo + grid.ni
         if precond is None:
@@ -255,7 +255,7 @@ class ImplicitDiffusion:
         many = f.ndim == 4
         fs = f if many else f[None]
         src = None if source is None else (source if many else source[None])
-        rhs = self.phivol * fs
+        rhs = self.liquid_volume * fs
         if self.theta < 1.0:
             rhs = rhs + (1.0 - self.theta) * self.dt * np.stack([self.laplacian(v) for v in fs])
         if src is not None:

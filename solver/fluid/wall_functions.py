@@ -96,15 +96,15 @@ class WallFunctions:
             ow[closer] = s_id
         self.is_p = self.owner >= 0
 
-    def apply(self, u: np.ndarray, k: np.ndarray, phi_f_mu: np.ndarray,
-              phi_face: np.ndarray):
+    def apply(self, u: np.ndarray, k: np.ndarray, mu_face: np.ndarray,
+              liquid_fraction_face: np.ndarray):
         """Wall drag coefficients, P-node production and epsilon.
 
         Parameters
         ----------
         u : (3, NI, nj, nk) velocity; k : (NI, nj, nk) turbulent kinetic energy.
-        phi_f_mu : (3, NI, nj, nk) face values of Phi nu_eff; set to zero on wall faces.
-        phi_face : (3, NI, nj, nk) face values of Phi.
+        mu_face : (3, NI, nj, nk) face values of Phi nu_eff; set to zero on wall faces.
+        liquid_fraction_face : (3, NI, nj, nk) face values of Phi.
 
         Returns
         -------
@@ -128,9 +128,9 @@ class WallFunctions:
             turb = ystar > Y_STAR_LAMINAR
             nu_w = np.where(turb, c.kappa * uk * s.y / np.log(c.e_wall * np.maximum(ystar, 1.0)),
                             self.nu)
-            face_mu = _strip(phi_f_mu[s.m], s.m, s.face)
+            face_mu = _strip(mu_face[s.m], s.m, s.face)
             face_mu[:, s.inner] = 0.0
-            coef = _strip(phi_face[s.m], s.m, s.face) * nu_w * s.area / s.y
+            coef = _strip(liquid_fraction_face[s.m], s.m, s.face) * nu_w * s.area / s.y
             _strip(drag, s.m, s.p)[:, s.inner] += coef[:, s.inner]
             tau = nu_w * ut / s.y
             taus.append(tau)
@@ -141,7 +141,7 @@ class WallFunctions:
             _strip(eps_p, s.m, s.p)[mine] = ep[mine]
         return drag, prod, eps_p, taus
 
-    def lumped_volume(self, phivol: np.ndarray) -> np.ndarray:
+    def lumped_volume(self, liquid_volume: np.ndarray) -> np.ndarray:
         """Phi V with the wall nodes' half cells lumped onto their P nodes.
 
         With wall functions the first interior node stands for the fluid from the wall to
@@ -149,10 +149,10 @@ class WallFunctions:
         otherwise receive the body force without transmitting it, and the steady wall
         friction would balance only F times the volume off the wall layer.
         """
-        out = phivol.copy()
+        out = liquid_volume.copy()
         for s in self.sides:
             dst = _strip(out, s.m, s.p)
-            src = _strip(phivol, s.m, s.wall)
+            src = _strip(liquid_volume, s.m, s.wall)
             dst[:, s.inner] += src[:, s.inner]
         return out
 

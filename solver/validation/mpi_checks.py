@@ -85,7 +85,7 @@ def fluid_restart(comm, turbulence: str, n1: int = 4, n2: int = 4,
     from solver.fluid.geometry import from_periodic_grid
     from solver.fluid.pressure import PressureConfig
     from solver.fluid.solver import FluidConfig, FluidSolver, uniform_drive
-    from solver.fluid.validation import blob_phi
+    from solver.fluid.validation import blob_liquid_fraction
     from solver.grid.pipe import make_pipe
     from solver.parallel.halo import MPIAxialExchange, PeriodicExchange
 
@@ -109,12 +109,12 @@ def fluid_restart(comm, turbulence: str, n1: int = 4, n2: int = 4,
         if turb:
             s.k[:] = 1e-4
             s.eps[:] = 0.09**0.75 * 1e-6 / (0.07 * radius)
-        s.set_liquid_fraction(blob_phi(grid, 0.0, speed, length))
+        s.set_liquid_fraction(blob_liquid_fraction(grid, 0.0, speed, length))
         return s
 
     def steps(s: FluidSolver, n: int) -> None:
         for _ in range(n):   # a fixed step: preconditioners are reused only while dt is
-            s.step(h, phi_new=blob_phi(grid, s.t + h, speed, length))
+            s.step(h, liquid_fraction_new=blob_liquid_fraction(grid, s.t + h, speed, length))
 
     straight = fresh()
     h = min(dt, 0.5 * straight.stable_dt())

@@ -99,16 +99,16 @@ def test_laplacian_exact_for_quadratic_and_no_checkerboard_null_mode(box):
     assert np.linalg.norm(ps.matvec(cb)) > 0.1 * np.linalg.norm(ps.A.diagonal() * cb)
 
 
-def _solve_variable_phi(ni, nj, seed=0):
+def _solve_variable_liquid_fraction(ni, nj, seed=0):
     g = affine_box(ni, nj, nj, (0.05, 0.03, 0.03), shear=0.3, halo=3)
     ex = PeriodicExchange(g.ni, g.halo)
     ps = PressureSolver(g, ex, PressureConfig(tol=1e-8))
     x, y, z = g.x
     # a smooth blob of low liquid fraction (Phi 0.4 .. 1, the range of a particle bed)
-    phi = 1.0 - 0.6 * np.exp(-(((x - 0.025) / 0.01) ** 2 + ((y - 0.012) / 0.008) ** 2
+    liquid_fraction = 1.0 - 0.6 * np.exp(-(((x - 0.025) / 0.01) ** 2 + ((y - 0.012) / 0.008) ** 2
                               + ((z - 0.01) / 0.008) ** 2))
-    ex.fill(phi)
-    ps.set_phi(phi)
+    ex.fill(liquid_fraction)
+    ps.set_liquid_fraction(liquid_fraction)
     rng = np.random.default_rng(seed)
     b = np.sin(2 * np.pi * x / 0.05) * np.cos(np.pi * y / 0.03) + 0.1 * rng.standard_normal(
         x.shape)
@@ -118,7 +118,7 @@ def _solve_variable_phi(ni, nj, seed=0):
     return info, res
 
 
-def test_pressure_solver_exact_preconditioner_for_uniform_phi(box):
+def test_pressure_solver_exact_preconditioner_for_uniform_liquid_fraction(box):
     ex = PeriodicExchange(box.ni, box.halo)
     ps = PressureSolver(box, ex)
     b = np.random.default_rng(2).standard_normal(ps.nown)
@@ -128,10 +128,10 @@ def test_pressure_solver_exact_preconditioner_for_uniform_phi(box):
     assert abs(sol.sum()) < 1e-10 * np.abs(sol).sum()  # zero-mean representative
 
 
-def test_pressure_solver_variable_phi_reaches_tolerance_with_flat_iterations():
+def test_pressure_solver_variable_liquid_fraction_reaches_tolerance_with_flat_iterations():
     # The residual is recomputed independently of the solver's own bookkeeping.
-    info1, res1 = _solve_variable_phi(12, 9)
-    info2, res2 = _solve_variable_phi(24, 17)
+    info1, res1 = _solve_variable_liquid_fraction(12, 9)
+    info2, res2 = _solve_variable_liquid_fraction(24, 17)
     assert res1 <= 1e-8 and res2 <= 1e-8
     # spectral equivalence to the constant-Phi operator (bounds independent of h): the
     # iteration count must not grow under refinement by more than 2

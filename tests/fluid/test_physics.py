@@ -95,8 +95,8 @@ def test_wall_function_recovers_log_law_stress_and_equilibrium_values():
     u[0] = u_tau * analytic.log_law(yp * u_tau / nu)
     k = np.full(g.shape, u_tau**2 / np.sqrt(c.c_mu))
     mu_f = np.ones((3,) + g.shape)
-    phi_f = np.ones((3,) + g.shape)
-    drag, prod, eps_p, taus = wf.apply(u, k, mu_f, phi_f)
+    liquid_fraction_face = np.ones((3,) + g.shape)
+    drag, prod, eps_p, taus = wf.apply(u, k, mu_f, liquid_fraction_face)
     side = wf.sides[0]  # j = 0 wall; P nodes (i, 1, k) for 2 <= k <= nk-3 see one wall
     kk = slice(2, -2)
     tau = drag[3, 1, kk] * u[0, 3, 1, kk] / side.area[3, kk]

@@ -13,15 +13,15 @@ def _duct(drive, shear=0.2):
     return FluidSolver(g, PeriodicExchange(g.ni, g.halo), FluidConfig(nu=1e-4), drive)
 
 
-@pytest.mark.parametrize("phi", [1.0, 0.6])
-def test_momentum_source_equals_body_force(phi):
+@pytest.mark.parametrize("liquid_fraction", [1.0, 0.6])
+def test_momentum_source_equals_body_force(liquid_fraction):
     # R / (rho Phi) enters like F: a uniform R = rho Phi F e_x must give the same flow
     # (to round-off) as the drive F, also in a uniformly packed region (Phi < 1).
     a = _duct(uniform_drive(lambda t: 0.3))
     b = _duct(None)
     for s in (a, b):
-        s.set_liquid_fraction(np.full(s.g.shape, phi))
-    b.source[0] = b.cfg.rho * phi * 0.3
+        s.set_liquid_fraction(np.full(s.g.shape, liquid_fraction))
+    b.source[0] = b.cfg.rho * liquid_fraction * 0.3
     for _ in range(3):
         a.step(0.05)
         b.step(0.05)

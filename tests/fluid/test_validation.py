@@ -40,11 +40,11 @@ def test_volume_budget_closes_on_the_solver_fluxes_and_sees_one_wrong_face():
     on the solver's F^{n+1} and fails when any one face flux (axial, j or k) is off."""
     from solver.fluid.validation import blob_flow, volume_budget
 
-    s, dt, phi_at = blob_flow(8, 16, 0.02, 0.01)
-    phi_old = s.phi.copy()
-    phi_new = phi_at(dt)
-    s.step(dt, phi_new=phi_new)
-    dvol = (phi_new - phi_old) * s.vol
+    s, dt, liquid_fraction_at = blob_flow(8, 16, 0.02, 0.01)
+    liquid_fraction_old = s.liquid_fraction.copy()
+    liquid_fraction_new = liquid_fraction_at(dt)
+    s.step(dt, liquid_fraction_new=liquid_fraction_new)
+    dvol = (liquid_fraction_new - liquid_fraction_old) * s.vol
     err, scale = volume_budget(s.flux, dvol, dt, s.i0, s.i1)
     assert scale > 0 and err / scale < 1e-8, err / scale
     # one face of each direction, off by 1e-6 of the largest slab volume change per step
