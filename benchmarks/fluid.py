@@ -76,7 +76,7 @@ def main() -> int:
     with tempfile.TemporaryDirectory() as tmp:
         for ranks in (1, 2):
             out = Path(tmp) / f"b{ranks}.json"
-            run_mpi(["solver.fluid.mpi_check", str(out), "--bench", "--steps", str(a.steps),
+            run_mpi(["solver.validation.mpi.fluid", str(out), "--bench", "--steps", str(a.steps),
                      "--n-cross", str(n_cross), "--n-axial", str(n_axial),
                      "--turbulence", "k-epsilon"], ranks, threads_per_rank=1, timeout=3600)
             timings[ranks] = json.loads(out.read_text())
@@ -91,7 +91,7 @@ def main() -> int:
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(tmp) / "interface.npz"
         cells = (8, 12) if a.quick else (16, 24)
-        run_mpi(["solver.fluid.mpi_check", str(out), "--interface-check", "--n-axial",
+        run_mpi(["solver.validation.mpi.fluid", str(out), "--interface-check", "--n-axial",
                  str(2 * cells[0]), "--nonmatching", f"{cells[0]},{cells[1]}/1,1"], 2,
                 timeout=3600)
         res["pressure_iterations_nonmatching"] = np.load(out)["iterations"].tolist()

@@ -19,8 +19,8 @@ import numpy as np
 # only what it runs and the registry has no import cycles with the physics.
 CASE_MODULES = (
     "solver.dem.validation",
-    "solver.grid.validation",
-    "solver.fluid.validation",
+    "solver.validation.grid",
+    "solver.validation.fluid",
 )
 
 

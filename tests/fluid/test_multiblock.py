@@ -59,7 +59,7 @@ def test_interface_operator_is_conservative_over_mpi(tmp_path, spec, n_axial):
 
     out = tmp_path / "interface.npz"
     ranks = spec.count(",") // 2 + 1
-    run_mpi(["solver.fluid.mpi_check", str(out), "--interface-check", "--n-axial",
+    run_mpi(["solver.validation.mpi.fluid", str(out), "--interface-check", "--n-axial",
              str(n_axial), "--nonmatching", spec], ranks, timeout=600)
     got = np.load(out)
     # the pressure operator annihilates constants (interpolation weights sum to one) ...

@@ -1,6 +1,6 @@
 """FluidSolver.state / restore: a liquid run restarted in a fresh solver is bitwise equal.
 
-The moving-blob flow of ``solver.validation.mpi_checks.fluid_restart`` changes the liquid
+The moving-blob flow of ``solver.validation.mpi.fluid.fluid_restart`` changes the liquid
 fraction every step and reuses preconditioners factorized steps before the restart, so
 every hidden quantity (previous-step velocity, flux halos, counters, factorization
 inputs) must be in the state. Exact equality is asserted: any difference is missing state.
@@ -11,7 +11,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from solver.validation.mpi_checks import fluid_restart
+from solver.validation.mpi.fluid import fluid_restart
 
 FIELDS = ("u", "p", "k", "eps", "flux", "time")
 
@@ -55,7 +55,7 @@ def test_restart_is_bitwise_on_two_ranks(tmp_path, turbulence):
     from solver.parallel.launch import run_mpi
 
     out = tmp_path / "restart.npz"
-    run_mpi(["solver.validation.mpi_checks", "fluid-restart", str(out), "--turbulence",
+    run_mpi(["solver.validation.mpi.fluid", str(out), "--restart", "--turbulence",
              turbulence], 2, timeout=600)
     worst = np.load(out)
     assert all(float(worst[f]) == 0.0 for f in FIELDS), dict(worst)

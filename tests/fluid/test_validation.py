@@ -1,7 +1,7 @@
 """The fluid validation cases at reduced size (same physics and tolerances as full size).
 
 Each case compares against an analytic solution or a correlation; the tolerances are set
-in solver/fluid/validation.py, with the reasoning in the case docstrings.
+in solver/validation/fluid.py, with the reasoning in the case docstrings.
 """
 
 import pytest
@@ -38,7 +38,7 @@ def test_turbulent_pipe():
 def test_volume_budget_closes_on_the_solver_fluxes_and_sees_one_wrong_face():
     """The continuity case's liquid-volume budget reads only the face fluxes, so it closes
     on the solver's F^{n+1} and fails when any one face flux (axial, j or k) is off."""
-    from solver.fluid.validation import blob_flow, volume_budget
+    from solver.validation.fluid import blob_flow, volume_budget
 
     s, dt, liquid_fraction_at = blob_flow(8, 16, 0.02, 0.01)
     liquid_fraction_old = s.liquid_fraction.copy()

@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from solver.parallel.halo import HaloExchange, MPIAxialExchange, MPIBlockExchange, PeriodicExchange
-from solver.validation.mpi_checks import adjoint_errors
+from solver.validation.mpi.halo import adjoint_errors
 
 TOL = 1e-13
 
@@ -56,6 +56,6 @@ def test_accumulate_is_the_transpose_of_fill_over_mpi(tmp_path, ranks, layout, n
     from solver.parallel.launch import run_mpi
 
     out = tmp_path / "halo.npz"
-    run_mpi(["solver.validation.mpi_checks", "halo-adjoint", str(out), "--layout", layout,
+    run_mpi(["solver.validation.mpi.halo", "halo-adjoint", str(out), "--layout", layout,
              "--n-axial", str(n_axial)], ranks, timeout=300)
     _check(np.load(out))

@@ -111,7 +111,7 @@ def free_stream(n_cross: int, n_axial: int, depth: float) -> list[Measurement]:
     return out
 
 
-def _interface_field(p: np.ndarray) -> np.ndarray:
+def interface_field(p: np.ndarray) -> np.ndarray:
     return np.sin(60 * p[..., 1] + 0.3) * np.cos(45 * p[..., 2]) + 200 * p[..., 1] * p[..., 2]
 
 
@@ -127,7 +127,7 @@ def interface_interpolation(donor: tuple[int, ...], beta: float) -> list[Measure
         r = make_pipe(n_cross=nr, n_axial=1, beta=beta).nodes[0]
         r = r + np.array([d[0, 0, 0] - r[0, 0, 0], 0, 0])   # same plane
         fi = FaceInterpolator(d, r)
-        errs.append(float(np.abs(fi(_interface_field(d)) - _interface_field(r)).max()))
+        errs.append(float(np.abs(fi(interface_field(d)) - interface_field(r)).max()))
         const_err = max(const_err, float(np.abs(fi(np.full(d.shape[:2], 3.7)) - 3.7).max()))
     order = float(np.log(errs[-2] / errs[-1]) / np.log(donor[-1] / donor[-2]))
     return [

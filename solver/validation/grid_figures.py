@@ -1,4 +1,4 @@
-"""Validation figures of docs/grid.md: ``python -m solver.grid.figures [outdir]``.
+"""Validation figures of docs/grid.md: ``python -m solver.validation.grid_figures [outdir]``.
 
 Writes docs/figures/grid_section.png (TFI start vs elliptic section), grid_wall_angle.png
 (orthogonality along a wall), grid_volume.png (volume error under refinement) and
@@ -15,7 +15,7 @@ import numpy as np
 from solver.grid.interface import FaceInterpolator
 from solver.grid.metrics import cell_volumes
 from solver.grid.pipe import DIAMETER, LENGTH, make_pipe
-from solver.grid.validation import _interface_field, wall_angle_deviation
+from solver.validation.grid import interface_field, wall_angle_deviation
 
 
 def main(outdir: str = "docs/figures") -> None:
@@ -72,7 +72,7 @@ def main(outdir: str = "docs/figures") -> None:
         d = make_pipe(n_cross=int(n), n_axial=1, beta=0.9).nodes[0]
         r = make_pipe(n_cross=int(n) * 3 // 2 + 1, n_axial=1, beta=0.9).nodes[0]
         fi = FaceInterpolator(d, r)
-        e.append(np.abs(fi(_interface_field(d)) - _interface_field(r)).max())
+        e.append(np.abs(fi(interface_field(d)) - interface_field(r)).max())
     fig, ax = plt.subplots(figsize=(5, 4))
     ax.loglog(nd, e, "o-", label="max error at receiver nodes")
     ax.loglog(nd, e[0] * (nd / nd[0]) ** -3.0, "k--", label="n⁻³")

@@ -1,9 +1,10 @@
 """Decomposition checks: run the fluid on an axially split pipe over MPI ranks.
 
-    mpiexec -n R python -m solver.fluid.mpi_check OUT.npz [--steps 100] [--n-cross 8]
+    mpiexec -n R python -m solver.validation.mpi.fluid OUT.npz [--steps 100] [--n-cross 8]
         [--n-axial 16] [--turbulence laminar|k-epsilon] [--counts 3,8,5]
         [--nonmatching 8,12/1,1]
-        [--poiseuille [--nu --u-centre --t-end-diffusion] | --interface-check | --bench]
+        [--poiseuille [--nu --u-centre --t-end-diffusion] | --interface-check | --bench
+         | --restart]
 
 Each rank owns one axial block (``solver.parallel.halo.MPIAxialExchange``: near-equal
 parts, the first ``n_axial mod R`` ranks one layer more, or the layers per rank given by
@@ -23,8 +24,8 @@ import argparse
 
 import numpy as np
 
-from .geometry import from_periodic_grid
-from .solver import FluidConfig, FluidSolver, uniform_drive
+from solver.fluid.geometry import from_periodic_grid
+from solver.fluid.solver import FluidConfig, FluidSolver, uniform_drive
 
 LENGTH = 0.09
 RADIUS = 0.025
@@ -33,11 +34,10 @@ RADIUS = 0.025
 def _setup(n_cross: int, n_axial: int, comm, nonmatching: tuple[tuple[int, ...],
                                                                  tuple[int, ...]] | None,
            counts: tuple[int, ...] | None = None):
+    from solver.fluid.multiblock import nonmatching_pipe
     from solver.grid.pipe import make_pipe
     from solver.parallel.halo import MPIAxialExchange, PeriodicExchange
-
-    from .multiblock import nonmatching_pipe
-    from .validation import BETA
+    from solver.validation.fluid import BETA
 
     halo = 3
     kw = {"diameter": 2 * RADIUS, "length": LENGTH, "first_cell": None, "beta": BETA}
@@ -69,7 +69,7 @@ def run(n_cross: int, n_axial: int, steps: int, turbulence: str = "laminar",
     (gathered without the exchanger's offsets), so a caller can check that the ranks
     cover every layer exactly once.
     """
-    from .validation import blob_liquid_fraction
+    from solver.validation.fluid import blob_liquid_fraction
 
     grid, ex = _setup(n_cross, n_axial, comm, nonmatching, counts)
     turb = turbulence == "k-epsilon"
@@ -132,8 +132,8 @@ def poiseuille_nonmatching(comm, n_cross: tuple[int, ...], ranks_per_block: tupl
     block's first owned layer; and the volume flux through every axial dual face of the
     domain, in axial order, and the worst continuity residual over the steps.
     """
-    from .multiblock import nonmatching_pipe
-    from .validation import BETA, section_weights
+    from solver.fluid.multiblock import nonmatching_pipe
+    from solver.validation.fluid import BETA, section_weights
 
     grid, ex = nonmatching_pipe(comm, n_cross, ranks_per_block, n_axial, diameter=2 * RADIUS,
                                 length=LENGTH, first_cell=None, beta=BETA)
@@ -176,9 +176,9 @@ def interface_check(comm, n_cross: tuple[int, ...], n_axial: int) -> dict | None
       the blob Phi, at the given resolution and at twice it in every direction;
     - ``null_constant``, ``conservation`` at the given resolution.
     """
-    from .multiblock import nonmatching_pipe
-    from .pressure import PressureSolver
-    from .validation import BETA, blob_liquid_fraction
+    from solver.fluid.multiblock import nonmatching_pipe
+    from solver.fluid.pressure import PressureSolver
+    from solver.validation.fluid import BETA, blob_liquid_fraction
 
     out = {}
     for level, scale in enumerate((1, 2)):
@@ -255,8 +255,72 @@ def bench(n_cross: int, n_axial: int, steps: int, warmup: int, turbulence: str,
     return res if ex.rank == 0 else None
 
 
+def fluid_restart(comm, turbulence: str, n1: int = 4, n2: int = 4,
+                  drop: tuple[str, ...] = ()) -> dict[str, float]:
+    """Max |straight - restored| over u, p, k, eps and the face fluxes, over all ranks.
+
+    The moving low-Phi blob on the reference pipe (8 x 8 x 16 cells): the liquid fraction
+    changes every step, the pressure preconditioner is refactorized every 2nd change and
+    the diffusion preconditioners every 10th step, so a restart at step ``n1`` must carry
+    preconditioners factorized before it. ``straight``: n1 + n2 steps, taking the state
+    at n1 (which must change nothing); ``restored``: that state in a fresh solver, n2
+    steps. ``drop`` removes entries from the state before restoring (to show that the
+    comparison sees them). ``comm`` None: one block, no MPI.
+    """
+    from solver.fluid.geometry import from_periodic_grid
+    from solver.fluid.pressure import PressureConfig
+    from solver.fluid.solver import FluidConfig, FluidSolver, uniform_drive
+    from solver.grid.pipe import make_pipe
+    from solver.parallel.halo import MPIAxialExchange, PeriodicExchange
+    from solver.validation.fluid import blob_liquid_fraction
+
+    length, radius, n_axial, halo = 0.09, 0.025, 16, 3
+    pg = make_pipe(diameter=2 * radius, length=length, n_axial=n_axial, n_cross=8,
+                   first_cell=None, beta=1.2)
+    ex = (PeriodicExchange(n_axial, halo) if comm is None
+          else MPIAxialExchange(comm, n_axial, halo))
+    grid = from_periodic_grid(pg, halo, ex.i_offset, ex.ni)
+    turb = turbulence == "k-epsilon"
+    cfg = FluidConfig(nu=1.004e-6 if turb else 1e-4, turbulence=turbulence,
+                      theta=1.0 if turb else 0.5, pressure=PressureConfig(refactor_every=2))
+    speed, dt = 0.02, 0.25 * length / n_axial / 0.02
+
+    def fresh() -> FluidSolver:
+        s = FluidSolver(grid, ex, cfg, uniform_drive(lambda t: 0.02 if turb else 0.0016))
+        r = np.minimum(np.hypot(grid.x[1], grid.x[2]), radius)
+        u0 = np.zeros((3,) + grid.shape)
+        u0[0] = (0.5 if turb else 0.01) * (1.0 - (r / radius) ** 2)
+        s.set_velocity(u0)
+        if turb:
+            s.k[:] = 1e-4
+            s.eps[:] = 0.09**0.75 * 1e-6 / (0.07 * radius)
+        s.set_liquid_fraction(blob_liquid_fraction(grid, 0.0, speed, length))
+        return s
+
+    def steps(s: FluidSolver, n: int) -> None:
+        for _ in range(n):   # a fixed step: preconditioners are reused only while dt is
+            s.step(h, liquid_fraction_new=blob_liquid_fraction(grid, s.t + h, speed, length))
+
+    straight = fresh()
+    h = min(dt, 0.5 * straight.stable_dt())
+    steps(straight, n1)
+    state = straight.state()
+    steps(straight, n2)
+    restored = fresh()
+    restored.restore({k: v for k, v in state.items() if k not in drop}
+                     | {k: None for k in drop if k in ("uc_prev",)}
+                     | {k: {} for k in drop if k == "diffusion_preconditioners"})
+    steps(restored, n2)
+    own = slice(grid.halo, grid.halo + grid.ni)
+    worst = {name: ex.max(float(np.abs(getattr(straight, name)[..., own, :, :]
+                                       - getattr(restored, name)[..., own, :, :]).max()))
+             for name in ("u", "p", "k", "eps", "flux")}
+    worst["time"] = abs(straight.t - restored.t)
+    return worst
+
+
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m solver.fluid.mpi_check")
+    ap = argparse.ArgumentParser(prog="python -m solver.validation.mpi.fluid")
     ap.add_argument("out")
     ap.add_argument("--steps", type=int, default=100)
     ap.add_argument("--n-cross", type=int, default=8)
@@ -276,6 +340,8 @@ def main(argv: list[str] | None = None) -> int:
                     help="--poiseuille run length [R^2/nu]")
     ap.add_argument("--interface-check", action="store_true",
                     help="operator checks of the --nonmatching pipe instead")
+    ap.add_argument("--restart", action="store_true",
+                    help="state/restore in a fresh solver against the straight run instead")
     ap.add_argument("--bench", action="store_true",
                     help="time the steps instead; OUT is then a JSON file")
     ap.add_argument("--warmup", type=int, default=3)
@@ -296,7 +362,9 @@ def main(argv: list[str] | None = None) -> int:
         cells, ranks = a.nonmatching.split("/")
         nonmatching = (tuple(int(v) for v in cells.split(",")),
                        tuple(int(v) for v in ranks.split(",")))
-    if a.interface_check:
+    if a.restart:
+        res = fluid_restart(world_comm(), a.turbulence)
+    elif a.interface_check:
         res = interface_check(world_comm(), nonmatching[0], a.n_axial)
     elif a.poiseuille:
         res = poiseuille_nonmatching(world_comm(), *nonmatching, a.n_axial, a.nu, a.u_centre,

@@ -10,12 +10,11 @@ from __future__ import annotations
 
 import numpy as np
 
+from solver.fluid import analytic
+from solver.fluid.geometry import FluidGrid, from_periodic_grid
+from solver.fluid.operators import divergence
+from solver.fluid.solver import FluidConfig, FluidSolver, uniform_drive
 from solver.validation.registry import Measurement, validation_case
-
-from . import analytic
-from .geometry import FluidGrid, from_periodic_grid
-from .operators import divergence
-from .solver import FluidConfig, FluidSolver, uniform_drive
 
 RADIUS = 0.025
 #: Wall clustering of the validation grids (tanh strength held fixed under refinement,
@@ -140,7 +139,7 @@ def _poiseuille_nonmatching(cells: tuple[int, ...], nu: float, u_centre: float,
     with tempfile.TemporaryDirectory() as tmp:
         path = Path(tmp) / "poiseuille.npz"
         spec = ",".join(str(c) for c in cells) + "/" + ",".join("1" for _ in cells)
-        run_mpi(["solver.fluid.mpi_check", str(path), "--poiseuille", "--n-axial",
+        run_mpi(["solver.validation.mpi.fluid", str(path), "--poiseuille", "--n-axial",
                  str(8 * len(cells)), "--nonmatching", spec, "--nu", repr(nu), "--u-centre",
                  repr(u_centre), "--t-end-diffusion", repr(t_end_diffusion)], len(cells),
                 timeout=900)
@@ -405,7 +404,7 @@ def wall_layer_mean(u_tau: np.ndarray, delta: np.ndarray, nu: float,
     u+ = y+ for y+ < 11.225, ln(E y+)/kappa above (the profile the wall functions
     assume), integrated analytically.
     """
-    from .wall_functions import Y_STAR_LAMINAR as yl
+    from solver.fluid.wall_functions import Y_STAR_LAMINAR as yl
 
     dp = np.maximum(delta * u_tau / nu, 1e-12)
     lin = 0.5 * np.minimum(dp, yl) ** 2
@@ -525,8 +524,7 @@ def decomposition_fluid(ranks: tuple[int, ...], steps: int, n_cross: int, n_axia
     from pathlib import Path
 
     from solver.parallel.launch import run_mpi
-
-    from .mpi_check import run
+    from solver.validation.mpi.fluid import run
 
     ref = run(n_cross, n_axial, steps, turbulence)
     keys = ("u", "p") + (("k", "eps") if turbulence == "k-epsilon" else ())
@@ -563,7 +561,7 @@ def decomposition_fluid(ranks: tuple[int, ...], steps: int, n_cross: int, n_axia
 
     def launch(tmp, nr, extra):
         path = Path(tmp) / f"r{nr}{len(extra)}.npz"
-        run_mpi(["solver.fluid.mpi_check", str(path), "--steps", str(steps), "--n-cross",
+        run_mpi(["solver.validation.mpi.fluid", str(path), "--steps", str(steps), "--n-cross",
                  str(n_cross), "--n-axial", str(n_axial), "--turbulence", turbulence]
                 + extra, nr, timeout=900)
         return dict(np.load(path))

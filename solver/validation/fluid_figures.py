@@ -1,4 +1,4 @@
-"""Validation figures of the liquid phase: ``python -m solver.fluid.figures [OUTDIR]``.
+"""Validation figures of the liquid phase: ``python -m solver.validation.fluid_figures [OUTDIR]``.
 
 Writes docs/figures/fluid_womersley_profiles.png, fluid_womersley_convergence.png and
 fluid_turbulent_pipe.png (matplotlib, Agg backend) and prints the numbers plotted.
@@ -12,9 +12,9 @@ from pathlib import Path
 
 import numpy as np
 
-from . import analytic
-from .solver import FluidConfig, uniform_drive
-from .validation import (
+from solver.fluid import analytic
+from solver.fluid.solver import FluidConfig, uniform_drive
+from solver.validation.fluid import (
     BETA,
     RADIUS,
     _radius,
