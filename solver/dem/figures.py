@@ -8,31 +8,41 @@ from pathlib import Path
 import numpy as np
 
 
-def restitution_convergence(out: Path) -> Path:
-    """Rebound-ratio error against Δt/t_c for e = 0.3, 0.6, 0.9 (worst of 5 phases)."""
+def restitution_convergence(out: Path, phases: int = 40) -> Path:
+    """Rebound-ratio error against Δt/t_c, S-wall, e = 0.3, 0.6, 0.9 (worst of ``phases``).
+
+    Δt = t_c / N for N = 10 ... 200 and for the non-integer N of the default time step
+    (t_c(S-S)/20 is t_c(S-wall)/28.3), with the scheme's predicted in-contact error
+    (validation.scheme_rebound_ratio) as lines.
+    """
+    import math
+
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from solver.dem.validation import _collision
+    from solver.dem.validation import _collision, scheme_rebound_ratio
 
-    resolutions = [10, 20, 50, 100, 200]
+    resolutions = np.array([10, 14.1, 20, 28.28, 50, 100, 200])
     fig, ax = plt.subplots(figsize=(5, 3.6))
     for e in (0.3, 0.6, 0.9):
         worst = []
         for n in resolutions:
-            errs = [abs(_collision(e, "particle-wall", n, (k + 0.5) / 5)[0] / e - 1)
-                    for k in range(5)]
+            errs = [abs(_collision(e, "S-wall", n, (k + 0.5) / phases)[0] / e - 1)
+                    for k in range(phases)]
             worst.append(max(errs))
-        ax.loglog(1.0 / np.array(resolutions), worst, "o-", label=f"e = {e}")
-    h = 1.0 / np.array(resolutions)
-    ax.loglog(h, 0.008 * (h / h[1]) ** 2, "k--", lw=0.8, label="slope 2")
+        (line,) = ax.loglog(1.0 / resolutions, worst, "o", label=f"e = {e}")
+        zeta = -math.log(e) / math.sqrt(math.pi**2 + math.log(e) ** 2)
+        w0dt = math.pi / (resolutions * math.sqrt(1 - zeta**2))
+        ax.loglog(1.0 / resolutions,
+                  [abs(scheme_rebound_ratio(e, h) / e - 1) for h in w0dt], "-", lw=0.8,
+                  color=line.get_color())
     ax.axhline(0.01, color="grey", lw=0.8)
-    ax.axvline(1 / 20, color="grey", lw=0.8, ls=":")
+    ax.axvline(1 / 28.28, color="grey", lw=0.8, ls=":")
     ax.set_xlabel("Δt / t_c")
     ax.set_ylabel("|e_measured / e - 1|")
-    ax.set_title("Normal restitution, particle-wall")
+    ax.set_title(f"Normal restitution, S-wall (worst of {phases} phases)")
     ax.legend(fontsize=8)
     fig.tight_layout()
     path = out / "dem_restitution.png"

@@ -236,13 +236,40 @@ def build_wall_list(n_own, pos, radius, skin, tri_pts, origin, inv_h, dims):
 def spring_dashpot(nx, ny, nz, overlap, vcx, vcy, vcz, hx, hy, hz, kn, kt, etan, etat, mu, dt):
     """Force on the particle, and its new tangential spring, of one contact.
 
-    n points from the partner (or wall) to the particle; v_c is the particle's contact-point
-    velocity relative to the partner; (hx, hy, hz) is the spring ξ before the step.
-    Scalars only, so that the hot loop passes no arrays (and no reference counts).
-    Returns (fx, fy, fz, ftx, fty, ftz, hx, hy, hz, elastic energy).
+    n points from the partner (or wall) to the particle; ``overlap`` δ_n (m) is r_i + r_j - d
+    at this step, negative for a gap; v_c is the particle's contact-point velocity relative
+    to the partner; (hx, hy, hz) is the spring ξ before the step.
+
+    Leapfrog applies the force at t_n over the step [t_n - Δt/2, t_n + Δt/2]. A contact
+    that begins or ends inside that interval is active over only a fraction f of it, and
+    the dashpot force, which does not vanish at δ = 0, would otherwise act for the whole
+    step: an error of order η_n v Δt per impact, first order in Δt/t_c and dependent on
+    where in a step the impact falls (up to -5% in e at Δt = t_c/50 for e = 0.3). With
+    δ(t) = δ_n - v_n (t - t_n) over the step,
+
+        f = clip(1/2 + δ_n / (|v_n| Δt), 0, 1),
+
+    the dashpots and the tangential displacement increment are weighted by f, the
+    exact step integrals of a dashpot that acts while δ(t) > 0. The spring k_n max(δ_n, 0)
+    is left as it is: it vanishes at δ = 0, its switching error is already second order,
+    and of zero mean (leapfrog is time-reversible), which a velocity-weighted spring is
+    not (it gained energy in every undamped contact, docs/dem.md). The caller must pass
+    every pair with δ_n > -|v_n| Δt / 2. Scalars only, so that the hot loop passes no
+    arrays (and no reference counts).
+    Returns (fx, fy, fz, ftx, fty, ftz, hx, hy, hz, elastic energy) in N, N, m, J.
     """
     vn = vcx * nx + vcy * ny + vcz * nz
-    fn = kn * overlap - etan * vn
+    spring = max(overlap, 0.0)
+    fn = kn * spring - etan * vn
+    fdt = dt
+    fetat = etat
+    half = 0.5 * dt * abs(vn)
+    if overlap < half:
+        # the contact switches on or off within this step (rare: no extra work otherwise)
+        f = 0.5 + 0.5 * overlap / half if overlap > -half else 0.0
+        fn = kn * spring - f * etan * vn
+        fdt = f * dt
+        fetat = f * etat
     vtx = vcx - vn * nx
     vty = vcy - vn * ny
     vtz = vcz - vn * nz
@@ -259,12 +286,12 @@ def spring_dashpot(nx, ny, nz, overlap, vcx, vcy, vcz, hx, hy, hz, kn, kt, etan,
             hx *= scale
             hy *= scale
             hz *= scale
-    hx += vtx * dt
-    hy += vty * dt
-    hz += vtz * dt
-    ftx = -kt * hx - etat * vtx
-    fty = -kt * hy - etat * vty
-    ftz = -kt * hz - etat * vtz
+    hx += vtx * fdt
+    hy += vty * fdt
+    hz += vtz * fdt
+    ftx = -kt * hx - fetat * vtx
+    fty = -kt * hy - fetat * vty
+    ftz = -kt * hz - fetat * vtz
     fmax = mu * max(fn, 0.0)
     ft2 = ftx * ftx + fty * fty + ftz * ftz
     if ft2 > fmax * fmax:
@@ -274,10 +301,10 @@ def spring_dashpot(nx, ny, nz, overlap, vcx, vcy, vcz, hx, hy, hz, kn, kt, etan,
         fty *= s
         ftz *= s
         if kt > 0.0:
-            hx = -(ftx + etat * vtx) / kt
-            hy = -(fty + etat * vty) / kt
-            hz = -(ftz + etat * vtz) / kt
-    energy = 0.5 * kn * overlap * overlap + 0.5 * kt * (hx * hx + hy * hy + hz * hz)
+            hx = -(ftx + fetat * vtx) / kt
+            hy = -(fty + fetat * vty) / kt
+            hz = -(ftz + fetat * vtz) / kt
+    energy = 0.5 * kn * spring * spring + 0.5 * kt * (hx * hx + hy * hy + hz * hz)
     return fn * nx + ftx, fn * ny + fty, fn * nz + ftz, ftx, fty, ftz, hx, hy, hz, energy
 
 
@@ -310,6 +337,9 @@ def wall_pass(n_own, pos, vel_c, omega_c, radius, species, force, torque,
         s = species[i]
         vx, vy, vz = vel_c[i, 0], vel_c[i, 1], vel_c[i, 2]
         wx, wy, wz = omega_c[i, 0], omega_c[i, 1], omega_c[i, 2]
+        # A contact is evaluated while its gap is below half a step's approach, which is
+        # at most |v| Δt / 2 (the wall is at rest; see spring_dashpot).
+        rc = ri + 0.5 * dt * np.sqrt(vx * vx + vy * vy + vz * vz)
         ncand = 0
         # scratch_f[c] = (n, overlap, q), scratch_i[c] = (is_face, accepted)
         for q in range(wall_start[i], wall_start[i + 1]):
@@ -318,7 +348,7 @@ def wall_pass(n_own, pos, vel_c, omega_c, radius, species, force, torque,
             # candidates are rejected here without the closest-point search.
             sd = ((px - tri_pts[t, 0, 0]) * tri_nrm[t, 0] + (py - tri_pts[t, 0, 1]) * tri_nrm[t, 1]
                   + (pz - tri_pts[t, 0, 2]) * tri_nrm[t, 2])
-            if sd >= ri or sd <= -ri:
+            if sd >= rc or sd <= -ri:
                 continue
             qx, qy, qz, feat = closest_point_triangle(
                 px, py, pz, tri_pts[t, 0, 0], tri_pts[t, 0, 1], tri_pts[t, 0, 2],
@@ -331,7 +361,7 @@ def wall_pass(n_own, pos, vel_c, omega_c, radius, species, force, torque,
                 nx, ny, nz, ov = tri_nrm[t, 0], tri_nrm[t, 1], tri_nrm[t, 2], ri - sd
             else:
                 d2 = dx * dx + dy * dy + dz * dz
-                if d2 >= ri * ri or d2 == 0.0:
+                if d2 >= rc * rc or d2 == 0.0:
                     continue
                 # Is q the closest point of the surface around it? (see the docstring;
                 # written out here because a call passing arrays costs more than the test)
@@ -452,7 +482,7 @@ def wall_pass(n_own, pos, vel_c, omega_c, radius, species, force, torque,
 
 # --------------------------------------------------------------------------- the step
 @njit(cache=True, fastmath=True, error_model="numpy")
-def step(n_own, pos, vel, vel_c, omega, omega_c, force, torque, force_out, ext_force,
+def step(n_own, n_ghost, pos, vel, vel_c, omega, omega_c, force, torque, force_out, ext_force,
          ext_torque, radius, species, mass_s, inv_mass_s, inv_inertia_s,
          k_n, k_t, eta_n, eta_t, mu, gravity, dt,
          nbr_start, nbr_j, nbr_hist, wall_start, wall_tri, tri_pts, tri_nrm, tri_vert,
@@ -483,6 +513,12 @@ def step(n_own, pos, vel, vel_c, omega, omega_c, force, torque, force_out, ext_f
                      scratch_f, scratch_i)
     disp2 = 0.0
     half_dt = 0.5 * dt
+    quarter_dt2 = 0.25 * dt * dt
+    # the fastest contact velocity here, owned or ghost: no pair closes faster than 2 vmax
+    vmax2 = 0.0
+    for r in range(n_own + n_ghost):
+        vmax2 = max(vmax2, vel_c[r, 0] ** 2 + vel_c[r, 1] ** 2 + vel_c[r, 2] ** 2)
+    h_any = dt * np.sqrt(vmax2)
     for i in range(n_own):
         px, py, pz = pos[i, 0], pos[i, 1], pos[i, 2]
         ri = radius[i]
@@ -499,11 +535,25 @@ def step(n_own, pos, vel, vel_c, omega, omega_c, force, torque, force_out, ext_f
             rsum = ri + rj
             d2 = dx * dx + dy * dy + dz * dz
             if d2 >= rsum * rsum:
-                if nbr_hist[k, 0] != 0.0 or nbr_hist[k, 1] != 0.0 or nbr_hist[k, 2] != 0.0:
-                    nbr_hist[k, 0] = 0.0
-                    nbr_hist[k, 1] = 0.0
-                    nbr_hist[k, 2] = 0.0
-                continue
+                # Apart at t_n: still a contact if the gap closes within half a step
+                # (spring_dashpot), i.e. d < rsum + h with h = |v_i - v_j| Δt/2 bounding
+                # the normal approach. First against the bound h <= vmax Δt of any pair,
+                # then for this pair, squared, without a square root.
+                reach = rsum + h_any
+                far = d2 >= reach * reach
+                if not far:
+                    gvx = vix - vel_c[j, 0]
+                    gvy = viy - vel_c[j, 1]
+                    gvz = viz - vel_c[j, 2]
+                    h2 = quarter_dt2 * (gvx * gvx + gvy * gvy + gvz * gvz)
+                    g2 = d2 - rsum * rsum - h2      # d < rsum + h  <=>  g2 < 2 rsum h
+                    far = g2 >= 0.0 and g2 * g2 >= 4.0 * rsum * rsum * h2
+                if far:
+                    if nbr_hist[k, 0] != 0.0 or nbr_hist[k, 1] != 0.0 or nbr_hist[k, 2] != 0.0:
+                        nbr_hist[k, 0] = 0.0
+                        nbr_hist[k, 1] = 0.0
+                        nbr_hist[k, 2] = 0.0
+                    continue
             d = np.sqrt(d2)
             inv_d = 1.0 / d
             nx, ny, nz = dx * inv_d, dy * inv_d, dz * inv_d
@@ -691,8 +741,8 @@ def count_points_in_spheres(xs, ys, zs, pos, radius, cell_start, cell_items, ori
 # --------------------------------------------------------------------------- serial loop
 @njit(cache=True)
 def run_serial(n_steps, half_skin2, ghost_src, ghost_shift,
-               n_own, pos, vel, vel_c, omega, omega_c, force, torque, force_out, ext_force,
-               ext_torque, radius, species, mass_s, inv_mass_s, inv_inertia_s,
+               n_own, n_ghost, pos, vel, vel_c, omega, omega_c, force, torque, force_out,
+               ext_force, ext_torque, radius, species, mass_s, inv_mass_s, inv_inertia_s,
                k_n, k_t, eta_n, eta_t, mu, gravity, dt,
                nbr_start, nbr_j, nbr_hist, wall_start, wall_tri, tri_pts, tri_nrm, tri_vert,
                edge_nbr_dir, vert_start, vert_dir, slot_n, slot_hist, pos_ref, energy,
@@ -705,7 +755,7 @@ def run_serial(n_steps, half_skin2, ghost_src, ghost_shift,
     """
     for s in range(n_steps):
         copy_local_ghosts(n_own, ghost_src, ghost_shift, pos, vel_c, omega_c)
-        disp2 = step(n_own, pos, vel, vel_c, omega, omega_c, force, torque, force_out,
+        disp2 = step(n_own, n_ghost, pos, vel, vel_c, omega, omega_c, force, torque, force_out,
                      ext_force, ext_torque, radius, species, mass_s, inv_mass_s, inv_inertia_s,
                      k_n, k_t, eta_n, eta_t, mu, gravity, dt, nbr_start, nbr_j, nbr_hist,
                      wall_start, wall_tri, tri_pts, tri_nrm, tri_vert, edge_nbr_dir,

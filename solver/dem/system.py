@@ -485,7 +485,7 @@ class DemSystem:
 
     def _kernel_args(self) -> tuple:
         p, t, w = self.p, self.tables, self.walls
-        return (p.n_own, p.pos, p.vel, p.vel_c, p.omega, p.omega_c, p.force, p.torque,
+        return (p.n_own, p.n_ghost, p.pos, p.vel, p.vel_c, p.omega, p.omega_c, p.force, p.torque,
                 p.force_out, p.ext_force, p.ext_torque, p.radius, p.species, self.mass_s,
                 self.inv_mass_s, self.inv_inertia_s, t.k_n, t.k_t, t.eta_n, t.eta_t,
                 t.friction, self.gravity, self.dt, self.nbr_start, self.nbr_j, self.nbr_hist,

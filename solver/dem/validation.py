@@ -12,7 +12,7 @@ import tempfile
 
 import numpy as np
 
-from solver.dem.contact import ContactModel, Species, pair_tables
+from solver.dem.contact import ContactModel, Species
 from solver.dem.system import DemSystem, Domain
 from solver.dem.walls import box_walls, closed_box_walls
 from solver.validation.registry import Measurement, validation_case
@@ -21,21 +21,70 @@ S_GRAIN = Species(0.002, 2000.0, "S")
 
 
 # --------------------------------------------------------------------------- restitution
-def _collision(e: float, pair: str, steps_per_contact: int, phase: float):
-    """One normal impact: returns (rebound/impact speed ratio, contact time / t_c)."""
+L_GRAIN = Species(0.003, 2000.0, "L")
+# pair -> (species of the system, index of the partner species; None = the wall)
+PAIRS = {"S-S": ([S_GRAIN], 0), "S-wall": ([S_GRAIN], None), "S-L": ([S_GRAIN, L_GRAIN], 1)}
+
+
+def effective_mass(pair: str) -> float:
+    """m* (kg) of a pair from the species masses: m_a m_b / (m_a + m_b), m_a for a wall."""
+    species, partner = PAIRS[pair]
+    m = species[0].mass
+    if partner is None:
+        return m
+    mb = species[partner].mass
+    return m * mb / (m + mb)
+
+
+def analytic_contact_time(e: float, k_n: float, m_eff: float) -> float:
+    """t_c (s) of the linear spring-dashpot: π / (ω0 √(1 - ζ²)), ω0 = √(k_n / m*)."""
+    ln_e = math.log(e)
+    zeta = -ln_e / math.sqrt(math.pi**2 + ln_e**2)
+    return math.pi / (math.sqrt(k_n / m_eff) * math.sqrt(1.0 - zeta**2))
+
+
+def scheme_rebound_ratio(e: float, omega0_dt: float) -> float:
+    """The rebound ratio of the time-stepping scheme itself inside one contact.
+
+    The in-contact recurrence of the step (kernels.step; y the overlap, u its rate, ω0 = 1
+    by scaling time): a_n = -y_n - 2ζ c_n, c_n = u_{n-1/2} + Δt/2 a_{n-1},
+    u_{n+1/2} = u_{n-1/2} + Δt a_n, y_{n+1} = y_n + Δt u_{n+1/2}, is linear with a 3 x 3
+    one-step matrix. Its complex pair λ gives the discrete oscillation: a half period
+    lasts π / arg λ steps, over which the amplitude falls by |λ|^(π / arg λ). That is the
+    phase-independent part of the scheme's error, -(11/24) |ln e| (ω0 Δt)² for light
+    damping; what the switching at the contact's start and end adds is second order too,
+    about ±(ω0 Δt)²/8 (docs/dem.md).
+    """
+    ln_e = math.log(e)
+    zeta = -ln_e / math.sqrt(math.pi**2 + ln_e**2)
+    h = omega0_dt
+    a = np.array([-1.0, -2.0 * zeta, -zeta * h])          # a_n from (y_n, u_{n-1/2}, a_{n-1})
+    u = np.array([0.0, 1.0, 0.0]) + h * a
+    y = np.array([1.0, 0.0, 0.0]) + h * u
+    lam = np.linalg.eigvals(np.array([y, u, a]))
+    lam = lam[np.argmax(np.abs(lam.imag))]
+    return math.exp(math.log(abs(lam)) * math.pi / abs(np.angle(lam)))
+
+
+def _collision(e: float, pair: str, steps_per_contact: float | None, phase: float):
+    """One normal impact of ``pair`` (a key of PAIRS).
+
+    ``steps_per_contact``: Δt = t_c / steps_per_contact of the pair; None: the system's
+    default Δt for its species (t_c / 20 of the shortest contact, the time step users get).
+    The impact starts ``phase`` of one step's travel (plus two steps) before touching.
+    Returns (rebound/impact speed ratio, contact time / analytic t_c, t_c / Δt).
+    """
+    species, partner = PAIRS[pair]
     contact = ContactModel(k_n=5000.0, restitution=e, friction=0.0)
-    # t_c of the pair (the wall is the last species index), and Δt from it
-    tc = float(pair_tables([S_GRAIN], contact).contact_time[0, 1 if pair == "particle-wall"
-                                                              else 0])
-    dt = tc / steps_per_contact
+    tc = analytic_contact_time(e, contact.k_n, effective_mass(pair))
+    dt = None if steps_per_contact is None else tc / steps_per_contact
     v0 = 0.2
-    r = 0.5 * S_GRAIN.diameter
-    if pair == "particle-wall":
+    r = 0.5 * species[0].diameter
+    if partner is None:
         walls = box_walls(0.02, 0.02, None, 0.005)
-        system = DemSystem([S_GRAIN], contact, Domain(0.0, 0.02, True), walls=walls,
+        system = DemSystem(species, contact, Domain(0.0, 0.02, True), walls=walls,
                            gravity=(0, 0, 0), dt=dt)
-        # start a fraction `phase` of one step's travel before touching
-        system.add_particles([[0.0101, 0.0103, r + (phase + 2.0) * v0 * dt]], [0],
+        system.add_particles([[0.0101, 0.0103, r + (phase + 2.0) * v0 * system.dt]], [0],
                              vel=[[0, 0, -v0]])
 
         def gap(g):
@@ -44,20 +93,21 @@ def _collision(e: float, pair: str, steps_per_contact: int, phase: float):
         def speed(g):
             return g["vel"][0, 2]
     else:
-        system = DemSystem([S_GRAIN], contact, Domain(0.0, 0.05, True), gravity=(0, 0, 0),
+        rb = 0.5 * species[partner].diameter
+        system = DemSystem(species, contact, Domain(0.0, 0.05, True), gravity=(0, 0, 0),
                            dt=dt)
-        g0 = 0.5 * (phase + 2.0) * 2 * v0 * dt
-        system.add_particles([[0.02 - r - g0, 0.0, 0.0], [0.02 + r + g0, 0.0, 0.0]], [0, 0],
-                             vel=[[v0, 0, 0], [-v0, 0, 0]])
+        g0 = 0.5 * (phase + 2.0) * 2 * v0 * system.dt
+        system.add_particles([[0.02 - r - g0, 0.0, 0.0], [0.02 + rb + g0, 0.0, 0.0]],
+                             [0, partner], vel=[[v0, 0, 0], [-v0, 0, 0]])
         v0 = 2 * v0
 
         def gap(g):
-            return g["pos"][1, 0] - g["pos"][0, 0] - 2 * r
+            return g["pos"][1, 0] - g["pos"][0, 0] - r - rb
 
         def speed(g):
             return g["vel"][1, 0] - g["vel"][0, 0]
     times, gaps = [0.0], [gap(system.gather())]
-    for _ in range(40 * steps_per_contact):
+    for _ in range(round(40 * tc / system.dt)):
         system.run(1)
         g = system.gather()
         times.append(system.time)
@@ -75,34 +125,57 @@ def _collision(e: float, pair: str, steps_per_contact: int, phase: float):
 
     duration = crossing(k_out) - crossing(k_in)
     system.run(2)   # the rebound speed once no contact force acts any more
-    return speed(system.gather()) / v0, duration / tc
+    return speed(system.gather()) / v0, duration / tc, tc / system.dt
 
 
-@validation_case("restitution", reduced={"phases": 3}, steps_per_contact=50, phases=5)
+@validation_case("restitution", reduced={"phases": 5}, steps_per_contact=50, phases=10)
 def restitution(steps_per_contact: int, phases: int) -> list[Measurement]:
-    """Normal impacts rebound with the chosen e and last t_c (particle-particle and -wall).
+    """Normal impacts rebound with the chosen e and last t_c: S-S, S-wall and S-L pairs.
 
-    Tolerance: e within 1%, t_c within 2% (the issue's bounds). The explicit scheme's
-    error comes from the dashpot force switching on and off mid-step; it is first order
-    in Δt/t_c and depends on where in a step the impact falls, so every case is run at
-    `phases` offsets and the worst is reported. At the default Δt = t_c/20 it reaches
-    1.4% for e = 0.3 (docs/dem.md), so this check uses Δt = t_c/50 (0.2%).
+    Expected values are analytic: e itself, and t_c = π / (ω0 √(1 - ζ²)) with
+    ω0 = √(k_n / m*), m* = m_a m_b / (m_a + m_b) from the species masses (m_S for the
+    wall). Every case runs at ``phases`` impact offsets within a step; the worst is
+    reported. Two time steps, labelled in ``time_step``:
+
+    - ``check``: Δt = t_c / steps_per_contact of the pair (50). Tolerance: e within 1%,
+      t_c within 2% (the issue's bounds), for the law itself.
+    - ``default``: the Δt a system of the pair's species picks, t_c / 20 of its shortest
+      contact (S-S): 20 steps per S-S contact, 24.8 per S-L, 28.3 per S-wall, so the
+      impact phase is not aligned with the steps. The scheme's error in e is second order
+      in ω0 Δt (since contacts that switch on or off mid-step get the dashpot for the part
+      of the step they last, kernels.spring_dashpot); its phase-independent part,
+      -(11/24) |ln e| (ω0 Δt)² to leading order, is known exactly for each pair and Δt
+      (:func:`scheme_rebound_ratio`): -1.5% for e = 0.3 at t_c/20. Tolerance: 1% (the
+      issue's bound) on top of that predicted error, which is reported with it; t_c within
+      2% as above.
     """
     out = []
-    for pair in ("particle-particle", "particle-wall"):
+    for pair in PAIRS:
+        m_eff = effective_mass(pair)
         for e in (0.3, 0.6, 0.9):
-            worst_e, worst_t = None, None
-            for k in range(phases):
-                ratio, tcr = _collision(e, pair, steps_per_contact, (k + 0.5) / phases)
-                if worst_e is None or abs(ratio - e) > abs(worst_e - e):
-                    worst_e = ratio
-                if worst_t is None or abs(tcr - 1) > abs(worst_t - 1):
-                    worst_t = tcr
-            params = {"pair": pair, "e": e, "steps_per_contact": steps_per_contact}
-            out.append(Measurement("restitution", worst_e, e, 0.01,
-                                   {**params, "quantity": "rebound/impact speed"}))
-            out.append(Measurement("restitution", worst_t, 1.0, 0.02,
-                                   {**params, "quantity": "contact time / t_c"}))
+            for mode in ("check", "default"):
+                n = steps_per_contact if mode == "check" else None
+                worst_e = worst_t = per_contact = None
+                for k in range(phases):
+                    ratio, tcr, per_contact = _collision(e, pair, n, (k + 0.5) / phases)
+                    if worst_e is None or abs(ratio - e) > abs(worst_e - e):
+                        worst_e = ratio
+                    if worst_t is None or abs(tcr - 1) > abs(worst_t - 1):
+                        worst_t = tcr
+                params = {"pair": pair, "e": e, "time_step": mode,
+                          "steps_per_contact": round(per_contact, 2)}
+                tol_e = 0.01
+                if mode == "default":
+                    # ω0 Δt of the pair at this Δt, from the analytic t_c
+                    tc = analytic_contact_time(e, 5000.0, m_eff)
+                    omega0_dt = math.sqrt(5000.0 / m_eff) * tc / per_contact
+                    bias = scheme_rebound_ratio(e, omega0_dt) / e - 1.0
+                    tol_e = 0.01 + abs(bias)
+                    params["predicted_scheme_error"] = round(bias, 5)
+                out.append(Measurement("restitution", worst_e, e, tol_e,
+                                       {**params, "quantity": "rebound/impact speed"}))
+                out.append(Measurement("restitution", worst_t, 1.0, 0.02,
+                                       {**params, "quantity": "contact time / t_c"}))
     return out
 
 
@@ -164,34 +237,53 @@ def incline(duration: float, mu: float) -> list[Measurement]:
 def energy(particles: int, steps: int, steps_per_contact: int) -> list[Measurement]:
     """Without damping and friction, a particle gas in a closed box conserves energy.
 
-    Tolerance 1e-4 relative over the run (the issue's bound). Leapfrog is symplectic and
-    the kinetic energy is taken as its invariant m v_{n-1/2}·v_{n+1/2}/2, so what remains
-    is the error each contact makes where the force switches on and off mid-step,
-    O((ω Δt)²) per contact with random sign, so it wanders rather than drifts. Measured
-    over 10⁵ steps: 1.1e-4 at Δt = t_c/20, 8.9e-5 at t_c/30, 1.0e-5 at t_c/40; the check
-    runs at t_c/40 so that it tests conservation, not luck (docs/dem.md).
+    Leapfrog is symplectic and the kinetic energy is taken as its invariant
+    m v_{n-1/2}·v_{n+1/2}/2, so what remains is the error each contact makes where the
+    force switches on and off mid-step: at most (ω0 Δt)²/4 of the contact's energy, of
+    either sign (docs/dem.md), so the total wanders rather than drifts. Two time steps,
+    labelled in ``time_step``:
+
+    - ``check``: Δt = t_c / steps_per_contact (40). Tolerance 1e-4 relative over the run
+      (the issue's bound).
+    - ``default``: the system's default Δt = t_c/20, the time step users get. Tolerance:
+      the same bound carried to that Δt by the error's known scaling, 1e-4 x
+      (Δt_default / Δt_check)^(5/2) (5.7e-4 at t_c/20): the error per contact goes as Δt²
+      and, over a fixed number of steps, the number of contacts as Δt, their random-sign
+      sum as its square root. Measured over 10⁵ steps with six seeds: 0.67-2.0e-4 at
+      t_c/20 and 1.0e-5-7.2e-5 at t_c/40 (docs/dem.md).
     """
     from solver.dem.insertion import box_bed
 
-    rng = np.random.default_rng(7)
+    out = []
+    dt_check = None
     side = 0.035
     contact = ContactModel(k_n=5000.0, restitution=1.0, friction=0.0)
-    system = DemSystem([S_GRAIN], contact, Domain(0.0, side, periodic=False),
-                       walls=closed_box_walls(side, side, side, side / 4),
-                       gravity=(0, 0, 0), steps_per_contact=steps_per_contact)
-    pos, idx = box_bed([S_GRAIN], [particles], side, side, side, rng, periodic_x=False)
-    vel = rng.normal(0.0, 0.1, (particles, 3))
-    system.add_particles(pos, idx, vel=vel)
-    system.run(1)
-    e0 = system.energy()["total"]
-    worst = 0.0
-    chunk = max(1, steps // 50)
-    for _ in range(steps // chunk):
-        system.run(chunk)
-        worst = max(worst, abs(system.energy()["total"] - e0) / e0)
-    return [Measurement("energy", worst, 0.0, 1e-4,
-                        {"particles": particles, "steps": steps,
-                         "quantity": "max |E - E0| / E0"}, absolute=True)]
+    for mode in ("check", "default"):
+        rng = np.random.default_rng(7)
+        # "default": no time step asked for, DemSystem picks its own (t_c/20)
+        ask = {"steps_per_contact": steps_per_contact} if mode == "check" else {}
+        system = DemSystem([S_GRAIN], contact, Domain(0.0, side, periodic=False),
+                           walls=closed_box_walls(side, side, side, side / 4),
+                           gravity=(0, 0, 0), **ask)
+        if mode == "check":
+            dt_check = system.dt
+        tol = 1e-4 * (system.dt / dt_check) ** 2.5
+        pos, idx = box_bed([S_GRAIN], [particles], side, side, side, rng, periodic_x=False)
+        vel = rng.normal(0.0, 0.1, (particles, 3))
+        system.add_particles(pos, idx, vel=vel)
+        system.run(1)
+        e0 = system.energy()["total"]
+        worst = 0.0
+        chunk = max(1, steps // 50)
+        for _ in range(steps // chunk):
+            system.run(chunk)
+            worst = max(worst, abs(system.energy()["total"] - e0) / e0)
+        tc = float(system.tables.contact_time[0, 0])
+        out.append(Measurement("energy", worst, 0.0, tol,
+                               {"particles": particles, "steps": steps, "time_step": mode,
+                                "steps_per_contact": round(tc / system.dt, 2),
+                                "quantity": "max |E - E0| / E0"}, absolute=True))
+    return out
 
 
 # --------------------------------------------------------------------------- momentum

@@ -21,8 +21,22 @@ def _check(name, **overrides):
 
 def test_restitution():
     res = _check("restitution")
-    assert {m.params["pair"] for m in res} == {"particle-particle", "particle-wall"}
+    assert {m.params["pair"] for m in res} == {"S-S", "S-wall", "S-L"}
     assert {m.params["e"] for m in res} == {0.3, 0.6, 0.9}
+    assert len(res) == 3 * 3 * 2 * 2      # pairs x e x (check, default) x (e, t_c)
+    default = [m for m in res if m.params["time_step"] == "default"]
+    check = [m for m in res if m.params["time_step"] == "check"]
+    assert len(default) == len(check) == 18
+    # the default Δt is the users' t_c(S-S)/20, so S-L and S-wall contacts last a
+    # non-integer number of steps; the check runs at t_c/50 of each pair with the 1% bound
+    assert {m.params["pair"]: m.params["steps_per_contact"] for m in default} == {
+        "S-S": 20.0, "S-L": 24.84, "S-wall": 28.28}
+    assert all(m.params["steps_per_contact"] == 50.0 and m.tolerance == 0.01
+               for m in check if m.params["quantity"] == "rebound/impact speed")
+    for m in default:
+        if m.params["quantity"] == "rebound/impact speed":
+            assert m.tolerance == pytest.approx(0.01 + abs(m.params["predicted_scheme_error"]),
+                                                abs=1e-5)
 
 
 def test_incline_rolls_and_slides():
@@ -31,7 +45,12 @@ def test_incline_rolls_and_slides():
 
 
 def test_energy_conserved():
-    _check("energy")
+    res = _check("energy")
+    by_step = {m.params["time_step"]: m for m in res}
+    assert by_step["check"].tolerance == 1e-4 and by_step["check"].params[
+        "steps_per_contact"] == 40.0
+    assert by_step["default"].params["steps_per_contact"] == 20.0
+    assert by_step["default"].tolerance == pytest.approx(1e-4 * 2**2.5)
 
 
 def test_momentum_conserved():
