@@ -24,6 +24,7 @@ the iterations do not depend on the decomposition.
 from __future__ import annotations
 
 from collections.abc import Callable
+from typing import TYPE_CHECKING
 
 import numpy as np
 import scipy.sparse as sp
@@ -37,8 +38,12 @@ from .operators import (
     face_metric,
 )
 
+if TYPE_CHECKING:
+    from solver.parallel.halo import HaloExchange
 
-def global_dots(exchange) -> Callable[[list[tuple[np.ndarray, np.ndarray]]], np.ndarray]:
+
+def global_dots(exchange: HaloExchange
+                ) -> Callable[[list[tuple[np.ndarray, np.ndarray]]], np.ndarray]:
     """Batched global dot products: pairs of (nsys, n) arrays -> (npairs, nsys), one sum.
 
     Summed by numpy's pairwise reduction rather than BLAS ddot: a threaded BLAS on a
@@ -173,7 +178,7 @@ def _identity_rows(mat: sp.csr_matrix, rows: np.ndarray, col_of_row: np.ndarray)
     return (sp.diags(keep) @ mat + unit).tocsr()
 
 
-def build_fft_preconditioner(exchange, cfm: np.ndarray, i0: int, i1: int,
+def build_fft_preconditioner(exchange: HaloExchange, cfm: np.ndarray, i0: int, i1: int,
                              diag: np.ndarray | None, dirichlet: np.ndarray | None,
                              singular: bool) -> FFTModePreconditioner:
     """FFT-mode preconditioner of D G(C) + diag(d) with C, d averaged along the axis.
@@ -217,7 +222,7 @@ class ReferencePreconditioner:
     the way their own operator sees them).
     """
 
-    def __init__(self, exchange, liquid_fraction: np.ndarray, singular: bool):
+    def __init__(self, exchange: HaloExchange, liquid_fraction: np.ndarray, singular: bool):
         ref = exchange.reference
         rg = ref.grid
         self.ex = exchange.whole
@@ -263,7 +268,7 @@ class AxialOperator:
     precond : optional preconditioner to reuse instead of factorizing a new one.
     """
 
-    def __init__(self, grid: FluidGrid, exchange, cfm: np.ndarray,
+    def __init__(self, grid: FluidGrid, exchange: HaloExchange, cfm: np.ndarray,
                  diag: np.ndarray | None = None, dirichlet: np.ndarray | None = None,
                  singular: bool = False, precond: FFTModePreconditioner | None = None,
                  reference: ReferencePreconditioner | None = None):
@@ -363,7 +368,7 @@ class AxialOperator:
                         global_dots(self.ex), tol, maxiter, x0)
 
 
-def apply_axial_precond(precond: FFTModePreconditioner, exchange, grid: FluidGrid,
+def apply_axial_precond(precond: FFTModePreconditioner, exchange: HaloExchange, grid: FluidGrid,
                         r: np.ndarray) -> np.ndarray:
     """Gather owned residuals (flat (n,) or (nsys, n)) along the axis, apply, take own.
 

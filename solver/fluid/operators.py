@@ -20,9 +20,14 @@ dual weights (a face lying on a wall index is half a face).
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
 import scipy.sparse as sp
 from numba import njit
+
+if TYPE_CHECKING:
+    from solver.parallel.halo import HaloExchange
 
 
 @njit(cache=True, inline="always")
@@ -291,7 +296,7 @@ def axial_face_share(grid, i: int) -> np.ndarray:
     return a / a.sum()
 
 
-def match_interface_flux(exchange, flux: np.ndarray, i0: int, i1: int,
+def match_interface_flux(exchange: HaloExchange, flux: np.ndarray, i0: int, i1: int,
                          share: np.ndarray) -> None:
     """Make the axial flux through a non-matching block interface single-valued, in place.
 

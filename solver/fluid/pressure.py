@@ -26,12 +26,16 @@ preconditioner, so the iteration history does not depend on the decomposition.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from .geometry import FluidGrid
 from .krylov import AxialOperator, ReferencePreconditioner
 from .operators import axial_face_share, face_metric, match_interface_flux
+
+if TYPE_CHECKING:
+    from solver.parallel.halo import HaloExchange
 
 
 @dataclass(frozen=True)
@@ -68,7 +72,8 @@ class PressureSolver:
     config : tolerances and refactorization policy.
     """
 
-    def __init__(self, grid: FluidGrid, exchange, config: PressureConfig | None = None):
+    def __init__(self, grid: FluidGrid, exchange: HaloExchange,
+                 config: PressureConfig | None = None):
         self.grid = grid
         self.ex = exchange
         self.cfg = config or PressureConfig()

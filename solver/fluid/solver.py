@@ -23,7 +23,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -36,6 +36,9 @@ from .viscous import ImplicitDiffusion, face_average, transpose_stress, velocity
 from .wall_functions import WallFunctions
 
 Drive = Callable[[float], np.ndarray]
+
+if TYPE_CHECKING:
+    from solver.parallel.halo import HaloExchange
 
 
 @dataclass(frozen=True)
@@ -109,7 +112,7 @@ class FluidSolver:
     ``source`` R [N/m^3], ``t`` [s], ``flux`` F^{n+1} face volume fluxes [m^3/s].
     """
 
-    def __init__(self, grid: FluidGrid, exchange, config: FluidConfig | None = None,
+    def __init__(self, grid: FluidGrid, exchange: HaloExchange, config: FluidConfig | None = None,
                  drive: Drive | None = None):
         self.g = grid
         self.ex = exchange

@@ -20,10 +20,15 @@ Wall nodes (transverse index 0 or n-1) are not updated by these kernels.
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
 from numba import njit
 
 from .operators import dnode, face_exists, face_neighbour, face_weight
+
+if TYPE_CHECKING:
+    from solver.parallel.halo import HaloExchange
 
 
 @njit(cache=True)
@@ -186,7 +191,8 @@ class ImplicitDiffusion:
     precond : optional FFT-mode preconditioner of an earlier operator to reuse.
     """
 
-    def __init__(self, grid, exchange, cg: np.ndarray, mu_f: np.ndarray, liquid_volume: np.ndarray,
+    def __init__(self, grid, exchange: HaloExchange, cg: np.ndarray, mu_f: np.ndarray,
+                 liquid_volume: np.ndarray,
                  theta: float, dt: float, tol: float = 1e-10, maxiter: int = 100,
                  drag: np.ndarray | None = None, precond=None):
         from .krylov import build_fft_preconditioner

@@ -19,13 +19,14 @@ from __future__ import annotations
 import numpy as np
 from scipy.special import ellipj, ellipk
 
+from solver import reference
 from solver.grid.domain import PeriodicGrid
 from solver.grid.elliptic import control_from_distribution, solve_elliptic
 from solver.grid.tfi import beta_for_first_cell, tanh_two_sided, tfi_2d
 
-#: Reference pipe of MODEL.md §5 (m) and the default resolution (cells).
-DIAMETER = 0.05
-LENGTH = 0.09
+#: Reference pipe (m, solver.reference: docs/model.md §5) and the default resolution (cells).
+DIAMETER = reference.PIPE_DIAMETER
+LENGTH = reference.PIPE_LENGTH
 N_AXIAL = 48
 N_CROSS = 32
 #: First-cell height target at the wall, m: ≈ y+ 60 for the reference drive (u* ≈ 0.06

@@ -10,20 +10,21 @@ from __future__ import annotations
 
 import numpy as np
 
+from solver import reference
 from solver.fluid import analytic
 from solver.fluid.geometry import FluidGrid, from_periodic_grid
 from solver.fluid.operators import divergence
 from solver.fluid.solver import FluidConfig, FluidSolver, uniform_drive
 from solver.validation.registry import Measurement, validation_case
 
-RADIUS = 0.025
+RADIUS = 0.5 * reference.PIPE_DIAMETER
 #: Wall clustering of the validation grids (tanh strength held fixed under refinement,
 #: so a refinement study refines a fixed mapping; ~1.2 gives the reference 1 mm first
 #: cell at 24 section cells).
 BETA = 1.2
 
 
-def pipe_grid(n_cross: int, n_axial: int, length: float = 0.09,
+def pipe_grid(n_cross: int, n_axial: int, length: float = reference.PIPE_LENGTH,
               first_cell: float | None = None, beta: float | None = None,
               halo: int = 3) -> FluidGrid:
     """Single-block fluid view of the reference pipe grid of the grid package.
@@ -249,7 +250,7 @@ def blob_liquid_fraction(grid: FluidGrid, t: float, speed: float, length: float,
 
 
 def blob_flow(n_cross: int, n_axial: int, blob_speed: float, u_centre: float,
-              length: float = 0.09, nu: float = 1e-4):
+              length: float = reference.PIPE_LENGTH, nu: float = 1e-4):
     """The continuity case's set-up: Poiseuille flow, a low-Phi blob moving along x.
 
     Returns (solver at t = 0, dt [s] (the blob moves half an axial cell per step),

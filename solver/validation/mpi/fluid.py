@@ -24,11 +24,12 @@ import argparse
 
 import numpy as np
 
+from solver import reference
 from solver.fluid.geometry import from_periodic_grid
 from solver.fluid.solver import FluidConfig, FluidSolver, uniform_drive
 
-LENGTH = 0.09
-RADIUS = 0.025
+LENGTH = reference.PIPE_LENGTH
+RADIUS = 0.5 * reference.PIPE_DIAMETER
 
 
 def _setup(n_cross: int, n_axial: int, comm, nonmatching: tuple[tuple[int, ...],
@@ -274,7 +275,7 @@ def fluid_restart(comm, turbulence: str, n1: int = 4, n2: int = 4,
     from solver.parallel.halo import MPIAxialExchange, PeriodicExchange
     from solver.validation.fluid import blob_liquid_fraction
 
-    length, radius, n_axial, halo = 0.09, 0.025, 16, 3
+    length, radius, n_axial, halo = LENGTH, RADIUS, 16, 3
     pg = make_pipe(diameter=2 * radius, length=length, n_axial=n_axial, n_cross=8,
                    first_cell=None, beta=1.2)
     ex = (PeriodicExchange(n_axial, halo) if comm is None
