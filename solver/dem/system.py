@@ -206,6 +206,9 @@ class DemSystem:
         self.time = 0.0
         self.step_count = 0
         self.rebuilds = 0
+        # Particles this rank moved at rebuilds (diagnostics): wrapped across the periodic
+        # seam, and handed to a neighbour slab across a slab face other than the seam.
+        self.crossings = {"seam": 0, "slab_face": 0}
         self.energy_local = np.zeros(4)
         self.timers = {"contacts": 0.0, "exchange": 0.0, "rebuild": 0.0}
         self._scratch_f = np.zeros((K.MAX_WALL_CANDIDATES, 7))
@@ -331,13 +334,18 @@ class DemSystem:
     def _wrap_and_migrate(self) -> None:
         p, topo = self.p, self.topo
         n = p.n_own
+        wrapped = np.zeros(n, dtype=bool)
         if self.domain.periodic:
             x = p.pos[:n, 0]
-            x[:] = self.domain.x0 + np.mod(x - self.domain.x0, self.domain.length)
+            inside = self.domain.x0 + np.mod(x - self.domain.x0, self.domain.length)
+            wrapped = np.abs(inside - x) > 0.5 * self.domain.length
+            x[:] = inside
+            self.crossings["seam"] += int(np.count_nonzero(wrapped))
         if not topo.parallel:
             return
         dest = topo.slab_of(p.pos[:n, 0])
         stay = dest == topo.rank
+        self.crossings["slab_face"] += int(np.count_nonzero(~stay & ~wrapped))
         if np.all(stay):
             out_l = out_r = np.zeros(0, dtype=np.int64)
         else:

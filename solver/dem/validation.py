@@ -371,34 +371,100 @@ def packing(particles: int) -> list[Measurement]:
 
 
 # --------------------------------------------------------------------------- decomposition
+def state_difference(a: dict, b: dict, length: float) -> float:
+    """Largest per-particle relative difference between two gathered runs of the same bed.
+
+    Each particle is measured against its own scale, field by field: its position error
+    (minimum image along the periodic x of ``length`` m) against its own displacement
+    over the run (``pos0`` the start), its velocity error against its own speed, its spin
+    error against its own spin; a field that is exactly zero in ``b`` must be exactly zero
+    in ``a``. Why per particle: a norm over the whole bed (or the largest value of each
+    field) lets the slow grains, the ones that carry the contacts, differ by far more
+    than the stated figure; why against the displacement: a position's size depends on
+    the origin, what the run computes is how far the particle moved.
+    """
+    dx = a["pos"] - b["pos"]
+    dx[:, 0] -= length * np.round(dx[:, 0] / length)
+    moved = b["pos"] - b["pos0"]
+    moved[:, 0] -= length * np.round(moved[:, 0] / length)
+    pairs = ((np.linalg.norm(dx, axis=1), np.linalg.norm(moved, axis=1)),
+             (np.linalg.norm(a["vel"] - b["vel"], axis=1), np.linalg.norm(b["vel"], axis=1)),
+             (np.linalg.norm(a["omega"] - b["omega"], axis=1),
+              np.linalg.norm(b["omega"], axis=1)))
+    worst = 0.0
+    for diff, scale in pairs:
+        zero = scale == 0.0
+        if np.any(diff[zero] != 0.0):
+            return math.inf
+        if np.any(~zero):
+            worst = max(worst, float(np.max(diff[~zero] / scale[~zero])))
+    return worst
+
+
 @validation_case("decomposition", reduced={"crossing_steps": 4000}, steps=500,
                  crossing_steps=10000, ranks=[1, 2, 4])
 def decomposition(steps: int, crossing_steps: int, ranks: list[int]) -> list[Measurement]:
     """1, 2 and 4 ranks give the same particle states; migration loses nothing.
 
-    Tolerance 1e-9 relative (the issue's bound): only the order of force sums and which
-    side of a pair computes it differ between decompositions, i.e. round-off.
+    The bed (mpi_check.flowing_bed): 300 S + 100 L grains, settled, then sheared
+    (v_x = 0.5 m/s z / z_top) on a floor tilted by 20° along the periodic x, 40 mm long:
+    a dense, flowing bed whose grains cross slab faces and the seam, with their contacts
+    and springs, during the compared ``steps``.
+
+    - State difference, tolerance 1e-9 relative (the issue's bound) per particle, each
+      field against the particle's own scale (:func:`state_difference`): only the order
+      of force sums and which side of a pair computes it differ between decompositions,
+      i.e. round-off, amplified by the contact dynamics (measured ~1e-11 over 500 steps).
+    - That the run tests what it should: at least one rebuild, one seam crossing, and on
+      more than one rank one slab-face crossing (migration), counted by the system.
+    - No blast: the contacts are damped, so the total energy (kinetic, rotational,
+      gravitational, elastic) cannot grow; tolerance 1% of the initial kinetic energy, the
+      bound (ω0 Δt)²/4 (0.6% at t_c/20) of the scheme's energy error per contact with
+      margin. The box bed that overlapped across the seam gained 180x.
+    - The crossing census: a drifting gas for ``crossing_steps`` on the most ranks loses or
+      duplicates no particle.
     """
+    from solver.dem.mpi_check import BED_LX, flowing_bed, save_state
     from solver.parallel.launch import run_mpi
 
     out = []
     with tempfile.TemporaryDirectory() as tmp:
-        states = {}
+        bed = os.path.join(tmp, "bed.npz")
+        save_state(flowing_bed(), bed)
+        runs = {}
         for n in ranks:
             f = os.path.join(tmp, f"eq{n}.npz")
-            run_mpi(["solver.dem.mpi_check", "equality", "--steps", str(steps), "--out", f],
-                    n, timeout=900)
-            states[n] = dict(np.load(f))
-        ref = states[ranks[0]]
-        scale = {k: np.max(np.abs(ref[k])) for k in ("pos", "vel", "omega")}
-        for n in ranks[1:]:
-            err = max(float(np.max(np.abs(states[n][k] - ref[k])) / scale[k])
-                      for k in ("pos", "vel", "omega"))
-            same_ids = bool(np.array_equal(states[n]["gid"], ref["gid"]))
-            out.append(Measurement("decomposition", err, 0.0, 1e-9,
-                                   {"ranks": n, "versus": ranks[0], "steps": steps,
-                                    "quantity": "max relative state difference"},
-                                   absolute=True, passed_override=same_ids and err <= 1e-9))
+            run_mpi(["solver.dem.mpi_check", "equality", "--steps", str(steps), "--out", f,
+                     "--bed", bed], n, timeout=900)
+            runs[n] = dict(np.load(f))
+        ref = runs[ranks[0]]
+        for n in ranks:
+            r = runs[n]
+            common = {"ranks": n, "steps": steps}
+            if n != ranks[0]:
+                same_ids = bool(np.array_equal(r["gid"], ref["gid"]))
+                err = state_difference(r, ref, BED_LX) if same_ids else math.inf
+                out.append(Measurement("decomposition", err, 0.0, 1e-9,
+                                       {**common, "versus": ranks[0],
+                                        "quantity": "max per-particle relative state "
+                                                    "difference"}, absolute=True))
+            counts = {"rebuilds": int(r["rebuilds"]), "seam crossings": int(r["seam_crossings"])}
+            if n > 1:
+                counts["slab-face crossings"] = int(r["face_crossings"])
+            for what, c in counts.items():
+                out.append(Measurement("decomposition", c, 1.0, 0.0,
+                                       {**common, "quantity": what, "range": ">= 1"},
+                                       passed_override=c >= 1))
+            e = r["energy"]      # rows (step, total, kinetic)
+            gain = float((e[:, 1].max() - e[0, 1]) / e[0, 2])
+            out.append(Measurement("decomposition", gain, 0.0, 0.01,
+                                   {**common, "quantity": "max (E - E0) / KE0",
+                                    "final (E - E0) / KE0": round(float(
+                                        (e[-1, 1] - e[0, 1]) / e[0, 2]), 4),
+                                    "largest speed at start, end (m/s)": [
+                                        round(float(r["speed0"]), 4),
+                                        round(float(r["speed"]), 4)]},
+                                   absolute=True, passed_override=gain <= 0.01))
         n = max(ranks)
         f = os.path.join(tmp, "cross.npz")
         run_mpi(["solver.dem.mpi_check", "crossing", "--steps", str(crossing_steps), "--out",
@@ -410,4 +476,3 @@ def decomposition(steps: int, crossing_steps: int, ranks: list[int]) -> list[Mea
                                 "face_crossings": int(res["face_crossings"]),
                                 "quantity": "particles lost or duplicated"}, absolute=True))
     return out
-

@@ -64,8 +64,25 @@ def test_packing_fraction():
 @pytest.mark.mpi
 def test_decomposition_1_2_4_ranks():
     res = _check("decomposition")
-    assert {m.params["ranks"] for m in res} == {2, 4}
+    by = {(m.params["ranks"], m.params["quantity"]): m for m in res[:-1]}
+    for n in (2, 4):
+        diff = by[(n, "max per-particle relative state difference")]
+        assert diff.tolerance == 1e-9 and 0.0 < diff.measured <= 1e-9
+        # migration happened in the compared run: grains crossed slab faces
+        assert by[(n, "slab-face crossings")].measured >= 1
+    for n in (1, 2, 4):
+        assert by[(n, "rebuilds")].measured >= 1
+        assert by[(n, "seam crossings")].measured >= 1
+        # no blast: the damped bed never gains energy (the old fixture gained 180x)
+        assert by[(n, "max (E - E0) / KE0")].measured <= 0.01
+        assert by[(n, "max (E - E0) / KE0")].params["final (E - E0) / KE0"] < 0.0
+        start, end = by[(n, "max (E - E0) / KE0")].params["largest speed at start, end (m/s)"]
+        assert end < 1.5 * start
+    # the same physics on every decomposition: the same rebuilds and seam crossings
+    for what in ("rebuilds", "seam crossings"):
+        assert len({by[(n, what)].measured for n in (1, 2, 4)}) == 1
     crossing = res[-1]
+    assert crossing.params["quantity"] == "particles lost or duplicated"
     assert crossing.params["seam_crossings"] > 0 and crossing.params["face_crossings"] > 0
 
 
