@@ -1,1 +1,2 @@
-"""Output: HDF5 snapshots, zarr metrics, checkpoints."""
+"""Files a run writes: HDF5 particle snapshots (`snapshots`), checkpoints (`checkpoint`),
+error reports (`errors`)."""
