@@ -40,7 +40,8 @@ def load_bed(name: str, bench_dir: Path) -> dict[str, np.ndarray]:
 
 def run_once(bed: str, bench_dir: Path, comm, wall_face: float) -> dict:
     from solver.dem.contact import ContactModel, Species
-    from solver.dem.system import DemSystem, Domain
+    from solver.dem.particles import ParticleBox
+    from solver.dem.system import DemSystem
     from solver.dem.walls import box_walls
 
     cfg = BEDS[bed]
@@ -52,7 +53,7 @@ def run_once(bed: str, bench_dir: Path, comm, wall_face: float) -> dict:
     contact = ContactModel(k_n=5000.0, k_t_ratio=2.0 / 7.0, restitution=None, gamma_n=6000.0,
                            eta_t_ratio=0.5, friction=0.5)
     walls = box_walls(cfg["lx"], cfg["ly"], None, wall_face)
-    system = DemSystem(species, contact, Domain(0.0, cfg["lx"], True), walls=walls,
+    system = DemSystem(species, contact, ParticleBox(0.0, cfg["lx"], True), walls=walls,
                        gravity=(0.0, 0.0, -9.81), dt=1e-5, skin=0.0005, comm=comm)
     pos = np.stack([data["x_m"], data["y_m"], data["z_m"]], axis=1)
     system.add_particles(pos, sp, gid=data["id"].astype(np.int64))

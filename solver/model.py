@@ -13,7 +13,8 @@ from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
 if TYPE_CHECKING:
-    from solver.dem.system import DemState, DemSystem
+    from solver.dem.particles import DemState
+    from solver.dem.system import DemSystem
     from solver.dem.walls import WallMesh
     from solver.fluid.solver import FluidSolver
     from solver.grid.domain import PeriodicGrid

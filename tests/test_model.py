@@ -46,7 +46,8 @@ def _run_with_checkpoint(build, stop_time, every, kill_at=None, restore_from=Non
 def _dem_model():
     from solver.dem.contact import ContactModel, Species
     from solver.dem.insertion import pipe_bed
-    from solver.dem.system import DemSystem, Domain
+    from solver.dem.particles import ParticleBox
+    from solver.dem.system import DemSystem
     from solver.dem.walls import WallMesh
     from solver.grid.pipe import make_pipe
     from solver.grid.walls import inscribed_radius, wall_quads
@@ -55,7 +56,7 @@ def _dem_model():
     walls = WallMesh(*wall_quads(grid))
     mix = [Species(0.002, 2000.0, "S"), Species(0.003, 2000.0, "L")]
     system = DemSystem(mix, ContactModel(k_n=5000.0, restitution=0.5, friction=0.5),
-                       Domain(0.0, 0.02, periodic=True), walls=walls)
+                       ParticleBox(0.0, 0.02, periodic=True), walls=walls)
     pos, idx = pipe_bed(mix, [60, 20], inscribed_radius(grid), 0.02,
                         np.random.default_rng(4))
     system.add_particles(pos, idx)

@@ -192,7 +192,7 @@ def contact_range(spec: CaseSpec) -> float:
     DemSystem's own rule, so that a decomposition it would refuse is refused here, before
     anything is written.
     """
-    from solver.dem.system import contact_range as dem_contact_range
+    from solver.dem.particles import contact_range as dem_contact_range
 
     return dem_contact_range([s.diameter for s in spec.species])
 

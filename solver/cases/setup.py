@@ -7,7 +7,7 @@ the spec (the bed given its seed), so all ranks build the same grid and walls.
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -16,6 +16,7 @@ from solver.cases.schema import CaseSpec, to_contact, to_species
 if TYPE_CHECKING:
     from solver.grid.domain import PeriodicGrid
     from solver.model import Model
+    from solver.parallel.comm import Communicator
 
 
 def build_grid(spec: CaseSpec) -> PeriodicGrid:
@@ -50,14 +51,16 @@ def initial_bed(spec: CaseSpec, grid: PeriodicGrid) -> tuple[np.ndarray, np.ndar
                     length, rng, x0=x0)
 
 
-def build_model(spec: CaseSpec, grid: PeriodicGrid, comm: Any = None) -> Model:
+def build_model(spec: CaseSpec, grid: PeriodicGrid, comm: Communicator | None = None
+                ) -> Model:
     """The DEM model of a case: the grid's wall faces as walls, periodic along its extent.
 
     ``comm``: the mpi4py communicator of the ranks (None: one rank, no MPI). No particles
     yet: add the :func:`initial_bed` or restore a checkpoint. Raises ValueError for a
     set-up the DEM refuses (e.g. a slab thinner than the contact range).
     """
-    from solver.dem.system import DemSystem, Domain
+    from solver.dem.particles import ParticleBox
+    from solver.dem.system import DemSystem
     from solver.dem.walls import WallMesh
     from solver.grid.walls import periodic_extent, wall_quads
     from solver.model import Model
@@ -65,6 +68,6 @@ def build_model(spec: CaseSpec, grid: PeriodicGrid, comm: Any = None) -> Model:
 
     x0, length = periodic_extent(grid)
     walls = WallMesh(*wall_quads(grid))
-    system = DemSystem(to_species(spec), to_contact(spec), Domain(x0, length, periodic=True),
+    system = DemSystem(to_species(spec), to_contact(spec), ParticleBox(x0, length, periodic=True),
                        walls=walls, gravity=(0.0, 0.0, -GRAVITY), dt=spec.run.dt, comm=comm)
     return Model(grid, walls, particles=system)

@@ -1,4 +1,6 @@
-"""DemSystem: particle state, neighbour lists, ghosts and the time loop of one rank.
+"""DemSystem: the particles of one rank, their neighbour lists and the time loop.
+
+Storage is in :mod:`solver.dem.particles`, ghosts and migration in :mod:`solver.dem.ghosts`.
 
 Data flow per step: ghost state in (copy or MPI) -> fused contact + integration kernel ->
 displacement check; when some particle has moved more than half the skin anywhere, every
@@ -9,158 +11,34 @@ cell, ghost selection, Verlet and wall lists.
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field
 
 import numpy as np
 
 from solver.dem import kernels as K
 from solver.dem.contact import ContactModel, PairTables, Species, default_time_step, pair_tables
+from solver.dem.ghosts import GhostsAndMigration
+from solver.dem.particles import (
+    FIELDS,
+    MAX_PARTNERS,
+    DemState,
+    ParticleBox,
+    ParticleStore,
+    contact_range,
+    default_skin,
+)
 from solver.dem.walls import WallMesh, WallTriangles, no_walls, prepare_triangles
+from solver.parallel.comm import Communicator
 from solver.parallel.slab import SlabTopology
 
-MAX_PARTNERS = 32   # tangential springs a particle can carry through a rebuild
 
-# Per-particle fields: name -> (dtype, trailing shape). Every field moves with a particle
-# when it is re-sorted or migrates; the step accumulators force/torque are zero then.
-FIELDS: dict[str, tuple[type, tuple[int, ...]]] = {
-    "pos": (np.float64, (3,)),
-    "vel": (np.float64, (3,)),
-    "vel_c": (np.float64, (3,)),
-    "omega": (np.float64, (3,)),
-    "omega_c": (np.float64, (3,)),
-    "force_out": (np.float64, (3,)),
-    "ext_force": (np.float64, (3,)),
-    "ext_torque": (np.float64, (3,)),
-    "radius": (np.float64, ()),
-    "slot_n": (np.float64, (K.MAX_WALL_SLOTS, 3)),
-    "slot_hist": (np.float64, (K.MAX_WALL_SLOTS, 3)),
-    "partner_hist": (np.float64, (MAX_PARTNERS, 3)),
-    "species": (np.int64, ()),
-    "gid": (np.int64, ()),
-    "partner_n": (np.int64, ()),
-    "partner_gid": (np.int64, (MAX_PARTNERS,)),
-}
-SCRATCH_FIELDS = {"force": (3,), "torque": (3,), "pos_ref": (3,)}
-GHOST_FLOAT = ("pos", "vel_c", "omega_c", "radius")
-GHOST_INT = ("species", "gid")
-
-
-def default_skin(diameters) -> float:
-    """Verlet skin (m) when none is given: a quarter of the smallest diameter."""
-    return 0.25 * min(diameters)
-
-
-def contact_range(diameters, skin: float | None = None) -> float:
-    """Width (m) of the ghost layer on each slab face: largest diameter plus the skin.
-
-    A slab must be at least twice this wide.
-    """
-    return max(diameters) + (default_skin(diameters) if skin is None else skin)
-
-
-@dataclass
-class DemState:
-    """Everything a :class:`DemSystem` needs to continue a run (a checkpoint's content).
-
-    ``fields`` holds every per-particle field of :data:`FIELDS`, one row per particle
-    (rows in the ranks' owned order, rank by rank), with the tangential springs folded into
-    the partner tables (``partner_n``, ``partner_gid``, ``partner_hist`` in m) and the wall
-    springs in ``slot_n``/``slot_hist``. Neighbour lists and step scratch are not part of
-    it: a rebuild makes them from these fields.
-    """
-
-    time: float                       # simulated time (s)
-    step_count: int                   # time steps since the start
-    fields: dict[str, np.ndarray] = field(default_factory=dict)
-
-    @property
-    def n_particles(self) -> int:
-        return len(self.fields["gid"])
-
-
-@dataclass(frozen=True)
-class Domain:
-    """The box the particles live in: x from x0 over ``length`` (periodic or walled)."""
-
-    x0: float
-    length: float
-    periodic: bool = True
-
-
-class ParticleStore:
-    """Structure of arrays with a capacity; owned rows first, ghost rows after."""
-
-    def __init__(self, capacity: int = 64):
-        self.capacity = 0
-        self.arrays: dict[str, np.ndarray] = {}
-        self.n_own = 0
-        self.n_ghost = 0
-        self.reserve(capacity)
-
-    def reserve(self, capacity: int) -> None:
-        if capacity <= self.capacity:
-            return
-        capacity = max(capacity, int(self.capacity * 1.5) + 16)
-        specs = dict(FIELDS)
-        specs.update({k: (np.float64, s) for k, s in SCRATCH_FIELDS.items()})
-        for name, (dtype, shape) in specs.items():
-            new = np.zeros((capacity, *shape), dtype=dtype)
-            if name in self.arrays:
-                new[: self.capacity] = self.arrays[name]
-            self.arrays[name] = new
-        self.capacity = capacity
-
-    def __getattr__(self, name: str) -> np.ndarray:
-        try:
-            return self.__dict__["arrays"][name]
-        except KeyError:
-            raise AttributeError(name) from None
-
-    def take_owned(self, rows: np.ndarray) -> dict[str, np.ndarray]:
-        return {name: self.arrays[name][rows].copy() for name in FIELDS}
-
-    def set_owned(self, data: dict[str, np.ndarray]) -> None:
-        n = len(data["gid"])
-        self.reserve(n)
-        for name in FIELDS:
-            self.arrays[name][:n] = data[name]
-        self.n_own = n
-        self.n_ghost = 0
-        for name in SCRATCH_FIELDS:
-            self.arrays[name][:n] = 0.0
-
-
-def _pack(data: dict[str, np.ndarray], names, dtype) -> np.ndarray:
-    n = len(data["gid"])
-    cols = []
-    for k in names:
-        shape = FIELDS[k][1]
-        width = int(np.prod(shape)) if shape else 1
-        cols.append(data[k].reshape(n, width).astype(dtype, copy=False))
-    return np.ascontiguousarray(np.concatenate(cols, axis=1))
-
-
-def _unpack(rows: np.ndarray, names, out: dict[str, np.ndarray]) -> None:
-    c = 0
-    for k in names:
-        dtype, shape = FIELDS[k]
-        w = int(np.prod(shape)) if shape else 1
-        out[k] = rows[:, c:c + w].reshape((len(rows), *shape)).astype(dtype)
-        c += w
-
-
-_FLOAT_FIELDS = [k for k, (t, _) in FIELDS.items() if t is np.float64]
-_INT_FIELDS = [k for k, (t, _) in FIELDS.items() if t is np.int64]
-
-
-class DemSystem:
+class DemSystem(GhostsAndMigration):
     """The DEM state of one rank and its time loop.
 
     Parameters
     ----------
     species : particle species (diameter m, density kg/m³)
     contact : contact law parameters
-    domain : extent along x (the decomposed, usually periodic, axis)
+    box : the particles' extent along x (the decomposed, usually periodic, axis)
     walls : wall surface, or None
     gravity : (3,) m/s²
     dt : time step (s); default t_c / steps_per_contact of the stiffest pair
@@ -169,15 +47,16 @@ class DemSystem:
     comm : mpi4py communicator for a slab decomposition along x, or None
     """
 
-    def __init__(self, species: list[Species], contact: ContactModel, domain: Domain,
+    def __init__(self, species: list[Species], contact: ContactModel, box: ParticleBox,
                  walls: WallMesh | None = None, gravity=(0.0, 0.0, -9.81),
-                 dt: float | None = None, skin: float | None = None, comm=None,
+                 dt: float | None = None, skin: float | None = None,
+                 comm: Communicator | None = None,
                  steps_per_contact: int = 20):
         if not species:
             raise ValueError("at least one particle species is needed")
         self.species = list(species)
         self.contact = contact
-        self.domain = domain
+        self.box = box
         self.tables: PairTables = pair_tables(self.species, contact)
         self._dt = (float(dt) if dt is not None
                     else default_time_step(self.tables, 1.0 / steps_per_contact))
@@ -187,17 +66,17 @@ class DemSystem:
         dmax = max(diameters)
         self.skin = float(skin) if skin is not None else default_skin(diameters)
         self.gravity = np.asarray(gravity, dtype=np.float64)
-        self.topo = SlabTopology(domain.x0, domain.length, domain.periodic, comm)
+        self.topo = SlabTopology(box.x0, box.length, box.periodic, comm)
         self.ghost_cut = contact_range(diameters, self.skin)
-        if self.topo.width < 2.0 * self.ghost_cut and (self.topo.parallel or domain.periodic):
+        if self.topo.width < 2.0 * self.ghost_cut and (self.topo.parallel or box.periodic):
             raise ValueError(
                 f"slab width {self.topo.width:.4g} m is less than twice the contact range "
                 f"{self.ghost_cut:.4g} m: use fewer ranks or a longer domain")
         self.cell = dmax + self.skin
         reach = 0.5 * dmax + self.skin
         self.walls: WallTriangles = (
-            prepare_triangles(walls, x0=domain.x0,
-                              length=domain.length if domain.periodic else None, reach=reach)
+            prepare_triangles(walls, x0=box.x0,
+                              length=box.length if box.periodic else None, reach=reach)
             if walls is not None else no_walls())
         self.mass_s = np.array([s.mass for s in self.species])
         self.inv_mass_s = 1.0 / self.mass_s
@@ -258,9 +137,9 @@ class DemSystem:
         if omega is not None:
             data["omega"] = np.asarray(omega, dtype=np.float64).reshape(n, 3).copy()
             data["omega_c"] = data["omega"].copy()
-        if self.domain.periodic:
-            data["pos"][:, 0] = self.domain.x0 + np.mod(data["pos"][:, 0] - self.domain.x0,
-                                                         self.domain.length)
+        if self.box.periodic:
+            data["pos"][:, 0] = self.box.x0 + np.mod(data["pos"][:, 0] - self.box.x0,
+                                                         self.box.length)
         mine = self.topo.slab_of(data["pos"][:, 0]) == self.topo.rank
         current = self.p.take_owned(np.arange(self.p.n_own))
         merged = {k: np.concatenate([current[k], data[k][mine]]) for k in FIELDS}
@@ -294,11 +173,8 @@ class DemSystem:
         mine = self.state()
         if not self.topo.parallel:
             return mine
-        parts = self.topo.comm.gather(mine.fields, root=0)
-        if parts is None:
-            return None
-        return DemState(mine.time, mine.step_count,
-                        {k: np.concatenate([d[k] for d in parts]) for k in FIELDS})
+        fields = self.topo.gather_fields(mine.fields)
+        return None if fields is None else DemState(mine.time, mine.step_count, fields)
 
     def restore(self, state: DemState) -> None:
         """Replace the particles and the clock by a (global) :class:`DemState`.
@@ -331,43 +207,6 @@ class DemSystem:
         self._keep_partners = True
 
     # ------------------------------------------------------------------ rebuild
-    def _wrap_and_migrate(self) -> None:
-        p, topo = self.p, self.topo
-        n = p.n_own
-        wrapped = np.zeros(n, dtype=bool)
-        if self.domain.periodic:
-            x = p.pos[:n, 0]
-            inside = self.domain.x0 + np.mod(x - self.domain.x0, self.domain.length)
-            wrapped = np.abs(inside - x) > 0.5 * self.domain.length
-            x[:] = inside
-            self.crossings["seam"] += int(np.count_nonzero(wrapped))
-        if not topo.parallel:
-            return
-        dest = topo.slab_of(p.pos[:n, 0])
-        stay = dest == topo.rank
-        self.crossings["slab_face"] += int(np.count_nonzero(~stay & ~wrapped))
-        if np.all(stay):
-            out_l = out_r = np.zeros(0, dtype=np.int64)
-        else:
-            go_left = (~stay) & (dest == (topo.left if topo.left is not None else -1))
-            go_right = (~stay) & ~go_left
-            out_l, out_r = np.nonzero(go_left)[0], np.nonzero(go_right)[0]
-        parts = []
-        rows = {}
-        for tag, idx in (("l", out_l), ("r", out_r)):
-            d = p.take_owned(idx)
-            rows[tag] = (_pack(d, _FLOAT_FIELDS, np.float64), _pack(d, _INT_FIELDS, np.int64))
-        fl, fr = topo.exchange(rows["l"][0], rows["r"][0])
-        il, ir = topo.exchange(rows["l"][1], rows["r"][1])
-        keep = p.take_owned(np.nonzero(stay)[0])
-        parts.append(keep)
-        for frows, irows in ((fl, il), (fr, ir)):
-            d: dict[str, np.ndarray] = {}
-            _unpack(frows, _FLOAT_FIELDS, d)
-            _unpack(irows, _INT_FIELDS, d)
-            parts.append(d)
-        p.set_owned({k: np.concatenate([d[k] for d in parts]) for k in FIELDS})
-
     def _grid(self):
         p = self.p
         n_tot = p.n_own + p.n_ghost
@@ -425,72 +264,7 @@ class DemSystem:
             raise RuntimeError(f"a particle has {need} contacts, more than the "
                                f"{MAX_PARTNERS} tangential histories it can carry")
 
-    def _select_ghosts(self) -> None:
-        p, topo = self.p, self.topo
-        n = p.n_own
-        x = p.pos[:n, 0]
-        if topo.left is not None:
-            send_l = np.nonzero(x < topo.xlo + self.ghost_cut)[0]
-        else:
-            send_l = np.zeros(0, dtype=np.int64)
-        if topo.right is not None:
-            send_r = np.nonzero(x >= topo.xhi - self.ghost_cut)[0]
-        else:
-            send_r = np.zeros(0, dtype=np.int64)
-        self.send_l, self.send_r = send_l, send_r
-        self.shift_l = np.full(len(send_l), topo.shift_left)
-        self.shift_r = np.full(len(send_r), topo.shift_right)
-        rows = {}
-        for tag, idx, shift in (("l", send_l, topo.shift_left), ("r", send_r, topo.shift_right)):
-            d = {k: p.arrays[k][idx] for k in GHOST_FLOAT + GHOST_INT}
-            d["pos"] = d["pos"].copy()
-            d["pos"][:, 0] += shift
-            rows[tag] = (_pack(d, GHOST_FLOAT, np.float64), _pack(d, GHOST_INT, np.int64))
-        fl, fr = topo.exchange(rows["l"][0], rows["r"][0])
-        il, ir = topo.exchange(rows["l"][1], rows["r"][1])
-        self.n_from_left, self.n_from_right = len(fl), len(fr)
-        ng = len(fl) + len(fr)
-        p.reserve(n + ng)
-        d: dict[str, np.ndarray] = {}
-        _unpack(np.concatenate([fl, fr]), GHOST_FLOAT, d)
-        _unpack(np.concatenate([il, ir]), GHOST_INT, d)
-        for k in GHOST_FLOAT + GHOST_INT:
-            p.arrays[k][n:n + ng] = d[k]
-        p.n_ghost = ng
-        # Ghost rows [from left | from right]; on one rank these are images of own rows.
-        self.local_src = np.concatenate([send_r, send_l]).astype(np.int64)
-        self.local_shift = np.concatenate([self.shift_r, self.shift_l])
-        # One send buffer [to left | to right | vote] and one receive buffer
-        # [from right | from left | vote]: with two ranks they travel as one message.
-        nl, nr, fl_n, fr_n = len(send_l), len(send_r), self.n_from_left, self.n_from_right
-        self._send = np.zeros(9 * (nl + nr) + 1)
-        self._recv = np.zeros(9 * (fr_n + fl_n) + 1)
-        self._buf_l = self._send[: 9 * nl].reshape(nl, 9)
-        self._buf_r = self._send[9 * nl: 9 * (nl + nr)].reshape(nr, 9)
-        self._recv_r = self._recv[: 9 * fr_n].reshape(fr_n, 9)
-        self._recv_l = self._recv[9 * fr_n: 9 * (fr_n + fl_n)].reshape(fl_n, 9)
-
     # ------------------------------------------------------------------ stepping
-    def _update_ghosts(self, disp2: float) -> bool:
-        """Refresh the ghosts and vote on a rebuild; True if some rank needs one.
-
-        ``disp2`` is this rank's largest squared displacement since the last list build.
-        With two ranks the vote rides in the ghost message (each rank then knows both
-        values); with more, it is a reduction.
-        """
-        p, topo = self.p, self.topo
-        K.pack_ghost_state(self.send_l, self.shift_l, self.send_r, self.shift_r, p.pos,
-                           p.vel_c, p.omega_c, self._buf_l, self._buf_r)
-        if topo.size == 2:
-            self._send[-1] = disp2
-            topo.sendrecv_whole(self._send, self._recv)
-            worst = max(disp2, self._recv[-1])
-        else:
-            topo.sendrecv_fixed(self._buf_l, self._buf_r, self._recv_l, self._recv_r)
-            worst = topo.max(disp2)
-        K.unpack_ghost_state(p.n_own, self._recv_l, self._recv_r, p.pos, p.vel_c, p.omega_c)
-        return worst > (0.5 * self.skin) ** 2
-
     def _kernel_args(self) -> tuple:
         p, t, w = self.p, self.tables, self.walls
         return (p.n_own, p.n_ghost, p.pos, p.vel, p.vel_c, p.omega, p.omega_c, p.force, p.torque,

@@ -7,7 +7,7 @@ Layout::
                          :class:`solver.cases.worker.CaseRun`): case_name, case_physics
                          (JSON), case_hash (sha256 of it), dt (s), ranks, n_snapshots,
                          loop_state (JSON: the time loop's schedules), ...
-    /particles/   one dataset per per-particle field of :data:`solver.dem.system.FIELDS`,
+    /particles/   one dataset per per-particle field of :data:`solver.dem.particles.FIELDS`,
                   one row per particle (rows rank by rank, each in its owned order)
 
 The file is written as ``checkpoint.h5.tmp``, synced to disk and renamed over
@@ -30,7 +30,7 @@ import numpy as np
 import solver
 
 if TYPE_CHECKING:
-    from solver.dem.system import DemState
+    from solver.dem.particles import DemState
 
 CHECKPOINT = "checkpoint.h5"
 TMP_SUFFIX = ".tmp"
@@ -91,7 +91,7 @@ def read_checkpoint_meta(path: str | os.PathLike[str]) -> dict[str, Any]:
 
 def read_checkpoint(path: str | os.PathLike[str]) -> tuple[DemState, dict[str, Any]]:
     """The particle state and the root attributes of a checkpoint."""
-    from solver.dem.system import DemState
+    from solver.dem.particles import DemState
 
     meta = read_checkpoint_meta(path)
     with h5py.File(path, "r") as f:

@@ -12,6 +12,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from solver.parallel.comm import Communicator
+
 LEFTWARD, RIGHTWARD = 11, 12   # message tags by direction of travel
 
 
@@ -25,7 +27,7 @@ class SlabTopology:
     x0: float
     length: float
     periodic: bool
-    comm: object = None
+    comm: Communicator | None = None
 
     def __post_init__(self) -> None:
         if not self.length > 0.0:
@@ -122,7 +124,18 @@ class SlabTopology:
 
     def gather_rows(self, rows: np.ndarray) -> np.ndarray | None:
         """Concatenate every rank's rows on rank 0 (None elsewhere)."""
+        fields = self.gather_fields({"rows": rows})
+        return None if fields is None else fields["rows"]
+
+    def gather_fields(self, fields: dict[str, np.ndarray]) -> dict[str, np.ndarray] | None:
+        """Every rank's per-particle arrays, concatenated rank by rank on rank 0.
+
+        ``fields``: name -> (n_rank, ...) arrays, the same names on every rank. Returns
+        None on the other ranks; with one rank, copies.
+        """
         if not self.parallel:
-            return rows.copy()
-        parts = self.comm.gather(rows, root=0)
-        return np.concatenate(parts) if self.rank == 0 else None
+            return {k: np.array(v, copy=True) for k, v in fields.items()}
+        parts = self.comm.gather(fields, root=0)
+        if self.rank != 0:
+            return None
+        return {k: np.concatenate([d[k] for d in parts]) for k in fields}

@@ -12,61 +12,22 @@ import numpy as np
 
 from solver import reference
 from solver.fluid import analytic
-from solver.fluid.geometry import FluidGrid, from_periodic_grid
+from solver.fluid.geometry import FluidGrid
 from solver.fluid.operators import divergence
 from solver.fluid.solver import FluidConfig, FluidSolver, uniform_drive
+from solver.validation.problems import (
+    BETA,
+    RADIUS,
+    blob_liquid_fraction,
+    pipe_grid,
+    section_weights,
+    single_block,
+)
 from solver.validation.registry import Measurement, validation_case
 
-RADIUS = 0.5 * reference.PIPE_DIAMETER
-#: Wall clustering of the validation grids (tanh strength held fixed under refinement,
-#: so a refinement study refines a fixed mapping; ~1.2 gives the reference 1 mm first
-#: cell at 24 section cells).
-BETA = 1.2
 
-
-def pipe_grid(n_cross: int, n_axial: int, length: float = reference.PIPE_LENGTH,
-              first_cell: float | None = None, beta: float | None = None,
-              halo: int = 3) -> FluidGrid:
-    """Single-block fluid view of the reference pipe grid of the grid package.
-
-    ``first_cell`` [m] or ``beta`` (tanh stretching held fixed under refinement) set the
-    wall clustering, see ``solver.grid.pipe.section_distribution``.
-    """
-    from solver.grid.pipe import make_pipe
-
-    pg = make_pipe(diameter=2 * RADIUS, length=length, n_axial=n_axial, n_cross=n_cross,
-                   first_cell=first_cell, beta=beta)
-    return from_periodic_grid(pg, halo)
-
-
-def single_block(grid: FluidGrid, config: FluidConfig, drive) -> FluidSolver:
-    from solver.parallel.halo import PeriodicExchange
-
-    return FluidSolver(grid, PeriodicExchange(grid.ni, grid.halo), config, drive)
-
-
-def section_weights(grid: FluidGrid) -> np.ndarray:
-    """Simpson weights in computational space times the conservative area Jacobian.
-
-    ``(nj, nk)`` quadrature weights [m^2] of the first owned cross-section (the pipe is a
-    prism). Simpson along each section direction (n_cross even) removes the O(h^2) error
-    of the trapezoidal rule for the smooth velocity profile; the remaining error is that
-    of the polygonal wall (``J dxi/dx`` of the grid package sums to the polygon area).
-    """
-    nj, nk = grid.shape[1:]
-    if (nj - 1) % 2 or (nk - 1) % 2:
-        raise ValueError("Simpson weights need an even number of section cells")
-
-    def simpson(n):
-        w = np.ones(n)
-        w[1:-1:2] = 4.0
-        w[2:-1:2] = 2.0
-        return w / 3.0
-
-    return simpson(nj)[:, None] * simpson(nk)[None, :] * grid.s_x[0, 0, grid.halo]
-
-
-def _radius(grid: FluidGrid) -> np.ndarray:
+def radial_distance(grid: FluidGrid) -> np.ndarray:
+    """Distance of every node from the pipe axis (NI, nj, nk), m."""
     return np.hypot(grid.x[1], grid.x[2])
 
 
@@ -183,7 +144,7 @@ def womersley_error(alpha: float, n_cross: int, steps_per_period: int = 80,
     period = 2 * np.pi / omega
     dt = period / steps_per_period
     s = single_block(grid, FluidConfig(nu=nu), uniform_drive(lambda t: f0 * np.cos(omega * t)))
-    r = _radius(grid)
+    r = radial_distance(grid)
     u0 = np.zeros((3,) + grid.shape)
     u0[0] = analytic.womersley_velocity(r, 0.0, RADIUS, f0, omega, nu)
     s.set_velocity(u0)
@@ -230,25 +191,6 @@ def womersley(alphas: tuple[float, ...], n_coarse: int,
 
 
 # -- variable liquid fraction -------------------------------------------------------------
-def blob_liquid_fraction(grid: FluidGrid, t: float, speed: float, length: float,
-             depth: float = 0.6, sigma_x: float = 0.012, sigma_r: float = 0.008,
-             centre: tuple[float, float, float] = (0.045, 0.0, -0.008)) -> np.ndarray:
-    """Liquid fraction 1 - depth exp(-...) of a Gaussian blob moving along x at ``speed``.
-
-    Periodic images along x are summed, so the field is smooth across the seam; the
-    blob is resolved by > 3 axial cells per sigma, which makes the discrete total liquid
-    volume constant to round-off as it translates (the aliasing error is ~exp(-2 pi^2 *
-    (sigma_x / dx)^2)).
-    """
-    x, y, z = grid.x
-    xc = centre[0] + speed * t
-    g = np.zeros_like(x)
-    for img in (-2, -1, 0, 1, 2):
-        g += np.exp(-(((x - xc - img * length) / sigma_x) ** 2))
-    g *= np.exp(-(((y - centre[1]) ** 2 + (z - centre[2]) ** 2) / sigma_r**2))
-    return 1.0 - depth * g
-
-
 def blob_flow(n_cross: int, n_axial: int, blob_speed: float, u_centre: float,
               length: float = reference.PIPE_LENGTH, nu: float = 1e-4):
     """The continuity case's set-up: Poiseuille flow, a low-Phi blob moving along x.
@@ -260,7 +202,7 @@ def blob_flow(n_cross: int, n_axial: int, blob_speed: float, u_centre: float,
     force = 4.0 * nu * u_centre / RADIUS**2
     s = single_block(grid, FluidConfig(nu=nu), uniform_drive(lambda t: force))
     u0 = np.zeros((3,) + grid.shape)
-    u0[0] = analytic.poiseuille_velocity(_radius(grid), RADIUS, force, nu)
+    u0[0] = analytic.poiseuille_velocity(radial_distance(grid), RADIUS, force, nu)
     s.set_velocity(u0)
     s.set_liquid_fraction(blob_liquid_fraction(grid, 0.0, blob_speed, length))
     return s, 0.5 * length / n_axial / blob_speed, (
@@ -375,7 +317,7 @@ def run_turbulent_pipe(re_target: float, n_cross: int, n_axial: int = 4, nu: flo
     grid = pipe_grid(n_cross, n_axial, first_cell=first_cell)
     cfg = FluidConfig(nu=nu, turbulence="k-epsilon", cfl=cfl, theta=1.0)
     s = single_block(grid, cfg, uniform_drive(lambda t: force))
-    r = np.minimum(_radius(grid), RADIUS)
+    r = np.minimum(radial_distance(grid), RADIUS)
     u0 = np.zeros((3,) + grid.shape)
     u0[0] = ub_guess * 60.0 / 49.0 * (1.0 - r / RADIUS) ** (1.0 / 7.0)
     s.set_velocity(u0)
@@ -441,7 +383,7 @@ def log_law_deviation(s: FluidSolver, u_tau: float, nu: float,
     Nodes of the first owned plane with 30 < y+ < 300 (or the range given) and
     y < 0.3 R (the log layer of pipe flow), y = R - r; returns (deviation, n_points).
     """
-    r = _radius(s.g)[s.i0]
+    r = radial_distance(s.g)[s.i0]
     y = RADIUS - r
     yp = y * u_tau / nu
     sel = (yp > y_plus_range[0]) & (yp < y_plus_range[1]) & (y < y_over_r_max * RADIUS)

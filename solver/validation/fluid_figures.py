@@ -15,15 +15,12 @@ import numpy as np
 from solver.fluid import analytic
 from solver.fluid.solver import FluidConfig, uniform_drive
 from solver.validation.fluid import (
-    BETA,
-    RADIUS,
-    _radius,
     bulk_velocity,
-    pipe_grid,
+    radial_distance,
     run_turbulent_pipe,
-    single_block,
     womersley_error,
 )
+from solver.validation.problems import BETA, RADIUS, pipe_grid, single_block
 
 
 def womersley_profiles(alpha: float, n_cross: int, steps_per_period: int = 100,
@@ -33,7 +30,7 @@ def womersley_profiles(alpha: float, n_cross: int, steps_per_period: int = 100,
     f0 = amplitude * omega
     grid = pipe_grid(n_cross, 4, beta=BETA)
     s = single_block(grid, FluidConfig(nu=nu), uniform_drive(lambda t: f0 * np.cos(omega * t)))
-    r = _radius(grid)
+    r = radial_distance(grid)
     u0 = np.zeros((3,) + grid.shape)
     u0[0] = analytic.womersley_velocity(r, 0.0, RADIUS, f0, omega, nu)
     s.set_velocity(u0)

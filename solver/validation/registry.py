@@ -18,7 +18,7 @@ import numpy as np
 # Modules whose import registers cases. Kept as names so that ``segsim validate`` loads
 # only what it runs and the registry has no import cycles with the physics.
 CASE_MODULES = (
-    "solver.dem.validation",
+    "solver.validation.dem",
     "solver.validation.grid",
     "solver.validation.fluid",
 )

@@ -229,7 +229,7 @@ def test_the_model_takes_its_walls_and_box_from_the_grid():
     assert np.array_equal(model.walls.vertices, vertices)
     assert np.array_equal(model.walls.quads, quads) and len(quads) == 8 * 32
     x0, length = periodic_extent(grid)
-    box = model.particles.domain
+    box = model.particles.box
     assert (box.x0, box.length, box.periodic) == (x0, length, True)
     pos, idx = setup.initial_bed(spec, grid)
     r = np.array([0.001, 0.0015])[idx]

@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 
 from solver.dem.contact import ContactModel, Species
-from solver.dem.system import DemSystem, Domain
+from solver.dem.particles import ParticleBox
+from solver.dem.system import DemSystem
 from solver.dem.walls import WallMesh, closest_point_triangle
 from solver.grid.pipe import make_pipe
 from solver.grid.walls import periodic_extent, wall_quads
@@ -29,7 +30,7 @@ def test_sphere_rests_on_the_pipe_bottom(pipe_walls):
     mesh, (x0, length) = pipe_walls
     # frictionless, so that the normal forces alone carry the weight
     contact = ContactModel(k_n=5000.0, restitution=0.3, friction=0.0)
-    system = DemSystem([S], contact, Domain(x0, length, True), walls=mesh)
+    system = DemSystem([S], contact, ParticleBox(x0, length, True), walls=mesh)
     bottom = mesh.vertices[:, 2].min()
     system.add_particles([[x0 + 0.3 * length, 0.0, bottom + 0.0011]], [0])   # in the crease
     system.run(round(0.05 / system.dt))
@@ -56,7 +57,7 @@ def test_particles_stay_inside_the_pipe(pipe_walls):
     from solver.dem.insertion import pipe_bed
 
     contact = ContactModel(k_n=5000.0, restitution=0.5, friction=0.5)
-    system = DemSystem([S], contact, Domain(x0, length, True), walls=mesh)
+    system = DemSystem([S], contact, ParticleBox(x0, length, True), walls=mesh)
     radius = float(np.max(np.hypot(mesh.vertices[:, 1], mesh.vertices[:, 2])))
     pos, idx = pipe_bed([S], [150], radius - 0.0003, length, rng, x0=x0)
     system.add_particles(pos, idx, vel=rng.normal(0, 0.2, (len(pos), 3)))

@@ -13,12 +13,12 @@ import numpy as np
 import pytest
 
 from solver.dem.contact import ContactModel, damping_ratio, default_time_step, pair_tables
-from solver.dem.validation import (
+from solver.validation.dem import (
     L_GRAIN,
     PAIRS,
     S_GRAIN,
-    _collision,
     analytic_contact_time,
+    collision,
     effective_mass,
     scheme_rebound_ratio,
 )
@@ -52,7 +52,7 @@ def test_rebound_at_every_phase_of_the_step(pair):
     # Δt = t_c/50 of the pair: within the case's 1% at any phase (40 phases, e = 0.3, the
     # most damped case); the S-L pair is the mixed-species one, with m* = m_S m_L/(m_S+m_L)
     phases = (np.arange(40) + 0.5) / 40
-    res = np.array([_collision(0.3, pair, 50, ph) for ph in phases])
+    res = np.array([collision(0.3, pair, 50, ph) for ph in phases])
     err_e = res[:, 0] / 0.3 - 1
     assert np.abs(err_e).max() < 0.01, (phases[np.argmax(np.abs(err_e))], err_e.min())
     assert np.abs(res[:, 1] - 1).max() < 0.02
@@ -67,7 +67,7 @@ def test_rebound_at_the_default_time_step_at_every_phase(pair):
     # within 1% on top of the scheme's own predicted in-contact error.
     e = 0.3
     phases = (np.arange(40) + 0.5) / 40
-    res = np.array([_collision(e, pair, None, ph) for ph in phases])
+    res = np.array([collision(e, pair, None, ph) for ph in phases])
     per_contact = res[0, 2]
     w0dt = math.sqrt(5000.0 / effective_mass(pair)) * analytic_contact_time(
         e, 5000.0, effective_mass(pair)) / per_contact
@@ -92,6 +92,6 @@ def test_predicted_scheme_error(e):
         assert errs[1] == pytest.approx(-11 / 24 * abs(math.log(e)) * 0.05**2, rel=0.02)
     for pair in ("S-S", "S-wall"):
         w0dt = math.pi / (20 * math.sqrt(1 - zeta**2))      # Δt = t_c/20 of the pair
-        measured = _collision(e, pair, 20, 0.5)[0] / e - 1
+        measured = collision(e, pair, 20, 0.5)[0] / e - 1
         predicted = scheme_rebound_ratio(e, w0dt) / e - 1
         assert abs(measured - predicted) < w0dt**2 / 8

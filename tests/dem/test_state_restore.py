@@ -17,9 +17,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from solver.dem.mpi_check import BED_LX, bed_system, flowing_bed, restart
-from solver.dem.system import FIELDS
-from solver.dem.validation import state_difference
+from solver.dem.particles import FIELDS
+from solver.validation.dem import state_difference
+from solver.validation.mpi.dem import restart
+from solver.validation.problems import BED_LX, bed_system, flowing_bed
 
 N1, N2 = 300, 300
 
@@ -104,7 +105,7 @@ def test_restore_continues_the_run_on_two_ranks(tmp_path):
     from solver.parallel.launch import run_mpi
 
     out = tmp_path / "restart.npz"
-    run_mpi(["solver.dem.mpi_check", "restart", "--steps", str(N1 + N2), "--out", str(out)],
+    run_mpi(["solver.validation.mpi.dem", "restart", "--steps", str(N1 + N2), "--out", str(out)],
             2, timeout=300)
     with np.load(out) as f:
         res: dict = {}

@@ -1,4 +1,4 @@
-"""The DEM validation cases (solver.dem.validation) at the reduced sizes.
+"""The DEM validation cases (solver.validation.dem) at the reduced sizes.
 
 Each case compares with its analytic answer; the tolerances are defined, and justified,
 in the case itself, which is what ``segsim validate`` runs.

@@ -4,7 +4,8 @@ import numpy as np
 import pytest
 
 from solver.dem.contact import ContactModel, Species
-from solver.dem.system import DemSystem, Domain
+from solver.dem.particles import ParticleBox
+from solver.dem.system import DemSystem
 from solver.dem.walls import WallMesh, box_walls, cylinder_walls, plane_wall, prepare_triangles
 
 S = Species(0.002, 2000.0)
@@ -14,7 +15,7 @@ def _resting_force(x, y, floor_cell):
     """Normal force of the floor on a sphere held at a fixed small overlap at (x, y)."""
     contact = ContactModel(k_n=5000.0, restitution=0.5, friction=0.0)
     walls = box_walls(0.02, 0.02, None, floor_cell)
-    system = DemSystem([S], contact, Domain(0.0, 0.02, True), walls=walls, gravity=(0, 0, 0),
+    system = DemSystem([S], contact, ParticleBox(0.0, 0.02, True), walls=walls, gravity=(0, 0, 0),
                        dt=1e-9)
     overlap = 1e-5
     system.add_particles([[x, y, 0.001 - overlap]], [0])
@@ -37,7 +38,7 @@ def test_floor_contact_counts_once(where):
 def test_box_corner_touches_both_walls():
     # a sphere pressed into the floor-side-wall corner feels both walls, once each
     contact = ContactModel(k_n=5000.0, restitution=0.5, friction=0.0)
-    system = DemSystem([S], contact, Domain(0.0, 0.02, True),
+    system = DemSystem([S], contact, ParticleBox(0.0, 0.02, True),
                        walls=box_walls(0.02, 0.02, None, 0.002), gravity=(0, 0, 0), dt=1e-9)
     system.add_particles([[0.01, 0.001 - 1e-5, 0.001 - 2e-5]], [0])
     system.run(1)
@@ -52,7 +53,7 @@ def test_convex_edge_is_one_contact():
                                [0, 0, 0.005], [0.02, 0.01, 0], [0, 0.01, 0]], float),
                      np.array([[0, 1, 2, 3], [3, 2, 4, 5]]))
     contact = ContactModel(k_n=5000.0, restitution=0.5, friction=0.0)
-    system = DemSystem([S], contact, Domain(0.0, 0.02, True), walls=ridge, gravity=(0, 0, 0),
+    system = DemSystem([S], contact, ParticleBox(0.0, 0.02, True), walls=ridge, gravity=(0, 0, 0),
                        dt=1e-9)
     system.add_particles([[0.01, 0.0, 0.005 + 0.001 - 1e-5]], [0])
     system.run(1)
@@ -88,7 +89,7 @@ def test_bad_wall_mesh_rejected():
 def _force_on(x, y, z, walls, length=0.02, vel=(0.0, 0.0, 0.0)):
     """Contact force (N) on one sphere S at (x, y, z) after one step, x periodic on [0, L)."""
     contact = ContactModel(k_n=5000.0, restitution=0.5, friction=0.0)
-    system = DemSystem([S], contact, Domain(0.0, length, True), walls=walls, gravity=(0, 0, 0),
+    system = DemSystem([S], contact, ParticleBox(0.0, length, True), walls=walls, gravity=(0, 0, 0),
                        dt=1e-9)
     system.add_particles([[x, y, z]], [0], vel=[vel])
     system.run(1)

@@ -6,7 +6,7 @@ import h5py
 import numpy as np
 import pytest
 
-from solver.dem.system import FIELDS, DemState
+from solver.dem.particles import FIELDS, DemState
 from solver.io.checkpoint import (
     CHECKPOINT,
     case_identity,

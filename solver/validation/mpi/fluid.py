@@ -38,7 +38,7 @@ def _setup(n_cross: int, n_axial: int, comm, nonmatching: tuple[tuple[int, ...],
     from solver.fluid.multiblock import nonmatching_pipe
     from solver.grid.pipe import make_pipe
     from solver.parallel.halo import MPIAxialExchange, PeriodicExchange
-    from solver.validation.fluid import BETA
+    from solver.validation.problems import BETA
 
     halo = 3
     kw = {"diameter": 2 * RADIUS, "length": LENGTH, "first_cell": None, "beta": BETA}
@@ -70,7 +70,7 @@ def run(n_cross: int, n_axial: int, steps: int, turbulence: str = "laminar",
     (gathered without the exchanger's offsets), so a caller can check that the ranks
     cover every layer exactly once.
     """
-    from solver.validation.fluid import blob_liquid_fraction
+    from solver.validation.problems import blob_liquid_fraction
 
     grid, ex = _setup(n_cross, n_axial, comm, nonmatching, counts)
     turb = turbulence == "k-epsilon"
@@ -134,7 +134,7 @@ def poiseuille_nonmatching(comm, n_cross: tuple[int, ...], ranks_per_block: tupl
     domain, in axial order, and the worst continuity residual over the steps.
     """
     from solver.fluid.multiblock import nonmatching_pipe
-    from solver.validation.fluid import BETA, section_weights
+    from solver.validation.problems import BETA, section_weights
 
     grid, ex = nonmatching_pipe(comm, n_cross, ranks_per_block, n_axial, diameter=2 * RADIUS,
                                 length=LENGTH, first_cell=None, beta=BETA)
@@ -179,7 +179,7 @@ def interface_check(comm, n_cross: tuple[int, ...], n_axial: int) -> dict | None
     """
     from solver.fluid.multiblock import nonmatching_pipe
     from solver.fluid.pressure import PressureSolver
-    from solver.validation.fluid import BETA, blob_liquid_fraction
+    from solver.validation.problems import BETA, blob_liquid_fraction
 
     out = {}
     for level, scale in enumerate((1, 2)):
@@ -273,7 +273,7 @@ def fluid_restart(comm, turbulence: str, n1: int = 4, n2: int = 4,
     from solver.fluid.solver import FluidConfig, FluidSolver, uniform_drive
     from solver.grid.pipe import make_pipe
     from solver.parallel.halo import MPIAxialExchange, PeriodicExchange
-    from solver.validation.fluid import blob_liquid_fraction
+    from solver.validation.problems import blob_liquid_fraction
 
     length, radius, n_axial, halo = LENGTH, RADIUS, 16, 3
     pg = make_pipe(diameter=2 * radius, length=length, n_axial=n_axial, n_cross=8,

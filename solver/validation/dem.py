@@ -13,7 +13,8 @@ import tempfile
 import numpy as np
 
 from solver.dem.contact import ContactModel, Species
-from solver.dem.system import DemSystem, Domain
+from solver.dem.particles import ParticleBox
+from solver.dem.system import DemSystem
 from solver.dem.walls import box_walls, closed_box_walls
 from solver.validation.registry import Measurement, validation_case
 
@@ -66,7 +67,7 @@ def scheme_rebound_ratio(e: float, omega0_dt: float) -> float:
     return math.exp(math.log(abs(lam)) * math.pi / abs(np.angle(lam)))
 
 
-def _collision(e: float, pair: str, steps_per_contact: float | None, phase: float):
+def collision(e: float, pair: str, steps_per_contact: float | None, phase: float):
     """One normal impact of ``pair`` (a key of PAIRS).
 
     ``steps_per_contact``: Δt = t_c / steps_per_contact of the pair; None: the system's
@@ -82,7 +83,7 @@ def _collision(e: float, pair: str, steps_per_contact: float | None, phase: floa
     r = 0.5 * species[0].diameter
     if partner is None:
         walls = box_walls(0.02, 0.02, None, 0.005)
-        system = DemSystem(species, contact, Domain(0.0, 0.02, True), walls=walls,
+        system = DemSystem(species, contact, ParticleBox(0.0, 0.02, True), walls=walls,
                            gravity=(0, 0, 0), dt=dt)
         system.add_particles([[0.0101, 0.0103, r + (phase + 2.0) * v0 * system.dt]], [0],
                              vel=[[0, 0, -v0]])
@@ -94,7 +95,7 @@ def _collision(e: float, pair: str, steps_per_contact: float | None, phase: floa
             return g["vel"][0, 2]
     else:
         rb = 0.5 * species[partner].diameter
-        system = DemSystem(species, contact, Domain(0.0, 0.05, True), gravity=(0, 0, 0),
+        system = DemSystem(species, contact, ParticleBox(0.0, 0.05, True), gravity=(0, 0, 0),
                            dt=dt)
         g0 = 0.5 * (phase + 2.0) * 2 * v0 * system.dt
         system.add_particles([[0.02 - r - g0, 0.0, 0.0], [0.02 + rb + g0, 0.0, 0.0]],
@@ -157,7 +158,7 @@ def restitution(steps_per_contact: int, phases: int) -> list[Measurement]:
                 n = steps_per_contact if mode == "check" else None
                 worst_e = worst_t = per_contact = None
                 for k in range(phases):
-                    ratio, tcr, per_contact = _collision(e, pair, n, (k + 0.5) / phases)
+                    ratio, tcr, per_contact = collision(e, pair, n, (k + 0.5) / phases)
                     if worst_e is None or abs(ratio - e) > abs(worst_e - e):
                         worst_e = ratio
                     if worst_t is None or abs(tcr - 1) > abs(worst_t - 1):
@@ -186,7 +187,7 @@ def _incline_acceleration(theta_deg: float, mu: float, duration: float) -> float
     contact = ContactModel(k_n=5000.0, restitution=0.5, friction=mu)
     # a flat floor of 3 mm quads along a periodic 30 mm strip: the ball crosses many faces
     walls = box_walls(0.03, 0.03, None, 0.003)
-    system = DemSystem([S_GRAIN], contact, Domain(0.0, 0.03, True), walls=walls,
+    system = DemSystem([S_GRAIN], contact, ParticleBox(0.0, 0.03, True), walls=walls,
                        gravity=(g * math.sin(theta), 0.0, -g * math.cos(theta)))
     r = 0.5 * S_GRAIN.diameter
     rest = S_GRAIN.mass * g * math.cos(theta) / contact.k_n
@@ -262,7 +263,7 @@ def energy(particles: int, steps: int, steps_per_contact: int) -> list[Measureme
         rng = np.random.default_rng(7)
         # "default": no time step asked for, DemSystem picks its own (t_c/20)
         ask = {"steps_per_contact": steps_per_contact} if mode == "check" else {}
-        system = DemSystem([S_GRAIN], contact, Domain(0.0, side, periodic=False),
+        system = DemSystem([S_GRAIN], contact, ParticleBox(0.0, side, periodic=False),
                            walls=closed_box_walls(side, side, side, side / 4),
                            gravity=(0, 0, 0), **ask)
         if mode == "check":
@@ -300,7 +301,7 @@ def momentum(particles: int, steps: int) -> list[Measurement]:
     rng = np.random.default_rng(3)
     side = 0.03
     contact = ContactModel(k_n=5000.0, restitution=0.5, friction=0.5)
-    system = DemSystem([S_GRAIN], contact, Domain(0.0, side, periodic=True), gravity=(0, 0, 0))
+    system = DemSystem([S_GRAIN], contact, ParticleBox(0.0, side, periodic=True), gravity=(0, 0, 0))
     pos, idx = box_bed([S_GRAIN], [particles], side, side, side, rng)
     vel = rng.normal(0.0, 0.1, (particles, 3))
     vel[:, 0] += 0.05
@@ -346,7 +347,7 @@ def packing(particles: int) -> list[Measurement]:
     # k_n = 1000 N/m keeps overlaps below 1e-3 d under the bed's weight (the packing does
     # not depend on the stiffness then) and settles √5 times faster than 5000 N/m
     contact = ContactModel(k_n=1000.0, restitution=0.3, friction=0.5)
-    system = DemSystem([S_GRAIN], contact, Domain(0.0, lx, True),
+    system = DemSystem([S_GRAIN], contact, ParticleBox(0.0, lx, True),
                        walls=box_walls(lx, ly, None, 0.005))
     # insert loosely (solid fraction 0.15) so that random placement always succeeds
     height = particles * math.pi / 6 * d**3 / (lx * ly * 0.15)
@@ -424,8 +425,8 @@ def decomposition(steps: int, crossing_steps: int, ranks: list[int]) -> list[Mea
     - The crossing census: a drifting gas for ``crossing_steps`` on the most ranks loses or
       duplicates no particle.
     """
-    from solver.dem.mpi_check import BED_LX, flowing_bed, save_state
     from solver.parallel.launch import run_mpi
+    from solver.validation.problems import BED_LX, flowing_bed, save_state
 
     out = []
     with tempfile.TemporaryDirectory() as tmp:
@@ -434,7 +435,7 @@ def decomposition(steps: int, crossing_steps: int, ranks: list[int]) -> list[Mea
         runs = {}
         for n in ranks:
             f = os.path.join(tmp, f"eq{n}.npz")
-            run_mpi(["solver.dem.mpi_check", "equality", "--steps", str(steps), "--out", f,
+            run_mpi(["solver.validation.mpi.dem", "equality", "--steps", str(steps), "--out", f,
                      "--bed", bed], n, timeout=900)
             runs[n] = dict(np.load(f))
         ref = runs[ranks[0]]
@@ -467,7 +468,7 @@ def decomposition(steps: int, crossing_steps: int, ranks: list[int]) -> list[Mea
                                    absolute=True, passed_override=gain <= 0.01))
         n = max(ranks)
         f = os.path.join(tmp, "cross.npz")
-        run_mpi(["solver.dem.mpi_check", "crossing", "--steps", str(crossing_steps), "--out",
+        run_mpi(["solver.validation.mpi.dem", "crossing", "--steps", str(crossing_steps), "--out",
                  f], n, timeout=900)
         res = np.load(f)
         out.append(Measurement("decomposition", float(res["worst_count_error"]), 0.0, 0.0,

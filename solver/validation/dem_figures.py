@@ -1,4 +1,4 @@
-"""Validation figures of the DEM core: ``python -m solver.dem.figures docs/figures``."""
+"""Validation figures of the DEM core: ``python -m solver.validation.dem_figures docs/figures``."""
 
 from __future__ import annotations
 
@@ -22,14 +22,14 @@ def restitution_convergence(out: Path, phases: int = 40) -> Path:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from solver.dem.validation import _collision, scheme_rebound_ratio
+    from solver.validation.dem import collision, scheme_rebound_ratio
 
     resolutions = np.array([10, 14.1, 20, 28.28, 50, 100, 200])
     fig, ax = plt.subplots(figsize=(5, 3.6))
     for e in (0.3, 0.6, 0.9):
         worst = []
         for n in resolutions:
-            errs = [abs(_collision(e, "S-wall", n, (k + 0.5) / phases)[0] / e - 1)
+            errs = [abs(collision(e, "S-wall", n, (k + 0.5) / phases)[0] / e - 1)
                     for k in range(phases)]
             worst.append(max(errs))
         (line,) = ax.loglog(1.0 / resolutions, worst, "o", label=f"e = {e}")

@@ -11,73 +11,23 @@ the particle census (unique ids) is checked after every rebuild.
 from __future__ import annotations
 
 import argparse
-import functools
-import math
 
 import numpy as np
-from mpi4py import MPI
 
-from solver.dem.contact import ContactModel, Species
+from solver.dem.contact import ContactModel
 from solver.dem.insertion import box_bed
-from solver.dem.system import FIELDS, DemState, DemSystem, Domain
+from solver.dem.particles import DemState, ParticleBox
+from solver.dem.system import DemSystem
 from solver.dem.walls import box_walls
-
-MIX = [Species(0.002, 2000.0, "S"), Species(0.003, 2000.0, "L")]
-LX, LY = 0.09, 0.02            # the crossing check's channel (m)
-
-# The flowing bed: 300 S + 100 L in a periodic channel 40 mm long and 10 mm wide (a bed
-# about 12 mm deep, so that on 4 ranks every slab is 10 mm, 2.9 contact ranges, wide).
-BED_COUNTS = [300, 100]
-BED_LX, BED_LY = 0.04, 0.01
-TILT_DEG = 20.0                # floor inclination: gravity has an axial component
-SHEAR = 0.5                    # m/s: initial v_x = SHEAR z / (bed top)
-
-
-def tilted_gravity(theta_deg: float = TILT_DEG) -> tuple[float, float, float]:
-    """(3,) m/s², 9.81 m/s² tilted by theta along +x (a chute inclined at theta)."""
-    th = math.radians(theta_deg)
-    return (9.81 * math.sin(th), 0.0, -9.81 * math.cos(th))
-
-
-def bed_system(comm, gravity=None, contact: ContactModel | None = None) -> DemSystem:
-    """The flowing bed's system: periodic x over BED_LX, floor and side walls (2 mm faces).
-
-    Default contact: k_n = 5000 N/m, e = 0.6, μ = 0.5; default gravity: tilted.
-    """
-    contact = contact or ContactModel(k_n=5000.0, restitution=0.6, friction=0.5)
-    return DemSystem(MIX, contact, Domain(0.0, BED_LX, True),
-                     walls=box_walls(BED_LX, BED_LY, None, 0.002),
-                     gravity=tilted_gravity() if gravity is None else gravity, comm=comm)
-
-
-@functools.lru_cache(maxsize=1)
-def flowing_bed() -> DemState:
-    """A settled bed set in shear: the start of the decomposition and restart checks.
-
-    Inserted without overlap (periodic images included) into the lower 30 mm, thrown
-    down at 0.3 m/s and settled on one rank for 8000 steps (37 ms) with e = 0.3 under
-    plain gravity, which leaves a dense bed with enduring contacts and their tangential
-    springs; then every grain is given v_x = SHEAR z / z_top and no spin. Under the
-    tilted gravity the bed then flows along x, through slab faces and the seam, and
-    loses energy (no grain is launched). Serial and deterministic; about 1 s.
-    """
-    rng = np.random.default_rng(2024)
-    pos, idx = box_bed(MIX, BED_COUNTS, BED_LX, BED_LY, 0.03, rng)
-    vel = np.zeros_like(pos)
-    vel[:, 2] = -0.3
-    prep = bed_system(None, gravity=(0.0, 0.0, -9.81),
-                      contact=ContactModel(k_n=5000.0, restitution=0.3, friction=0.5))
-    prep.add_particles(pos, idx, vel=vel)
-    prep.run(8000)
-    state = prep.state()
-    f = state.fields
-    v = np.zeros_like(f["vel"])
-    v[:, 0] = SHEAR * f["pos"][:, 2] / f["pos"][:, 2].max()
-    for k in ("vel", "vel_c"):
-        f[k] = v.copy()
-    for k in ("omega", "omega_c"):
-        f[k] = np.zeros_like(v)
-    return DemState(0.0, 0, f)
+from solver.parallel.halo import world_comm
+from solver.validation.problems import (
+    LX,
+    LY,
+    MIX,
+    bed_system,
+    flowing_bed,
+    load_state,
+)
 
 
 def _shared_bed(comm) -> DemState:
@@ -88,15 +38,6 @@ def _shared_bed(comm) -> DemState:
     return comm.bcast(state, root=0)
 
 
-def load_state(path: str) -> DemState:
-    with np.load(path) as f:
-        return DemState(float(f["time"]), int(f["step_count"]), {k: f[k] for k in FIELDS})
-
-
-def save_state(state: DemState, path: str) -> None:
-    np.savez(path, time=state.time, step_count=state.step_count, **state.fields)
-
-
 def equality(steps: int, out: str, bed: str | None = None, every: int = 25) -> None:
     """Run the flowing bed ``steps`` steps on this communicator; rank 0 saves the result.
 
@@ -105,7 +46,7 @@ def equality(steps: int, out: str, bed: str | None = None, every: int = 25) -> N
     at the end (m/s), the rebuild count and the seam and slab-face crossings summed over
     the ranks. ``bed``: an npz of the start state (:func:`save_state`); made here if None.
     """
-    comm = MPI.COMM_WORLD
+    comm = world_comm()
     state = load_state(bed) if bed else _shared_bed(comm)
     system = bed_system(comm)
     system.restore(state)
@@ -162,14 +103,14 @@ def restart(comm, n1: int, n2: int) -> dict[str, dict[str, np.ndarray]] | None:
 
 
 def crossing(steps: int, out: str) -> None:
-    comm = MPI.COMM_WORLD
+    comm = world_comm()
     rng = np.random.default_rng(5)
     pos, idx = box_bed(MIX, [300, 100], LX, LY, LY, rng)
     vel = rng.normal(0.0, 0.1, (len(pos), 3))
     vel[:, 0] += 0.5            # drift along the axis: particles cross faces and the seam
     # a closed channel (floor, lid, side walls), periodic along x, no gravity
     contact = ContactModel(k_n=5000.0, restitution=0.9, friction=0.3)
-    system = DemSystem(MIX, contact, Domain(0.0, LX, True), walls=box_walls(LX, LY, LY, 0.004),
+    system = DemSystem(MIX, contact, ParticleBox(0.0, LX, True), walls=box_walls(LX, LY, LY, 0.004),
                        gravity=(0.0, 0.0, 0.0), comm=comm)
     system.add_particles(pos, idx, vel=vel)
     n = len(pos)
@@ -196,7 +137,7 @@ def main() -> None:
     ap.add_argument("--bed", default=None, help="equality: start state (npz), else made here")
     a = ap.parse_args()
     if a.check == "restart":   # --steps n1 + n2, split in halves
-        res = restart(MPI.COMM_WORLD, a.steps // 2, a.steps - a.steps // 2)
+        res = restart(world_comm(), a.steps // 2, a.steps - a.steps // 2)
         if res is not None:
             np.savez(a.out, **{f"{how}/{k}": v for how, d in res.items() for k, v in d.items()})
         return

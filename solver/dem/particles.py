@@ -1,0 +1,151 @@
+"""Particle storage: the per-particle fields, their store, the box, the checkpoint state.
+
+A structure of arrays with a capacity (:class:`ParticleStore`): rows ``0..n_own-1`` are
+this rank's particles, ``n_own..n_own+n_ghost-1`` ghost copies of the neighbours'. Every
+field of :data:`FIELDS` moves with a particle when it is re-sorted or migrates; rows are
+packed into flat float64 / int64 messages by :func:`pack_rows`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from solver.dem.kernels import MAX_WALL_SLOTS
+
+MAX_PARTNERS = 32   # tangential springs a particle can carry through a rebuild
+
+# Per-particle fields: name -> (dtype, trailing shape). Every field moves with a particle
+# when it is re-sorted or migrates; the step accumulators force/torque are zero then.
+FIELDS: dict[str, tuple[type, tuple[int, ...]]] = {
+    "pos": (np.float64, (3,)),
+    "vel": (np.float64, (3,)),
+    "vel_c": (np.float64, (3,)),
+    "omega": (np.float64, (3,)),
+    "omega_c": (np.float64, (3,)),
+    "force_out": (np.float64, (3,)),
+    "ext_force": (np.float64, (3,)),
+    "ext_torque": (np.float64, (3,)),
+    "radius": (np.float64, ()),
+    "slot_n": (np.float64, (MAX_WALL_SLOTS, 3)),
+    "slot_hist": (np.float64, (MAX_WALL_SLOTS, 3)),
+    "partner_hist": (np.float64, (MAX_PARTNERS, 3)),
+    "species": (np.int64, ()),
+    "gid": (np.int64, ()),
+    "partner_n": (np.int64, ()),
+    "partner_gid": (np.int64, (MAX_PARTNERS,)),
+}
+SCRATCH_FIELDS = {"force": (3,), "torque": (3,), "pos_ref": (3,)}
+GHOST_FLOAT = ("pos", "vel_c", "omega_c", "radius")
+GHOST_INT = ("species", "gid")
+
+
+def default_skin(diameters) -> float:
+    """Verlet skin (m) when none is given: a quarter of the smallest diameter."""
+    return 0.25 * min(diameters)
+
+
+def contact_range(diameters, skin: float | None = None) -> float:
+    """Width (m) of the ghost layer on each slab face: largest diameter plus the skin.
+
+    A slab must be at least twice this wide.
+    """
+    return max(diameters) + (default_skin(diameters) if skin is None else skin)
+
+
+@dataclass
+class DemState:
+    """Everything a :class:`DemSystem` needs to continue a run (a checkpoint's content).
+
+    ``fields`` holds every per-particle field of :data:`FIELDS`, one row per particle
+    (rows in the ranks' owned order, rank by rank), with the tangential springs folded into
+    the partner tables (``partner_n``, ``partner_gid``, ``partner_hist`` in m) and the wall
+    springs in ``slot_n``/``slot_hist``. Neighbour lists and step scratch are not part of
+    it: a rebuild makes them from these fields.
+    """
+
+    time: float                       # simulated time (s)
+    step_count: int                   # time steps since the start
+    fields: dict[str, np.ndarray] = field(default_factory=dict)
+
+    @property
+    def n_particles(self) -> int:
+        return len(self.fields["gid"])
+
+
+@dataclass(frozen=True)
+class ParticleBox:
+    """The box the particles live in: x from x0 over ``length`` (periodic or walled)."""
+
+    x0: float
+    length: float
+    periodic: bool = True
+
+
+class ParticleStore:
+    """Structure of arrays with a capacity; owned rows first, ghost rows after."""
+
+    def __init__(self, capacity: int = 64):
+        self.capacity = 0
+        self.arrays: dict[str, np.ndarray] = {}
+        self.n_own = 0
+        self.n_ghost = 0
+        self.reserve(capacity)
+
+    def reserve(self, capacity: int) -> None:
+        if capacity <= self.capacity:
+            return
+        capacity = max(capacity, int(self.capacity * 1.5) + 16)
+        specs = dict(FIELDS)
+        specs.update({k: (np.float64, s) for k, s in SCRATCH_FIELDS.items()})
+        for name, (dtype, shape) in specs.items():
+            new = np.zeros((capacity, *shape), dtype=dtype)
+            if name in self.arrays:
+                new[: self.capacity] = self.arrays[name]
+            self.arrays[name] = new
+        self.capacity = capacity
+
+    def __getattr__(self, name: str) -> np.ndarray:
+        try:
+            return self.__dict__["arrays"][name]
+        except KeyError:
+            raise AttributeError(name) from None
+
+    def take_owned(self, rows: np.ndarray) -> dict[str, np.ndarray]:
+        return {name: self.arrays[name][rows].copy() for name in FIELDS}
+
+    def set_owned(self, data: dict[str, np.ndarray]) -> None:
+        n = len(data["gid"])
+        self.reserve(n)
+        for name in FIELDS:
+            self.arrays[name][:n] = data[name]
+        self.n_own = n
+        self.n_ghost = 0
+        for name in SCRATCH_FIELDS:
+            self.arrays[name][:n] = 0.0
+
+
+def pack_rows(data: dict[str, np.ndarray], names, dtype) -> np.ndarray:
+    """The fields ``names`` of ``data`` (rows of particles) side by side: (n, width) array."""
+    n = len(data["gid"])
+    cols = []
+    for k in names:
+        shape = FIELDS[k][1]
+        width = int(np.prod(shape)) if shape else 1
+        cols.append(data[k].reshape(n, width).astype(dtype, copy=False))
+    return np.ascontiguousarray(np.concatenate(cols, axis=1))
+
+
+def unpack_rows(rows: np.ndarray, names, out: dict[str, np.ndarray]) -> None:
+    """The inverse of :func:`pack_rows`: columns of ``rows`` into ``out[name]``."""
+    c = 0
+    for k in names:
+        dtype, shape = FIELDS[k]
+        w = int(np.prod(shape)) if shape else 1
+        out[k] = rows[:, c:c + w].reshape((len(rows), *shape)).astype(dtype)
+        c += w
+
+
+FLOAT_FIELDS = [k for k, (t, _) in FIELDS.items() if t is np.float64]
+INT_FIELDS = [k for k, (t, _) in FIELDS.items() if t is np.int64]
