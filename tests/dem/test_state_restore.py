@@ -1,12 +1,12 @@
 """DemSystem.state / restore: a checkpointed and restored run continues the original.
 
-The run is the decomposition check's flowing bed (mpi_check.flowing_bed: a settled
+The run is the decomposition check's flowing bed (problems.flowing_bed: a settled
 bidisperse bed, sheared, on a tilted floor, so grains are in enduring contact, carry
 springs, and cross slab faces and the seam). N + M steps straight must equal N steps,
 checkpoint, restore into a fresh system, M steps, to round-off: the restored run rebuilds
 its lists at the checkpoint, the straight one does not, so contact sums may be re-ordered.
-Measured per particle against its own scale (validation.state_difference), 2.7e-13 on one
-rank; asserted below 1e-10, and as before 1e-12 of the largest position and 1e-8 of the
+Measured per particle against its own scale (validation.dem.state_difference), 1.4e-12 on
+one rank; asserted below 1e-10, and as before 1e-12 of the largest position and 1e-8 of the
 largest velocity. On one rank a run that took the state at step N (and so rebuilt there
 too) must equal the restored run bit for bit: any difference would be state missing from
 the checkpoint.
