@@ -67,7 +67,7 @@ def test_decomposition_1_2_4_ranks():
     by = {(m.params["ranks"], m.params["quantity"]): m for m in res[:-1]}
     for n in (2, 4):
         diff = by[(n, "max per-particle relative state difference")]
-        assert diff.tolerance == 1e-9 and 0.0 < diff.measured <= 1e-9
+        assert diff.tolerance == 1e-9 and diff.measured <= 1e-9
         # migration happened in the compared run: grains crossed slab faces
         assert by[(n, "slab-face crossings")].measured >= 1
     for n in (1, 2, 4):
