@@ -44,6 +44,7 @@ from typing import Any
 import solver
 from solver.cases.schema import CaseError, CaseSpec, load_case, to_species
 from solver.model import Model, ModelState
+from solver.parallel.comm import Communicator
 
 EXIT_OK, EXIT_FAILED, EXIT_INVALID = 0, 1, 2
 # Signals a run stops for, cleanly at the next check; exit code 128 + the signal number.
@@ -133,12 +134,12 @@ class StopRequest:
         return 128 + (self.signum or signal.SIGINT)
 
 
-def _rank0_print(comm: Any, *args: Any) -> None:
+def _rank0_print(comm: Communicator, *args: Any) -> None:
     if comm.Get_rank() == 0:
         print(*args, file=sys.stderr, flush=True)
 
 
-def run_worker(case_path: str, out: str, comm: Any, resume: bool = False,
+def run_worker(case_path: str, out: str, comm: Communicator, resume: bool = False,
                ctx: RunContext | None = None, stop: StopRequest | None = None) -> int:
     """Run one case on the ranks of ``comm`` (an mpi4py communicator); returns the exit code.
 
@@ -226,8 +227,9 @@ class CaseRun:
     attributes when resuming, whose loop state the schedules continue from.
     """
 
-    def __init__(self, spec: CaseSpec, case_path: str, model: Model, out_dir: Path, comm: Any,
-                 ctx: RunContext, stop: StopRequest, resume_meta: dict[str, Any] | None):
+    def __init__(self, spec: CaseSpec, case_path: str, model: Model, out_dir: Path,
+                 comm: Communicator, ctx: RunContext, stop: StopRequest,
+                 resume_meta: dict[str, Any] | None):
         from solver.io import checkpoint as ckpt
         from solver.io import errors
         from solver.io import snapshots as snap
@@ -401,7 +403,7 @@ class CaseRun:
                   f"{self.threshold:.1e} J)", file=sys.stderr, flush=True)
 
 
-def _interrupted(comm: Any, ctx: RunContext, stop: StopRequest, errors: Any) -> int:
+def _interrupted(comm: Communicator, ctx: RunContext, stop: StopRequest, errors: Any) -> int:
     """All ranks stopped together at a check on a signal: rank 0 reports; returns 128 + n."""
     system = ctx.system
     name = signal.Signals(stop.signum or signal.SIGINT).name
@@ -418,7 +420,7 @@ def _interrupted(comm: Any, ctx: RunContext, stop: StopRequest, errors: Any) -> 
     return stop.exit_code
 
 
-def _report_failure(exc: BaseException, comm: Any, ctx: RunContext, stop: StopRequest
+def _report_failure(exc: BaseException, comm: Communicator, ctx: RunContext, stop: StopRequest
                     ) -> int:
     """Print the traceback and write ``error.json`` (if the output directory was accepted);
     returns the exit code to abort with: 1, or 128 + n for a signal."""

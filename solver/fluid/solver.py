@@ -27,6 +27,8 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from solver import reference
+
 from .advection import advect, contravariant, departure_points
 from .geometry import FluidGrid
 from .operators import divergence, face_flux, face_metric, match_interface_flux, node_gradient
@@ -51,8 +53,8 @@ class FluidConfig:
     diffusion_safety: fraction of the explicit stability limit used per sub-step.
     """
 
-    nu: float = 1.004e-6
-    rho: float = 998.2
+    nu: float = reference.WATER_VISCOSITY
+    rho: float = reference.WATER_DENSITY
     turbulence: str = "laminar"
     cfl: float = 1.0
     dt_max: float = np.inf

@@ -51,6 +51,13 @@ def test_demo_case_is_valid_and_converts():
     path = resources.files("solver.cases") / "settling_bed.toml"
     spec = load_case(Path(str(path)))
     assert spec.case.kind == "dem-settling"
+    from solver import reference
+
+    # the shipped demo is the reference mix in the reference pipe (one source of truth)
+    assert [(s.name, s.diameter, s.density, s.count) for s in spec.species] == [
+        (g.name, g.diameter, g.density, g.count) for g in reference.MIX]
+    assert (spec.geometry.pipe_diameter, spec.geometry.pipe_length) == (
+        reference.PIPE_DIAMETER, reference.PIPE_LENGTH)
     assert [(s.name, s.diameter, s.count) for s in spec.species] == [
         ("S", 0.002, 1067), ("L", 0.003, 533)]
     assert spec.run.settle and spec.geometry.pipe_diameter == 0.05
