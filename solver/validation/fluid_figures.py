@@ -96,7 +96,7 @@ def main(outdir: str = "docs/figures") -> int:
     nu_w = 1.004e-6
     res = []
     for re in (2e4, 1e5):
-        s, force, hist = run_turbulent_pipe(re, 20, t_max_relax=10.0, nu=nu_w)
+        s, force, hist = run_turbulent_pipe(re, 32, t_max_relax=10.0, nu=nu_w)   # full size
         ub = bulk_velocity(s)
         u_tau = np.sqrt(force * RADIUS / 2)
         c = s.g.shape[1] // 2
