@@ -1,6 +1,41 @@
-"""Shared pytest set-up."""
+"""Shared pytest set-up.
+
+Guard: a test that starts ``mpiexec`` must carry ``@pytest.mark.mpi``. For every test
+without the marker, ``SEGSIM_MPIEXEC`` (solver.parallel.launch.mpiexec_path) points at a
+wrapper that notes each start and then runs the real mpiexec, in this process and in any
+``segsim run`` it starts; the test fails at teardown if the wrapper ran. (A module-scoped
+fixture that launches, set up before this fixture, is not seen.)
+"""
+
+from __future__ import annotations
 
 import os
 
-# Numba threads: the suite runs on 2 cores and MPI tests start their own ranks.
+# Numba threads: the suite runs on 2 cores and MPI tests start their own ranks. Set before
+# anything below imports numba.
 os.environ.setdefault("NUMBA_NUM_THREADS", "1")
+
+import stat
+from pathlib import Path
+
+import pytest
+
+from solver.parallel.launch import MPIEXEC_ENV, mpiexec_path
+
+
+@pytest.fixture(autouse=True)
+def _mpiexec_needs_the_mpi_marker(request, tmp_path_factory, monkeypatch):
+    if request.node.get_closest_marker("mpi") is not None or MPIEXEC_ENV in os.environ:
+        yield
+        return
+    d = tmp_path_factory.mktemp("mpiexec-guard")
+    log = d / "started"
+    wrapper = d / "mpiexec"
+    wrapper.write_text(f'#!/bin/sh\nprintf "%s\\n" "$*" >> "{log}"\n'
+                       f'exec "{mpiexec_path()}" "$@"\n')
+    wrapper.chmod(wrapper.stat().st_mode | stat.S_IXUSR)
+    monkeypatch.setenv(MPIEXEC_ENV, str(wrapper))
+    yield
+    if Path(log).exists():
+        pytest.fail(f"{request.node.nodeid} started mpiexec ({log.read_text().strip()}) but "
+                    "has no @pytest.mark.mpi")

@@ -87,7 +87,8 @@ def test_decomposition_1_2_4_ranks():
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("name", ["energy", "decomposition", "packing"])
+@pytest.mark.parametrize("name", ["energy", pytest.param("decomposition", marks=pytest.mark.mpi),
+                                  "packing"])
 def test_full_size(name):
     results = run_case(name)
     assert all(m.passed for m in results), [m.as_json() for m in results]
