@@ -105,7 +105,7 @@ class RunContext:
 
     out_dir: Path | None = None
     case: str | None = None
-    system: Any = None
+    model: Model | None = None             # for the time and step a report names
     checkpoint_time: float | None = None   # s; the checkpoint --resume would continue from
 
 
@@ -193,7 +193,7 @@ def run_worker(case_path: str, out: str, comm: Communicator, resume: bool = Fals
 
     try:
         model = setup.build_model(spec, grid, comm)
-        ctx.system = model
+        ctx.model = model
     except ValueError as exc:   # the same on every rank: the set-up is deterministic
         _rank0_print(comm, f"{case_path}: {exc}")
         return EXIT_INVALID
@@ -405,18 +405,18 @@ class CaseRun:
 
 def _interrupted(comm: Communicator, ctx: RunContext, stop: StopRequest, errors: Any) -> int:
     """All ranks stopped together at a check on a signal: rank 0 reports; returns 128 + n."""
-    system = ctx.system
+    model = ctx.model
     name = signal.Signals(stop.signum or signal.SIGINT).name
     if comm.Get_rank() == 0 and ctx.out_dir is not None:
         at = (f"; resume with --resume from the checkpoint at t = {ctx.checkpoint_time:.6g} s"
               if ctx.checkpoint_time is not None else "; no checkpoint yet: nothing to resume")
         errors.write_error(ctx.out_dir, errors.error_report(
             None, status=errors.STATUS_INTERRUPTED, exit_code=stop.exit_code, rank=0,
-            ranks=comm.Get_size(), time_s=system.time, step=system.step_count,
+            ranks=comm.Get_size(), time_s=model.time, step=model.step_count,
             checkpoint_time_s=ctx.checkpoint_time, case=ctx.case, signal_name=name,
-            message=f"stopped by {name} at t = {system.time:.6g} s{at}"))
-        print(f"segsim: {name}: stopped at t = {system.time:.6g} s (step "
-              f"{system.step_count}){at}", file=sys.stderr, flush=True)
+            message=f"stopped by {name} at t = {model.time:.6g} s{at}"))
+        print(f"segsim: {name}: stopped at t = {model.time:.6g} s (step "
+              f"{model.step_count}){at}", file=sys.stderr, flush=True)
     return stop.exit_code
 
 
@@ -434,13 +434,13 @@ def _report_failure(exc: BaseException, comm: Communicator, ctx: RunContext, sto
     sys.stderr.flush()
     if ctx.out_dir is None:
         return code
-    system = ctx.system
+    model = ctx.model
     try:
         errors.write_error(ctx.out_dir, errors.error_report(
             exc, status=errors.STATUS_INTERRUPTED if signalled else errors.STATUS_FAILED,
             exit_code=code, rank=rank, ranks=comm.Get_size(),
-            time_s=system.time if system is not None else None,
-            step=system.step_count if system is not None else None,
+            time_s=model.time if model is not None else None,
+            step=model.step_count if model is not None else None,
             checkpoint_time_s=ctx.checkpoint_time, case=ctx.case,
             signal_name=(signal.Signals(stop.signum or signal.SIGINT).name if signalled
                          else None)), rank=rank)
