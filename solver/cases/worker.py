@@ -222,9 +222,9 @@ class CaseRun:
     Callbacks, in this order at an event: ``check`` (kinetic energy, progress bar, the
     at-rest stop), ``snapshot`` (particles to ``particles.h5``), ``signals`` (the
     cooperative signal check, one ``allreduce``); then, if the run goes on, ``checkpoint``
-    (``checkpoint.h5``). Rank 0
-    writes; every rank takes part in the gathers. ``resume_meta``: the checkpoint's
-    attributes when resuming, whose loop state the schedules continue from.
+    (``checkpoint.h5``). Rank 0 writes; every rank takes part in the gathers.
+    ``resume_meta``: the checkpoint's attributes when resuming, whose loop state the
+    schedules continue from.
     """
 
     def __init__(self, spec: CaseSpec, case_path: str, model: Model, out_dir: Path,
