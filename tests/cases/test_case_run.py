@@ -137,7 +137,10 @@ def venv_without_mpiexec(root: Path) -> Path:
     return env / "bin" / "python"
 
 
-@pytest.mark.skipif(sys.prefix == sys.base_prefix, reason="needs to run in a venv")
+# The mpiexec-less environment is a copy of the running venv (CI and the README run in
+# .venv, so CI always runs it); from a bare interpreter there is no venv to copy.
+@pytest.mark.skipif(sys.prefix == sys.base_prefix,
+                    reason="builds its mpiexec-less environment from the running venv")
 def test_missing_mpiexec_exits_3_and_writes_nothing(tmp_path):
     python = venv_without_mpiexec(tmp_path / "env")
     case = write_case(tmp_path / "case.toml")

@@ -54,6 +54,37 @@ def _setup(n_cross: int, n_axial: int, comm, nonmatching: tuple[tuple[int, ...],
     return from_periodic_grid(pg, halo, ex.i_offset, ex.ni), ex
 
 
+#: Axial speed of the low-Phi blob of the check flow (m/s).
+BLOB_SPEED = 0.02
+
+
+def blob_solver(grid, ex, turbulence: str, pressure=None) -> FluidSolver:
+    """The check flow at t = 0: a Poiseuille start under a constant drive, the blob set.
+
+    Laminar: nu 1e-4 m^2/s, centreline 0.01 m/s, its Poiseuille drive; k-epsilon: water,
+    0.5 m/s, drive 0.02 m/s^2, uniform k and a mixing-length epsilon. ``pressure``: an
+    optional ``PressureConfig``.
+    """
+    from solver.validation.problems import blob_liquid_fraction
+
+    turb = turbulence == "k-epsilon"
+    u_c = 0.5 if turb else 0.01
+    force = 0.02 if turb else 4.0 * 1e-4 * u_c / RADIUS**2
+    cfg = FluidConfig(nu=1.004e-6 if turb else 1e-4, turbulence=turbulence,
+                      theta=1.0 if turb else 0.5,
+                      **({} if pressure is None else {"pressure": pressure}))
+    s = FluidSolver(grid, ex, cfg, uniform_drive(lambda t: force))
+    r = np.minimum(np.hypot(grid.x[1], grid.x[2]), RADIUS)
+    u0 = np.zeros((3,) + grid.shape)
+    u0[0] = u_c * (1.0 - (r / RADIUS) ** 2)
+    s.set_velocity(u0)
+    if turb:
+        s.k[:] = 1e-4
+        s.eps[:] = 0.09**0.75 * 1e-6 / (0.07 * RADIUS)
+    s.set_liquid_fraction(blob_liquid_fraction(grid, 0.0, BLOB_SPEED, LENGTH))
+    return s
+
+
 def run(n_cross: int, n_axial: int, steps: int, turbulence: str = "laminar",
         comm=None, nonmatching=None, counts=None) -> dict[str, np.ndarray] | None:
     """Run the check problem; returns the gathered fields (on rank 0 / serially).
@@ -73,21 +104,8 @@ def run(n_cross: int, n_axial: int, steps: int, turbulence: str = "laminar",
     from solver.validation.problems import blob_liquid_fraction
 
     grid, ex = _setup(n_cross, n_axial, comm, nonmatching, counts)
-    turb = turbulence == "k-epsilon"
-    nu = 1.004e-6 if turb else 1e-4
-    u_c = 0.5 if turb else 0.01
-    force = 4.0 * 1e-4 * 0.01 / RADIUS**2 if not turb else 0.02
-    cfg = FluidConfig(nu=nu, turbulence=turbulence, theta=1.0 if turb else 0.5)
-    s = FluidSolver(grid, ex, cfg, uniform_drive(lambda t: force))
-    r = np.minimum(np.hypot(grid.x[1], grid.x[2]), RADIUS)
-    u0 = np.zeros((3,) + grid.shape)
-    u0[0] = u_c * (1.0 - (r / RADIUS) ** 2)
-    s.set_velocity(u0)
-    if turb:
-        s.k[:] = 1e-4
-        s.eps[:] = 0.09**0.75 * 1e-6 / (0.07 * RADIUS)
-    speed = 0.02
-    s.set_liquid_fraction(blob_liquid_fraction(grid, 0.0, speed, LENGTH))
+    s = blob_solver(grid, ex, turbulence)
+    speed = BLOB_SPEED
     dt = 0.25 * LENGTH / n_axial / speed
     iters, diff_iters, cont, volume = [], [], [], []
     for _ in range(steps):
@@ -265,52 +283,31 @@ def fluid_restart(comm, turbulence: str, n1: int = 4, n2: int = 4,
     the diffusion preconditioners every 10th step, so a restart at step ``n1`` must carry
     preconditioners factorized before it. ``straight``: n1 + n2 steps, taking the state
     at n1 (which must change nothing); ``restored``: that state in a fresh solver, n2
-    steps. ``drop`` removes entries from the state before restoring (to show that the
-    comparison sees them). ``comm`` None: one block, no MPI.
+    steps. ``drop`` empties entries of the state before restoring (``uc_prev``,
+    ``diffusion_preconditioners``: to show that the comparison sees them). ``comm`` None:
+    one block, no MPI.
     """
-    from solver.fluid.geometry import from_periodic_grid
     from solver.fluid.pressure import PressureConfig
-    from solver.fluid.solver import FluidConfig, FluidSolver, uniform_drive
-    from solver.grid.pipe import make_pipe
-    from solver.parallel.halo import MPIAxialExchange, PeriodicExchange
     from solver.validation.problems import blob_liquid_fraction
 
-    length, radius, n_axial, halo = LENGTH, RADIUS, 16, 3
-    pg = make_pipe(diameter=2 * radius, length=length, n_axial=n_axial, n_cross=8,
-                   first_cell=None, beta=1.2)
-    ex = (PeriodicExchange(n_axial, halo) if comm is None
-          else MPIAxialExchange(comm, n_axial, halo))
-    grid = from_periodic_grid(pg, halo, ex.i_offset, ex.ni)
-    turb = turbulence == "k-epsilon"
-    cfg = FluidConfig(nu=1.004e-6 if turb else 1e-4, turbulence=turbulence,
-                      theta=1.0 if turb else 0.5, pressure=PressureConfig(refactor_every=2))
-    speed, dt = 0.02, 0.25 * length / n_axial / 0.02
-
-    def fresh() -> FluidSolver:
-        s = FluidSolver(grid, ex, cfg, uniform_drive(lambda t: 0.02 if turb else 0.0016))
-        r = np.minimum(np.hypot(grid.x[1], grid.x[2]), radius)
-        u0 = np.zeros((3,) + grid.shape)
-        u0[0] = (0.5 if turb else 0.01) * (1.0 - (r / radius) ** 2)
-        s.set_velocity(u0)
-        if turb:
-            s.k[:] = 1e-4
-            s.eps[:] = 0.09**0.75 * 1e-6 / (0.07 * radius)
-        s.set_liquid_fraction(blob_liquid_fraction(grid, 0.0, speed, length))
-        return s
+    n_axial = 16
+    grid, ex = _setup(8, n_axial, comm, None, None)
+    pressure = PressureConfig(refactor_every=2)
+    speed, length = BLOB_SPEED, LENGTH
+    dt = 0.25 * length / n_axial / speed
 
     def steps(s: FluidSolver, n: int) -> None:
         for _ in range(n):   # a fixed step: preconditioners are reused only while dt is
             s.step(h, liquid_fraction_new=blob_liquid_fraction(grid, s.t + h, speed, length))
 
-    straight = fresh()
+    straight = blob_solver(grid, ex, turbulence, pressure)
     h = min(dt, 0.5 * straight.stable_dt())
     steps(straight, n1)
     state = straight.state()
     steps(straight, n2)
-    restored = fresh()
-    restored.restore({k: v for k, v in state.items() if k not in drop}
-                     | {k: None for k in drop if k in ("uc_prev",)}
-                     | {k: {} for k in drop if k == "diffusion_preconditioners"})
+    restored = blob_solver(grid, ex, turbulence, pressure)
+    emptied = {"uc_prev": None, "diffusion_preconditioners": {}}
+    restored.restore({k: emptied[k] if k in drop else v for k, v in state.items()})
     steps(restored, n2)
     own = slice(grid.halo, grid.halo + grid.ni)
     worst = {name: ex.max(float(np.abs(getattr(straight, name)[..., own, :, :]
