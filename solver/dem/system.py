@@ -11,6 +11,7 @@ cell, ghost selection, Verlet and wall lists.
 from __future__ import annotations
 
 import time
+from collections.abc import Sequence
 
 import numpy as np
 
@@ -45,13 +46,17 @@ class DemSystem(GhostsAndMigration):
     steps_per_contact : steps per shortest contact duration when dt is not given (20)
     skin : Verlet skin (m); default 0.25 of the smallest diameter
     comm : mpi4py communicator for a slab decomposition along x, or None
+    slab_bounds : (N + 1,) slab edges along x for N ranks, m, from box.x0 to
+        box.x0 + box.length (e.g. :func:`solver.coupling.layout.colocated_box`, which puts
+        them at the liquid's dual-cell faces); None: N equal slabs
     """
 
     def __init__(self, species: list[Species], contact: ContactModel, box: ParticleBox,
                  walls: WallMesh | None = None, gravity=(0.0, 0.0, -9.81),
                  dt: float | None = None, skin: float | None = None,
                  comm: Communicator | None = None,
-                 steps_per_contact: int = 20):
+                 steps_per_contact: int = 20,
+                 slab_bounds: Sequence[float] | None = None):
         if not species:
             raise ValueError("at least one particle species is needed")
         self.species = list(species)
@@ -66,12 +71,12 @@ class DemSystem(GhostsAndMigration):
         dmax = max(diameters)
         self.skin = float(skin) if skin is not None else default_skin(diameters)
         self.gravity = np.asarray(gravity, dtype=np.float64)
-        self.topo = SlabTopology(box.x0, box.length, box.periodic, comm)
+        self.topo = SlabTopology(box.x0, box.length, box.periodic, comm, bounds=slab_bounds)
         self.ghost_cut = contact_range(diameters, self.skin)
         if self.topo.width < 2.0 * self.ghost_cut and (self.topo.parallel or box.periodic):
             raise ValueError(
-                f"slab width {self.topo.width:.4g} m is less than twice the contact range "
-                f"{self.ghost_cut:.4g} m: use fewer ranks or a longer domain")
+                f"the narrowest slab, {self.topo.width:.4g} m wide, is less than twice the "
+                f"contact range {self.ghost_cut:.4g} m: use fewer ranks or a longer domain")
         self.cell = dmax + self.skin
         reach = 0.5 * dmax + self.skin
         self.walls: WallTriangles = (

@@ -403,8 +403,9 @@ def state_difference(a: dict, b: dict, length: float) -> float:
 
 
 @validation_case("decomposition", reduced={"crossing_steps": 4000}, steps=500,
-                 crossing_steps=10000, ranks=[1, 2, 4])
-def decomposition(steps: int, crossing_steps: int, ranks: list[int]) -> list[Measurement]:
+                 crossing_steps=10000, ranks=[1, 2, 4], layout_cells=0)
+def decomposition(steps: int, crossing_steps: int, ranks: list[int],
+                  layout_cells: int = 0) -> list[Measurement]:
     """1, 2 and 4 ranks give the same particle states; migration loses nothing.
 
     The bed (mpi_check.flowing_bed): 300 S + 100 L grains, settled, then sheared
@@ -424,6 +425,12 @@ def decomposition(steps: int, crossing_steps: int, ranks: list[int]) -> list[Mea
       margin. The box bed that overlapped across the seam gained 180x.
     - The crossing census: a drifting gas for ``crossing_steps`` on the most ranks loses or
       duplicates no particle.
+
+    ``layout_cells`` K > 0: every run but the reference ``ranks[0]`` (equal slabs from
+    x = 0), and the census, takes its slabs at the dual-cell faces of a liquid on K axial
+    cells over the period, split as the liquid splits them (``--layout-cells`` of
+    :mod:`solver.validation.mpi.dem`): uneven slabs when N does not divide K, and a box
+    that starts half a cell before x = 0, so the seam is elsewhere too. Same tolerances.
     """
     from solver.parallel.launch import run_mpi
     from solver.validation.problems import BED_LX, flowing_bed, save_state
@@ -435,13 +442,17 @@ def decomposition(steps: int, crossing_steps: int, ranks: list[int]) -> list[Mea
         runs = {}
         for n in ranks:
             f = os.path.join(tmp, f"eq{n}.npz")
+            layout = ["--layout-cells", str(layout_cells)] if n != ranks[0] else []
             run_mpi(["solver.validation.mpi.dem", "equality", "--steps", str(steps), "--out", f,
-                     "--bed", bed], n, timeout=900)
+                     "--bed", bed, *layout], n, timeout=900)
             runs[n] = dict(np.load(f))
         ref = runs[ranks[0]]
         for n in ranks:
             r = runs[n]
             common = {"ranks": n, "steps": steps}
+            if layout_cells > 0:
+                common["slabs"] = (f"co-located, {layout_cells} cells" if n != ranks[0]
+                                   else "equal")
             if n != ranks[0]:
                 same_ids = bool(np.array_equal(r["gid"], ref["gid"]))
                 err = state_difference(r, ref, BED_LX) if same_ids else math.inf
@@ -469,10 +480,11 @@ def decomposition(steps: int, crossing_steps: int, ranks: list[int]) -> list[Mea
         n = max(ranks)
         f = os.path.join(tmp, "cross.npz")
         run_mpi(["solver.validation.mpi.dem", "crossing", "--steps", str(crossing_steps), "--out",
-                 f], n, timeout=900)
+                 f, "--layout-cells", str(layout_cells)], n, timeout=900)
         res = np.load(f)
+        slabs = {"slabs": f"co-located, {layout_cells} cells"} if layout_cells > 0 else {}
         out.append(Measurement("decomposition", float(res["worst_count_error"]), 0.0, 0.0,
-                               {"ranks": n, "steps": crossing_steps,
+                               {"ranks": n, "steps": crossing_steps, **slabs,
                                 "seam_crossings": int(res["seam_crossings"]),
                                 "face_crossings": int(res["face_crossings"]),
                                 "quantity": "particles lost or duplicated"}, absolute=True))

@@ -39,15 +39,20 @@ def tilted_gravity(theta_deg: float = TILT_DEG) -> tuple[float, float, float]:
     return (9.81 * math.sin(th), 0.0, -9.81 * math.cos(th))
 
 
-def bed_system(comm, gravity=None, contact: ContactModel | None = None) -> DemSystem:
+def bed_system(comm, gravity=None, contact: ContactModel | None = None,
+               slab_bounds: np.ndarray | None = None) -> DemSystem:
     """The flowing bed's system: periodic x over BED_LX, floor and side walls (2 mm faces).
 
     Default contact: k_n = 5000 N/m, e = 0.6, μ = 0.5; default gravity: tilted.
+    ``slab_bounds``: (N + 1,) slab edges, m, one period long; the box then starts at
+    slab_bounds[0] (default: equal slabs from x = 0).
     """
     contact = contact or ContactModel(k_n=5000.0, restitution=0.6, friction=0.5)
-    return DemSystem(MIX, contact, ParticleBox(0.0, BED_LX, True),
+    x0 = 0.0 if slab_bounds is None else float(slab_bounds[0])
+    return DemSystem(MIX, contact, ParticleBox(x0, BED_LX, True),
                      walls=box_walls(BED_LX, BED_LY, None, 0.002),
-                     gravity=tilted_gravity() if gravity is None else gravity, comm=comm)
+                     gravity=tilted_gravity() if gravity is None else gravity, comm=comm,
+                     slab_bounds=slab_bounds)
 
 
 @functools.lru_cache(maxsize=1)
