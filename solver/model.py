@@ -3,8 +3,8 @@
 A :class:`Model` is built from a case spec by :func:`solver.cases.setup.build_model` and
 advanced by a :class:`solver.simulation.Simulation`. It owns the phases and the clock they
 share, and :meth:`Model.state` / :meth:`Model.restore` carry everything a bit-for-bit resume
-needs. Two-way coupling (``solver.coupling``) will be the third component; until it lands a
-model holds particles or liquid, not both.
+needs. With both phases the model steps them through :class:`solver.coupling.coupled.Coupling`
+(one model step = one liquid step and its DEM sub-steps).
 """
 
 from __future__ import annotations
@@ -13,6 +13,7 @@ from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
 if TYPE_CHECKING:
+    from solver.coupling.coupled import Coupling, CouplingConfig
     from solver.dem.particles import DemState
     from solver.dem.system import DemSystem
     from solver.dem.walls import WallMesh
@@ -26,13 +27,15 @@ class ModelState:
 
     ``particles``: the global particle state (gathered on rank 0 by :meth:`Model.state`,
     None on the other ranks; restorable on any rank count). ``liquid``: this rank's
-    ``FluidSolver.state()`` (restorable on the same decomposition only).
+    ``FluidSolver.state()`` (restorable on the same decomposition only); ``coupling``: this
+    rank's ``Coupling.state()`` (same).
     """
 
     time: float
     step_count: int
     particles: DemState | None = None
     liquid: dict[str, Any] | None = None
+    coupling: dict[str, Any] | None = None
 
 
 class Model:
@@ -45,16 +48,22 @@ class Model:
     particles : the DEM system (None for a liquid-only model).
     liquid : the liquid solver of this rank's block (None for a DEM-only model).
     liquid_dt : the liquid's step (s) when there are no particles to set the step.
+    coupling : how particles and liquid are coupled when there are both (default
+        :class:`~solver.coupling.coupled.CouplingConfig`); the liquid's step is then
+        ``coupling.substeps`` DEM steps.
     """
 
     def __init__(self, grid: PeriodicGrid, walls: WallMesh | None = None,
                  particles: DemSystem | None = None, liquid: FluidSolver | None = None,
-                 liquid_dt: float | None = None):
+                 liquid_dt: float | None = None, coupling: CouplingConfig | None = None):
         if particles is None and liquid is None:
             raise ValueError("a model needs particles, a liquid, or both")
+        self.coupling: Coupling | None = None
         if particles is not None and liquid is not None:
-            raise NotImplementedError("particles and liquid together need the coupling")
-        if liquid is not None and not (liquid_dt and liquid_dt > 0.0):
+            from solver.coupling.coupled import Coupling
+
+            self.coupling = Coupling(grid, particles, liquid, coupling)
+        elif liquid is not None and not (liquid_dt and liquid_dt > 0.0):
             raise ValueError("a liquid-only model needs liquid_dt > 0 (s)")
         self.grid = grid
         self.walls = walls
@@ -66,7 +75,10 @@ class Model:
     # -- the clock ------------------------------------------------------------------------
     @property
     def dt(self) -> float:
-        """The model's time step (s): the DEM step, or the liquid's for a liquid-only one."""
+        """The model's time step (s): the coupled (liquid) step, the DEM step of a DEM-only
+        model, or the liquid's of a liquid-only one."""
+        if self.coupling is not None:
+            return self.coupling.dt
         return self.particles.dt if self.particles is not None else float(self._liquid_dt)
 
     @property
@@ -75,10 +87,16 @@ class Model:
 
     @property
     def step_count(self) -> int:
+        if self.coupling is not None:
+            return self.coupling.steps
         return self.particles.step_count if self.particles is not None else self._liquid_steps
 
     def advance(self, n_steps: int) -> None:
         """Take ``n_steps`` steps of :attr:`dt` (collective over the model's ranks)."""
+        if self.coupling is not None:
+            for _ in range(int(n_steps)):
+                self.coupling.step()
+            return
         if self.particles is not None:
             self.particles.run(n_steps)
             return
@@ -92,7 +110,8 @@ class Model:
         return ModelState(
             self.time, self.step_count,
             particles=None if self.particles is None else self.particles.gather_state(),
-            liquid=None if self.liquid is None else self.liquid.state())
+            liquid=None if self.liquid is None else self.liquid.state(),
+            coupling=None if self.coupling is None else self.coupling.state())
 
     def restore(self, state: ModelState) -> None:
         """Continue from ``state``: the particle part given whole to every rank."""
@@ -105,6 +124,10 @@ class Model:
         if self.liquid is not None:
             self.liquid.restore(state.liquid)
             self._liquid_steps = int(state.step_count)
+        if self.coupling is not None:
+            if state.coupling is None:
+                raise ValueError("the state has no coupling memory for this coupled model")
+            self.coupling.restore(state.coupling)
 
     # -- diagnostics ----------------------------------------------------------------------
     @property

@@ -71,3 +71,48 @@ def build_model(spec: CaseSpec, grid: PeriodicGrid, comm: Communicator | None = 
     system = DemSystem(to_species(spec), to_contact(spec), ParticleBox(x0, length, periodic=True),
                        walls=walls, gravity=(0.0, 0.0, -GRAVITY), dt=spec.run.dt, comm=comm)
     return Model(grid, walls, particles=system)
+
+
+def coupled_model(grid: PeriodicGrid, species: list, contact, *, fluid_config=None,
+                  drive=None, gravity=(0.0, 0.0, -9.81), dem_dt: float | None = None,
+                  coupling=None, comm: Communicator | None = None, walls: bool = True,
+                  halo: int = 3) -> Model:
+    """Particles and liquid on ``grid``, co-located rank by rank, coupled.
+
+    Parameters
+    ----------
+    grid : the pipe's periodic grid (one liquid block per rank along the axis).
+    species, contact : the DEM's species (``solver.dem.contact.Species``) and contact law.
+    fluid_config, drive : the liquid's ``FluidConfig`` and body force F(t) (m/s²).
+    gravity : (3,) m/s²; dem_dt : the DEM step (s), default from the contact law.
+    coupling : ``solver.coupling.coupled.CouplingConfig`` (default settings if None).
+    comm : the ranks' mpi4py communicator, or None for one rank without MPI.
+    walls : give the DEM the grid's wall faces.
+    halo : the liquid's axial ghost layers.
+
+    Each rank's DEM slab covers the dual cells of the liquid node planes it owns
+    (``solver.coupling.layout.colocated_box``). No particles yet: add them, then step.
+    """
+    from solver.coupling.layout import colocated_box
+    from solver.dem.system import DemSystem
+    from solver.dem.walls import WallMesh
+    from solver.fluid.geometry import from_periodic_grid
+    from solver.fluid.solver import FluidSolver
+    from solver.grid.walls import wall_quads
+    from solver.model import Model
+    from solver.parallel.halo import MPIAxialExchange, PeriodicExchange
+
+    if comm is None or comm.Get_size() == 1:
+        ex = PeriodicExchange(grid.n_axial, halo)
+        counts = [grid.n_axial]
+    else:
+        ex = MPIAxialExchange(comm, grid.n_axial, halo)
+        counts = ex.counts
+    block = from_periodic_grid(grid, halo, ex.i_offset, ex.ni)
+    liquid = FluidSolver(block, ex, fluid_config, drive)
+    box, bounds = colocated_box(grid, counts)
+    wall_mesh = WallMesh(*wall_quads(grid)) if walls else None
+    dem = DemSystem(species, contact, box, walls=wall_mesh, gravity=gravity, dt=dem_dt,
+                    comm=comm if comm is not None and comm.Get_size() > 1 else None,
+                    slab_bounds=bounds)
+    return Model(grid, wall_mesh, particles=dem, liquid=liquid, coupling=coupling)

@@ -77,7 +77,9 @@ def drag_factor(liquid_fraction: float, d: float, rho_f: float, mu: float,
 @njit(cache=True)
 def fluid_forces(slip: np.ndarray, vorticity: np.ndarray, spin: np.ndarray,
                  liquid_fraction: np.ndarray, diameter: np.ndarray, rho_f: float, mu: float,
-                 force: np.ndarray, torque: np.ndarray) -> None:
+                 force: np.ndarray, torque: np.ndarray, drag: bool = True,
+                 saffman: bool = True, magnus: bool = True, viscous_torque: bool = True
+                 ) -> None:
     """Drag, Saffman and Magnus lift and the viscous torque on every particle.
 
     Parameters
@@ -86,26 +88,30 @@ def fluid_forces(slip: np.ndarray, vorticity: np.ndarray, spin: np.ndarray,
     liquid_fraction, diameter : (n,) Φ and d (m).
     rho_f, mu : liquid density (kg/m³) and dynamic viscosity (Pa s).
     force, torque : (n, 3) out, N and N m.
+    drag, saffman, magnus, viscous_torque : which terms are on.
     """
     for i in range(slip.shape[0]):
         d = diameter[i]
         ux, uy, uz = slip[i, 0], slip[i, 1], slip[i, 2]
         wx, wy, wz = vorticity[i, 0], vorticity[i, 1], vorticity[i, 2]
-        s = math.sqrt(ux * ux + uy * uy + uz * uz)
-        k = drag_factor(liquid_fraction[i], d, rho_f, mu, s)
-        fx, fy, fz = k * ux, k * uy, k * uz
+        fx, fy, fz = 0.0, 0.0, 0.0
+        if drag:
+            s = math.sqrt(ux * ux + uy * uy + uz * uz)
+            k = drag_factor(liquid_fraction[i], d, rho_f, mu, s)
+            fx, fy, fz = k * ux, k * uy, k * uz
         wabs = math.sqrt(wx * wx + wy * wy + wz * wz)
-        if wabs > 0.0:     # Saffman: 1.615 d² √(μ ρf / |ω_f|) u_r × ω_f
+        if saffman and wabs > 0.0:     # 1.615 d² √(μ ρf / |ω_f|) u_r × ω_f
             c = 1.615 * d * d * math.sqrt(mu * rho_f / wabs)
             fx += c * (uy * wz - uz * wy)
             fy += c * (uz * wx - ux * wz)
             fz += c * (ux * wy - uy * wx)
         # Magnus: (π/8) d³ ρf Ω × u_r, Ω = ω_f / 2 - ω
         ox, oy, oz = 0.5 * wx - spin[i, 0], 0.5 * wy - spin[i, 1], 0.5 * wz - spin[i, 2]
-        c = math.pi / 8.0 * d**3 * rho_f
-        fx += c * (oy * uz - oz * uy)
-        fy += c * (oz * ux - ox * uz)
-        fz += c * (ox * uy - oy * ux)
+        if magnus:
+            c = math.pi / 8.0 * d**3 * rho_f
+            fx += c * (oy * uz - oz * uy)
+            fy += c * (oz * ux - ox * uz)
+            fz += c * (ox * uy - oy * ux)
         force[i, 0], force[i, 1], force[i, 2] = fx, fy, fz
-        c = math.pi * mu * d**3     # torque -π μ d³ (ω - ω_f / 2) = π μ d³ Ω
+        c = math.pi * mu * d**3 if viscous_torque else 0.0   # -π μ d³ (ω - ω_f/2) = π μ d³ Ω
         torque[i, 0], torque[i, 1], torque[i, 2] = c * ox, c * oy, c * oz

@@ -27,6 +27,10 @@ FIELDS: dict[str, tuple[type, tuple[int, ...]]] = {
     "force_out": (np.float64, (3,)),
     "ext_force": (np.float64, (3,)),
     "ext_torque": (np.float64, (3,)),
+    # the coupling's per-particle memory (solver.coupling.coupled): the part of ext_force
+    # the liquid gets back, the velocity when it was set, the last cell in the liquid's grid
+    "coupling_force": (np.float64, (3,)),
+    "vel_ref": (np.float64, (3,)),
     "radius": (np.float64, ()),
     "slot_n": (np.float64, (MAX_WALL_SLOTS, 3)),
     "slot_hist": (np.float64, (MAX_WALL_SLOTS, 3)),
@@ -35,6 +39,7 @@ FIELDS: dict[str, tuple[type, tuple[int, ...]]] = {
     "gid": (np.int64, ()),
     "partner_n": (np.int64, ()),
     "partner_gid": (np.int64, (MAX_PARTNERS,)),
+    "fluid_cell": (np.int64, ()),
 }
 SCRATCH_FIELDS = {"force": (3,), "torque": (3,), "pos_ref": (3,)}
 GHOST_FLOAT = ("pos", "vel_c", "omega_c", "radius")

@@ -69,6 +69,9 @@ class HaloExchange(Protocol):
     def gather(self, owned: np.ndarray) -> np.ndarray:
         """Every rank's owned layers (ni, ...) in axial order, (ni_global, ...) on all."""
 
+    def with_halo(self, halo: int) -> HaloExchange:
+        """The same layout with ``halo`` ghost layers per side (same ranks, same blocks)."""
+
     @property
     def block(self) -> HaloExchange:
         """The exchanger of this rank's grid block (itself without interfaces)."""
@@ -112,6 +115,10 @@ class PeriodicExchange(_SingleBlock):
         self.i_offset = 0
         self.rank = 0
         self.size = 1
+
+    def with_halo(self, halo: int) -> PeriodicExchange:
+        """The same block with ``halo`` ghost layers (e.g. a deposition's wider reach)."""
+        return PeriodicExchange(self.ni, halo)
 
     def fill(self, a: np.ndarray) -> None:
         """Fill the ghost layers of ``a`` (axial axis -3) from the periodic images."""
@@ -189,6 +196,10 @@ class MPIAxialExchange(_SingleBlock, _MPIReductions):
                              f"the halo ({halo}); use fewer ranks or a finer axis")
         self.left = (self.rank - 1) % self.size
         self.right = (self.rank + 1) % self.size
+
+    def with_halo(self, halo: int) -> MPIAxialExchange:
+        """The same layout with ``halo`` ghost layers (e.g. a deposition's wider reach)."""
+        return MPIAxialExchange(self.comm, self.ni_global, halo, counts=self.counts)
 
     def fill(self, a: np.ndarray) -> None:
         """Fill ghost layers from the neighbours (two ``Sendrecv`` calls)."""
@@ -313,6 +324,10 @@ class MPIBlockExchange(_MPIReductions):
         #: optional common section lattice along the whole axis, for the pressure
         #: preconditioner; set by the grid builder (``solver.fluid.multiblock``)
         self.reference = None
+
+    def with_halo(self, halo: int) -> HaloExchange:
+        raise NotImplementedError("a wider halo across non-matching block interfaces "
+                                  "(the particle deposition's) is not supported")
 
     @property
     def block(self) -> MPIAxialExchange:

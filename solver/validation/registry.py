@@ -21,6 +21,7 @@ CASE_MODULES = (
     "solver.validation.dem",
     "solver.validation.grid",
     "solver.validation.fluid",
+    "solver.validation.coupling",
 )
 
 

@@ -1,0 +1,34 @@
+"""The coupling's validation cases at reduced size (tolerances in solver.validation.coupling)."""
+
+import pytest
+
+from solver.validation.registry import run_case
+
+
+def _check(name, **kw):
+    ms = run_case(name, reduced=True, **kw)
+    assert ms
+    failed = [(m.params.get("quantity"), m.measured, m.expected, m.tolerance)
+              for m in ms if not m.passed]
+    assert not failed, failed
+    return ms
+
+
+def test_settling_one_way_two_way_and_added_mass():
+    ms = _check("settling")
+    res = sorted({m.params["re"] for m in ms})
+    assert len(res) == 2 and res[0] < 2 and 30 < res[1] < 80
+
+
+@pytest.mark.slow
+def test_settling_full():
+    ms = _check("settling")
+    assert max(m.params["re"] for m in ms) > 250
+
+
+def test_tracer_follows_the_oscillating_flow():
+    _check("tracer")
+
+
+def test_coupled_momentum_exchange_closes():
+    _check("coupled-momentum")
