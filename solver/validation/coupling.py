@@ -227,3 +227,191 @@ def coupled_momentum(steps: int, particles: int) -> list[Measurement]:
            "impulse_to_liquid": c.impulse_to_liquid.tolist()}
     return [Measurement("exchange_imbalance", float(np.linalg.norm(total - p0) / scale), 0.0,
                         1e-10, par, absolute=True)]
+
+
+# -- decomposition ------------------------------------------------------------------------
+#: The bed of the decomposition and restart checks: (S, L) counts of the reference mix.
+CHECK_BED = (60, 30)
+
+
+def _exchange(grid, comm, halo: int = 3):
+    from solver.parallel.halo import MPIAxialExchange, PeriodicExchange
+
+    if comm is None or comm.Get_size() == 1:
+        return PeriodicExchange(grid.n_axial, halo)
+    return MPIAxialExchange(comm, grid.n_axial, halo)
+
+
+def bed_model(comm=None, steps_between_updates: int = 10):
+    """The coupled check bed: 60 S + 30 L grains dropped into a pipe under the drive.
+
+    A random, seeded, non-overlapping mix in the lower half of the coarse pipe, released
+    at rest into water at rest under the reference drive (U0 = 0.15 m/s, T = 0.18 s);
+    laminar liquid, 50 DEM steps per liquid step in 5 force updates. Deterministic for a
+    rank count; ``comm`` None or of size 1 is one rank.
+    """
+    from solver.cases.setup import coupled_model
+    from solver.coupling.coupled import CouplingConfig
+    from solver.dem.contact import ContactModel, Species
+    from solver.dem.insertion import pipe_bed
+    from solver.fluid.solver import FluidConfig, oscillating_drive
+    from solver.grid.walls import inscribed_radius
+
+    grid = pipe()
+    species = [Species(g.diameter, g.density, g.name) for g in reference.MIX]
+    pos, idx = pipe_bed(species, list(CHECK_BED), inscribed_radius(grid), grid.length,
+                        np.random.default_rng(5))
+    model = coupled_model(grid, species, ContactModel(), fluid_config=FluidConfig(),
+                          drive=oscillating_drive(0.15, 0.18), comm=comm,
+                          coupling=CouplingConfig(substeps=50, force_updates=5))
+    model.particles.add_particles(pos, idx)
+    return model
+
+
+def deposition_scatter(grid, comm=None) -> dict[str, np.ndarray] | None:
+    """Deposit a fixed scatter of 400 particles on this rank layout (see the MPI module).
+
+    Returns on rank 0 the gathered solid volume (n_axial, nj, nk) m³ and source
+    (n_axial, nj, nk, 3) N, and the totals Σ V_p and Σ F of the scatter; None elsewhere.
+    """
+    from solver.coupling.deposition import Deposition
+    from solver.coupling.layout import colocated_box
+    from solver.fluid.geometry import from_periodic_grid
+    from solver.grid.locate import locate
+    from solver.parallel.slab import SlabTopology
+
+    ex = _exchange(grid, comm)
+    counts = [grid.n_axial] if ex.size == 1 else ex.counts
+    box, bounds = colocated_box(grid, counts)
+    rng = np.random.default_rng(11)
+    n = 400
+    r_max = 0.025 - 1.2e-3
+    r = r_max * np.sqrt(rng.uniform(0.0, 1.0, n))
+    r[: n // 4] = r_max                       # in the first cells at the wall
+    th = rng.uniform(0.0, 2 * np.pi, n)
+    x = rng.uniform(box.x0, box.x0 + box.length, n)
+    # on and next to every slab face of the 2- and 4-rank layouts, and the seam
+    faces = np.concatenate([colocated_box(grid, c)[1] for c in
+                            ([grid.n_axial], *(_counts(grid, k) for k in (2, 4)))])
+    x[: 3 * len(faces)] = np.concatenate([faces - 1e-4, faces, faces + 1e-4])
+    pos = np.column_stack([x, r * np.cos(th), r * np.sin(th)])
+    pos[:, 0] = box.x0 + np.mod(pos[:, 0] - box.x0, box.length)
+    volume = rng.uniform(4e-9, 1.4e-8, n)
+    force = rng.normal(size=(n, 3)) * 1e-4
+    topo = SlabTopology(box.x0, box.length, True, comm if ex.size > 1 else None, bounds)
+    mine = topo.slab_of(pos[:, 0]) == topo.rank
+    block = from_periodic_grid(grid, ex.halo, ex.i_offset, ex.ni)
+    dep = Deposition(grid, block, ex, 6e-3)
+    cells, _, status = locate(grid.nodes, pos[mine], period=grid.length)
+    if np.any(status != 0):
+        raise RuntimeError("a scatter particle is outside the grid")
+    solid, source = dep.deposit(pos[mine], volume[mine], force[mine], cells)
+    solid_all = ex.gather(solid)
+    source_all = ex.gather(np.ascontiguousarray(np.moveaxis(source, 0, -1)))
+    if ex.rank != 0:
+        return None
+    return {"solid": solid_all, "source": source_all, "volume_total": np.array(volume.sum()),
+            "force_total": force.sum(axis=0), "force_scale": np.array(np.abs(force).sum())}
+
+
+def _counts(grid, ranks: int) -> list[int]:
+    from solver.coupling.layout import liquid_counts
+
+    return liquid_counts(grid, ranks)
+
+
+def _mpi_npz(ranks: int, *args: str, timeout: float = 600.0) -> dict[str, np.ndarray]:
+    """Run ``solver.validation.mpi.coupling`` on ``ranks`` ranks; its saved arrays."""
+    import tempfile
+    from pathlib import Path
+
+    from solver.parallel.launch import run_mpi
+
+    with tempfile.TemporaryDirectory() as tmp:
+        out = Path(tmp) / "out.npz"
+        run_mpi(["solver.validation.mpi.coupling", args[0], str(out), *args[1:]], ranks,
+                timeout=timeout)
+        with np.load(out) as f:
+            return {k: f[k] for k in f.files}
+
+
+@validation_case("deposition", reduced={"ranks": (2, 4), "refine": False}, ranks=(2, 4),
+                 refine=True)
+def deposition(ranks: tuple[int, ...], refine: bool) -> list[Measurement]:
+    """Σ C V = Σ V_p and Σ R V = Σ F to 1e-12 across walls, seam, ranks; grid independence.
+
+    A fixed scatter of 400 particles, a quarter in the first cells at the wall and many on
+    and next to the slab faces and the seam, deposited on 1 rank (in process) and on each
+    of ``ranks`` ranks (MPI, co-located slabs): each layout's sums within 1e-12 of the
+    particles' totals (relative), and its fields equal to the 1-rank fields within 1e-12
+    of their largest value (only summation order differs). ``refine``: the two-way
+    settling speed at Re ≈ 50 changes by less than 2% when the grid is refined from
+    16 x 24 to 24 x 36 cells at the fixed 6 mm bandwidth.
+    """
+    grid = pipe()
+    serial = deposition_scatter(grid)
+    out = []
+
+    def sums(res, label):
+        vol_err = abs(res["solid"].sum() - res["volume_total"]) / res["volume_total"]
+        f_err = (np.abs(res["source"].sum(axis=(0, 1, 2)) - res["force_total"]).max()
+                 / res["force_scale"])
+        return [Measurement("volume_sum", float(vol_err), 0.0, 1e-12, {"layout": label},
+                            absolute=True),
+                Measurement("force_sum", float(f_err), 0.0, 1e-12, {"layout": label},
+                            absolute=True)]
+
+    out += sums(serial, "1 rank")
+    for r in ranks:
+        res = _mpi_npz(r, "deposition")
+        out += sums(res, f"{r} ranks")
+        for name in ("solid", "source"):
+            diff = np.abs(res[name] - serial[name]).max() / np.abs(serial[name]).max()
+            out.append(Measurement(f"{name}_vs_1_rank", float(diff), 0.0, 1e-12,
+                                   {"ranks": r}, absolute=True))
+    if refine:
+        d, rho_p = SETTLING_POINTS[1]
+        speeds = []
+        for n_cross, n_axial in ((16, 24), (24, 36)):
+            _, v, _, _ = settling_run(pipe(n_cross, n_axial), d, rho_p, two_way=True)
+            speeds.append(v[-1])
+        out.append(Measurement("settling_refined", speeds[1], speeds[0], 0.02,
+                               {"coarse": speeds[0], "fine": speeds[1], "diameter": d,
+                                "density": rho_p}))
+    return out
+
+
+@validation_case("decomposition-coupled", reduced={"ranks": (2, 4)}, ranks=(2, 4),
+                 steps=50)
+def decomposition_coupled(ranks: tuple[int, ...], steps: int) -> list[Measurement]:
+    """1, 2 and 4 ranks agree to 1e-8 after 50 coupled steps of the check bed.
+
+    The check bed (:func:`bed_model`, 90 grains falling into the driven liquid) on one
+    rank and on each of ``ranks`` (co-located slabs and liquid blocks; 4 ranks
+    oversubscribe this machine). Measured after ``steps`` liquid steps (2,500 DEM steps):
+    max over particles of |x_R − x_1| over the largest displacement, the same for the
+    velocities over the largest speed, and max |u_R − u_1| / max |u_1| and the same for
+    the pressure. Only the order of sums differs, so round-off level is expected; 1e-8
+    is the issue's limit.
+    """
+    base = _mpi_npz(1, "run", "--steps", str(steps))
+    out = []
+    for r in ranks:
+        res = _mpi_npz(r, "run", "--steps", str(steps))
+        assert np.array_equal(res["particle_gid"], base["particle_gid"])
+        scale_x = np.abs(base["particle_pos"] - base["particle_pos0"]).max()
+        scale_v = np.abs(base["particle_vel"]).max()
+        par = {"ranks": r, "steps": steps}
+        out += [
+            Measurement("positions", float(np.abs(res["particle_pos"] - base["particle_pos"]).max()
+                                           / scale_x), 0.0, 1e-8, par, absolute=True),
+            Measurement("velocities", float(np.abs(res["particle_vel"] - base["particle_vel"]).max()
+                                            / scale_v), 0.0, 1e-8, par, absolute=True),
+            Measurement("liquid_velocity", float(np.abs(res["liquid_u"] - base["liquid_u"]).max()
+                                                 / np.abs(base["liquid_u"]).max()), 0.0, 1e-8,
+                        par, absolute=True),
+            Measurement("pressure", float(np.abs(res["liquid_p"] - base["liquid_p"]).max()
+                                          / np.abs(base["liquid_p"]).max()), 0.0, 1e-8, par,
+                        absolute=True),
+        ]
+    return out

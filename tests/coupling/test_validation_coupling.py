@@ -5,8 +5,8 @@ import pytest
 from solver.validation.registry import run_case
 
 
-def _check(name, **kw):
-    ms = run_case(name, reduced=True, **kw)
+def _check(name, reduced=True, **kw):
+    ms = run_case(name, reduced=reduced, **kw)
     assert ms
     failed = [(m.params.get("quantity"), m.measured, m.expected, m.tolerance)
               for m in ms if not m.passed]
@@ -22,7 +22,7 @@ def test_settling_one_way_two_way_and_added_mass():
 
 @pytest.mark.slow
 def test_settling_full():
-    ms = _check("settling")
+    ms = _check("settling", reduced=False)
     assert max(m.params["re"] for m in ms) > 250
 
 
@@ -32,3 +32,14 @@ def test_tracer_follows_the_oscillating_flow():
 
 def test_coupled_momentum_exchange_closes():
     _check("coupled-momentum")
+
+
+@pytest.mark.mpi
+def test_deposition_conserves_across_walls_seam_and_ranks():
+    ms = _check("deposition")
+    assert {m.params.get("ranks") for m in ms} >= {2, 4}
+
+
+@pytest.mark.mpi
+def test_decomposition_coupled_1_2_4_ranks():
+    _check("decomposition-coupled")
