@@ -149,6 +149,39 @@ class RunSection(_Section):
         return self.end_time
 
 
+class ForcesSection(_Section):
+    """``[coupling.forces]``: which fluid forces act on the particles (MODEL.md §4)."""
+
+    pressure_gradient: bool = Field(True, description="pressure gradient with the drive and "
+                                                      "buoyancy, ρf V_p (F(t) − g) − V_p ∇p")
+    drag: bool = Field(True, description="Gidaspow drag (Ergun / Wen–Yu)")
+    added_mass: bool = Field(True, description="added mass, C_A = 0.5, implicit")
+    saffman: bool = Field(True, description="shear (Saffman) lift")
+    magnus: bool = Field(True, description="rotation (Magnus) lift")
+    torque: bool = Field(True, description="viscous fluid torque")
+
+
+class CouplingSection(_Section):
+    """``[coupling]``: how particles and liquid exchange (docs/model.md §4)."""
+
+    substeps: Annotated[int, Field(ge=1, le=100_000)] = Field(
+        50, description="DEM steps per liquid step, n_sub")
+    force_updates: Annotated[int, Field(ge=1, le=100_000)] = Field(
+        5, description="fluid-force evaluations per liquid step (must divide substeps)")
+    bandwidth: PositiveFloat = Field(6e-3, description="smoothing-kernel bandwidth b (m)")
+    min_liquid_fraction: Annotated[float, Field(gt=0.0, lt=1.0, allow_inf_nan=False)] = Field(
+        0.3, description="floor Φ_min of the liquid fraction")
+    two_way: bool = Field(True, description="false: the liquid does not feel the particles")
+    forces: ForcesSection = ForcesSection()
+
+    @model_validator(mode="after")
+    def _updates_divide_substeps(self) -> CouplingSection:
+        if self.substeps % self.force_updates:
+            raise ValueError(f"force_updates ({self.force_updates}) must divide substeps "
+                             f"({self.substeps})")
+        return self
+
+
 class OutputSection(_Section):
     """``[output]``: where the results go."""
 
@@ -165,6 +198,7 @@ class CaseSpec(_Section):
     species: Annotated[list[SpeciesSection], Field(min_length=1, max_length=64)]
     contact: ContactSection
     run: RunSection
+    coupling: CouplingSection | None = None
     output: OutputSection = OutputSection()
 
     @property
@@ -231,6 +265,9 @@ def check_case(spec: CaseSpec, ranks: int | None = None) -> list[tuple[str, str]
         problems.append((where, f"{n} rank(s) cut the {spec.geometry.pipe_length:g} m pipe "
                                 f"into slabs {width:.4g} m wide, less than twice the contact "
                                 f"range ({need:.4g} m): {advice}"))
+    if spec.coupling is not None and spec.case.kind == "dem-settling":
+        problems.append(("coupling", "applies to cases with a liquid; a dem-settling case "
+                                     "has none"))
     if spec.run.dt is not None and spec.run.dt > spec.run.snapshot_interval:
         problems.append(("run.dt", f"{spec.run.dt:g} s is longer than snapshot_interval "
                                    f"{spec.run.snapshot_interval:g} s"))
@@ -404,3 +441,18 @@ def to_contact(spec: CaseSpec) -> ContactModel:
     return ContactModel(k_n=c.k_n, k_t_ratio=c.k_t_ratio, restitution=c.restitution,
                         restitution_wall=c.restitution_wall, friction=c.friction,
                         friction_wall=c.friction_wall)
+
+
+def to_coupling(spec: CaseSpec):
+    """The solver's :class:`~solver.coupling.coupled.CouplingConfig` (defaults if no section)."""
+    from solver.coupling.coupled import CouplingConfig
+
+    c = spec.coupling
+    if c is None:
+        return CouplingConfig()
+    f = c.forces
+    return CouplingConfig(substeps=c.substeps, force_updates=c.force_updates,
+                          bandwidth=c.bandwidth, min_liquid_fraction=c.min_liquid_fraction,
+                          two_way=c.two_way, pressure_gradient=f.pressure_gradient,
+                          drag=f.drag, added_mass=f.added_mass, saffman=f.saffman,
+                          magnus=f.magnus, torque=f.torque)

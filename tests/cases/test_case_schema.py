@@ -251,3 +251,47 @@ def test_a_grid_that_cannot_be_generated_names_geometry():
     data["geometry"] = {"n_cross": 8, "n_axial": 4, "first_cell": 1e-5}   # folds the TFI start
     with pytest.raises(ValueError, match="^geometry: the grid cannot be generated"):
         setup.build_grid(parse_case(data))
+
+
+def test_coupling_section_defaults_are_the_solvers_and_switches_convert():
+    from dataclasses import fields
+
+    from solver.cases.schema import to_coupling
+    from solver.coupling.coupled import CouplingConfig
+
+    spec = CaseSpec.model_validate(base())
+    assert to_coupling(spec) == CouplingConfig()
+    data = base()
+    data["coupling"] = {}
+    spec = CaseSpec.model_validate(data)
+    assert to_coupling(spec) == CouplingConfig()     # the section's defaults are the solver's
+    data["coupling"] = {"substeps": 40, "force_updates": 8, "bandwidth": 0.004,
+                        "min_liquid_fraction": 0.35, "two_way": False,
+                        "forces": {"saffman": False, "added_mass": False}}
+    cfg = to_coupling(CaseSpec.model_validate(data))
+    assert (cfg.substeps, cfg.force_updates, cfg.bandwidth, cfg.min_liquid_fraction) == (
+        40, 8, 0.004, 0.35)
+    assert not cfg.two_way and not cfg.saffman and not cfg.added_mass
+    assert cfg.drag and cfg.magnus and cfg.torque and cfg.pressure_gradient
+    switches = {f.name for f in fields(CouplingConfig) if f.type in ("bool", bool)} - {"two_way"}
+    from solver.cases.schema import ForcesSection
+
+    assert switches == set(ForcesSection.model_fields)
+
+
+@pytest.mark.parametrize(("coupling", "expected"), [
+    ({"substeps": 50, "force_updates": 7}, "coupling: force_updates (7) must divide substeps"),
+    ({"bandwidth": -0.01}, "coupling.bandwidth: must be > 0"),
+    ({"min_liquid_fraction": 1.2}, "coupling.min_liquid_fraction: must be < 1"),
+    ({"forces": {"lift": True}}, "coupling.forces.lift: unknown field"),
+])
+def test_bad_coupling_fields_are_named(coupling, expected):
+    data = base()
+    data["coupling"] = coupling
+    assert f"case.toml: {expected}" in error_of(data)
+
+
+def test_coupling_needs_a_liquid():
+    data = base()
+    data["coupling"] = {}
+    assert "case.toml: coupling: applies to cases with a liquid" in error_of(data)
