@@ -415,3 +415,125 @@ def decomposition_coupled(ranks: tuple[int, ...], steps: int) -> list[Measuremen
                         absolute=True),
         ]
     return out
+
+
+# -- packed and fluidized beds ------------------------------------------------------------
+def ergun_gradient(u: float, porosity: float, d: float) -> float:
+    """Ergun's pressure gradient (Pa/m) at superficial velocity ``u`` (m/s)."""
+    c = 1.0 - porosity
+    return (150.0 * MU * u * c**2 / (porosity**3 * d**2)
+            + 1.75 * RHO_F * u * abs(u) * c / (porosity**3 * d))
+
+
+def superficial_velocity(liquid) -> float:
+    """Σ Φ u_x V / Σ V over the pipe (m/s): the mean axial superficial velocity."""
+    g = liquid.g
+    vol = g.volume[g.owned]
+    flux = (liquid.liquid_fraction[g.owned] * liquid.u[0, g.owned] * vol).sum()
+    return float(liquid.ex.sum(flux) / liquid.ex.sum(vol.sum()))
+
+
+def filled_pipe(grid, diameter: float, count: int, seed: int = 2) -> np.ndarray:
+    """(count, 3) centres of equal spheres placed at random without overlap through the
+    whole periodic pipe (area-uniform candidates, many tries: a loose random packing)."""
+    from solver.dem.insertion import random_insertion
+    from solver.grid.walls import inscribed_radius
+
+    radius = inscribed_radius(grid)
+    r = np.full(count, 0.5 * diameter)
+
+    def sampler(rad, n_try, g):
+        n = len(rad)
+        rho = (radius - rad)[:, None] * np.sqrt(g.random((n, n_try)))
+        th = 2.0 * np.pi * g.random((n, n_try))
+        return np.stack([grid.length * g.random((n, n_try)), rho * np.cos(th),
+                         rho * np.sin(th)], axis=-1)
+
+    pos, ok = random_insertion(r, sampler, np.array([0.0, -radius, -radius]),
+                               np.array([grid.length, radius, radius]),
+                               np.random.default_rng(seed), tries=1500,
+                               periodic=(True, False, False))
+    if not ok.all():
+        raise ValueError(f"particles: only {int(ok.sum())} of {count} fit in the pipe")
+    return pos
+
+
+def core_porosity(pos: np.ndarray, diameter: float, length: float, core: float,
+                  samples: int = 400_000) -> float:
+    """Porosity of the spheres within radius ``core`` (m) of the axis, by point sampling.
+
+    ``samples`` points uniform in the core cylinder (periodic along x): the standard error
+    of the solid fraction is √(C(1−C)/samples), 7e-4 at C = 0.3 with the default.
+    """
+    from scipy.spatial import cKDTree
+
+    rng = np.random.default_rng(0)
+    r = core * np.sqrt(rng.uniform(size=samples))
+    th = rng.uniform(0.0, 2 * np.pi, samples)
+    pts = np.column_stack([rng.uniform(0.0, length, samples), r * np.cos(th), r * np.sin(th)])
+    pos = pos.copy()
+    pos[:, 0] = np.mod(pos[:, 0], length)
+    images = np.concatenate([pos, pos + [length, 0, 0], pos - [length, 0, 0]])
+    dist, _ = cKDTree(images).query(pts)
+    return float(1.0 - np.mean(dist < 0.5 * diameter))
+
+
+@validation_case("ergun", reduced={"velocities": (0.004, 0.02)},
+                 velocities=(0.001, 0.004, 0.01, 0.02), diameter=3e-3, particles=3300,
+                 relax_times=8.0, core=0.012)
+def ergun(velocities: tuple, diameter: float, particles: int, relax_times: float,
+          core: float) -> list[Measurement]:
+    """Steady flow through a fixed random bed filling the pipe: pressure drop vs Ergun.
+
+    ``particles`` spheres of ``diameter`` placed at random without overlap through the
+    whole periodic pipe (a loose random packing, ε ≈ 0.71 in the core) and held fixed
+    (zero inverse mass), gravity off. For each target superficial velocity the drive is
+    set to Ergun's gradient there, ρf F = Δp/L (the axially periodic bed has no other
+    mean pressure gradient), and the liquid run to steady state (``relax_times`` of
+    ρf ε²/β). Compared: ρf F against Ergun's gradient at the superficial velocity reached
+    in the core (r < ``core``, volume mean of Φ u_x) and the core's geometric porosity,
+    within 10% (issue). The core, because a pipe only 17 grains wide has a loose annulus
+    at the wall (solid fraction 0.15 in the outer 2.5 mm against 0.29 inside) whose flow
+    the no-slip wall limits; Ergun describes the uniform bed inside. Ergun's gradient
+    changes by ~10% per 1% of porosity here, so the porosity is the exact geometric one
+    (point sampling, :func:`core_porosity`), not the smoothed field's.
+    """
+    from solver.cases.setup import coupled_model
+    from solver.coupling.coupled import CouplingConfig
+    from solver.dem.contact import ContactModel, Species
+    from solver.fluid.solver import FluidConfig, uniform_drive
+
+    grid = pipe()
+    species = [Species(diameter, 2000.0)]
+    pos = filled_pipe(grid, diameter, particles)
+    idx = np.zeros(particles, dtype=np.int64)
+    eps_core = core_porosity(pos, diameter, grid.length, core)
+    v_pipe = float(np.pi * (0.5 * reference.PIPE_DIAMETER) ** 2 * grid.length)
+    eps_mean = 1.0 - particles * math.pi / 6.0 * diameter**3 / v_pipe
+    out = []
+    for u_target in velocities:
+        grad = ergun_gradient(u_target, eps_core, diameter)
+        beta = 150.0 * (1 - eps_core) ** 2 * MU / (eps_core * diameter**2)
+        dt_f = RHO_F * eps_core**2 / beta / 15.0
+        model = coupled_model(grid, species, ContactModel(), fluid_config=FluidConfig(),
+                              drive=uniform_drive(lambda t, f=grad / RHO_F: f),
+                              gravity=(0.0, 0.0, 0.0), dem_dt=dt_f,
+                              coupling=CouplingConfig(substeps=1, force_updates=1))
+        dem = model.particles
+        dem.add_particles(pos, idx)
+        dem.inv_mass_s[:] = 0.0        # a fixed bed
+        dem.inv_inertia_s[:] = 0.0
+        model.advance(int(relax_times * 15))
+        liquid = model.liquid
+        g = liquid.g
+        vol = g.volume[g.owned]
+        inside = np.hypot(g.x[1, g.owned], g.x[2, g.owned]) < core
+        flux = (liquid.liquid_fraction[g.owned] * liquid.u[0, g.owned] * vol)[inside].sum()
+        u_core = float(liquid.ex.sum(flux) / liquid.ex.sum(vol[inside].sum()))
+        out.append(Measurement("pressure_gradient", grad,
+                               ergun_gradient(u_core, eps_core, diameter), 0.10,
+                               {"u_target": u_target, "u_core": u_core,
+                                "u_pipe": superficial_velocity(liquid),
+                                "porosity_core": eps_core, "porosity_pipe": eps_mean,
+                                "re_p": RHO_F * u_core * diameter / MU}))
+    return out

@@ -43,3 +43,14 @@ def test_deposition_conserves_across_walls_seam_and_ranks():
 @pytest.mark.mpi
 def test_decomposition_coupled_1_2_4_ranks():
     _check("decomposition-coupled")
+
+
+def test_ergun_fixed_bed_pressure_drop():
+    ms = _check("ergun")
+    assert all(0.6 < m.params["porosity_core"] < 0.8 for m in ms)
+
+
+@pytest.mark.slow
+def test_ergun_full_range():
+    ms = _check("ergun", reduced=False)
+    assert min(m.params["re_p"] for m in ms) < 5 < 50 < max(m.params["re_p"] for m in ms)
