@@ -242,7 +242,7 @@ class FluidSolver:
             dt = self.stable_dt()
         liquid_fraction_old = self.liquid_fraction.copy()
         if liquid_fraction_new is not None:
-            if not np.array_equal(liquid_fraction_new, self.liquid_fraction):
+            if self._changed_anywhere(liquid_fraction_new, self.liquid_fraction):
                 self._liquid_fraction_version += 1
             self.liquid_fraction[:] = liquid_fraction_new
             self.fill(self.liquid_fraction)
@@ -300,7 +300,7 @@ class FluidSolver:
         ustar = unew
 
         # 3. projection
-        if not np.array_equal(liquid_fraction, self._liquid_fraction_set):
+        if self._changed_anywhere(liquid_fraction, self._liquid_fraction_set):
             self.pressure.set_liquid_fraction(liquid_fraction)
             self._liquid_fraction_set = liquid_fraction.copy()
         fstar = np.zeros_like(self.u)
@@ -335,6 +335,15 @@ class FluidSolver:
         self._nstep += 1
         return StepInfo(self.t, dt, info.iterations, info.residual, cont,
                         diff.iterations)
+
+    def _changed_anywhere(self, a: np.ndarray, b: np.ndarray) -> bool:
+        """True on every rank if ``a`` differs from ``b`` on any rank.
+
+        What follows a change (the pressure solver's refresh decision, rebuilding the
+        diffusion operator) has collectives, so all ranks must agree, also when Phi
+        changes only in some blocks (particles in part of the pipe).
+        """
+        return self.ex.max(float(not np.array_equal(a, b))) > 0.0
 
     def _continuity_residual(self, net: np.ndarray, volume_rate: np.ndarray) -> float:
         """max |D F + V dPhi/dt| over max of the gross flux through a dual cell.
@@ -390,8 +399,9 @@ class FluidSolver:
 
         Fields with their halos (their shapes as above), the previous step's
         contravariant velocity (the advection's extrapolation), the step counters, the
-        wall drag, and the inputs of the stored preconditioners: the liquid fraction the
-        pressure preconditioner was factorized at and, per diffusion solve, the face
+        wall drag, and the inputs of the stored preconditioners: the pressure solver's
+        ``factorization_state`` (the liquid fraction its preconditioner was factorized at
+        and its refresh policy's counters) and, per diffusion solve, the face
         viscosities, volumes and dt it was built from. Arrays are copies; the layout is
         this rank's block, so :meth:`restore` needs the same decomposition.
         """
@@ -422,9 +432,7 @@ class FluidSolver:
             setattr(self, name, state[name])
         self._uc_prev = None if state["uc_prev"] is None else np.array(state["uc_prev"])
         self.wall_drag = None if state["wall_drag"] is None else np.array(state["wall_drag"])
-        ps = state["pressure"]
-        self.pressure.restore(self._liquid_fraction_set, ps["factored_liquid_fraction"],
-                              ps["n_set"])
+        self.pressure.restore(self._liquid_fraction_set, state["pressure"])
         self._diff_cache = None
         self._precs, self._prec_inputs = {}, {}
         for name, inputs in state["diffusion_preconditioners"].items():
