@@ -378,7 +378,7 @@ class FluidSolver:
     def _reuse_precond(self, name: str, dt: float):
         """A stored diffusion preconditioner if it is young enough and dt is unchanged."""
         every = self.cfg.diffusion_refactor_every
-        if (not self.turbulent or every <= 0 or name not in self._precs
+        if (every <= 0 or name not in self._precs
                 or self._prec_dt != dt or self._nstep % every == 0):
             return None
         return self._precs[name]
