@@ -295,6 +295,8 @@ class FluidSolver:
         # three components are solved together (one set of collectives)
         src = trans + mvol[None] * force[:, None, None, None] + self.vol * self.source / cfg.rho
         unew[:, i0:i1] = diff.solve(ustar, src)
+        # a stale reused preconditioner may have been replaced in the solve: keep that one
+        self._keep_precond("u", diff, (mu_f, mvol, drag, self.cfg.theta, dt))
         self._zero_walls(unew)
         self.fill(unew)
         ustar = unew
@@ -464,6 +466,7 @@ class FluidSolver:
             self._keep_precond(name, solver, (mu, vol, None, self.cfg.theta_turb, dt))
             v = f.copy()
             v[i0:i1] = solver.solve(f)
+            self._keep_precond(name, solver, (mu, vol, None, self.cfg.theta_turb, dt))
             fields.append(v)
         knew, enew = fields
         # production from the projected velocity

@@ -195,8 +195,6 @@ class ImplicitDiffusion:
                  liquid_volume: np.ndarray,
                  theta: float, dt: float, tol: float = 1e-10, maxiter: int = 100,
                  drag: np.ndarray | None = None, precond=None):
-        from .krylov import build_fft_preconditioner
-
         self.grid = grid
         self.ex = exchange
         self.cg = cg
@@ -209,14 +207,19 @@ class ImplicitDiffusion:
         self.diag = liquid_volume if drag is None else liquid_volume + dt * drag
         self.wall = ~grid.interior_mask()
         self.i0, self.i1 = grid.halo, grid.halo + grid.ni
-        if precond is None:
-            cfm = np.ascontiguousarray(-theta * dt * cg * self.mu_f[:, None])
-            precond = build_fft_preconditioner(exchange, cfm, self.i0, self.i1, self.diag,
-                                               self.wall, False)
-        self.precond = precond
+        #: True while the preconditioner is one reused from an earlier operator
+        self.reused = precond is not None
+        self.precond = precond if precond is not None else self._build_precond()
         self._work = np.zeros((1,) + grid.shape)
         self._lap = np.zeros(grid.shape)
         self.iterations = 0
+
+    def _build_precond(self):
+        from .krylov import build_fft_preconditioner
+
+        cfm = np.ascontiguousarray(-self.theta * self.dt * self.cg * self.mu_f[:, None])
+        return build_fft_preconditioner(self.ex, cfm, self.i0, self.i1, self.diag,
+                                        self.wall, False)
 
     @property
     def op(self):
@@ -270,8 +273,18 @@ class ImplicitDiffusion:
         rhs[:, :, self.wall] = fs[:, i0:i1][:, :, self.wall]
         nsys = fs.shape[0]
         x0 = np.ascontiguousarray(fs[:, i0:i1]).reshape(nsys, -1)
-        x, it, _ = bicgstab(self._matvec, self._prec, rhs.reshape(nsys, -1),
-                            global_dots(self.ex), self.tol, self.maxiter, x0)
+        try:
+            x, it, _ = bicgstab(self._matvec, self._prec, rhs.reshape(nsys, -1),
+                                global_dots(self.ex), self.tol, self.maxiter, x0)
+        except RuntimeError:
+            if not self.reused:
+                raise
+            # a reused preconditioner has gone stale (Phi or nu_t moved on): build this
+            # operator's own and solve again; every rank fails together (global dots)
+            self.precond = self._build_precond()
+            self.reused = False
+            x, it, _ = bicgstab(self._matvec, self._prec, rhs.reshape(nsys, -1),
+                                global_dots(self.ex), self.tol, self.maxiter, x0)
         self.iterations = max(self.iterations, it)
         out = x.reshape((nsys, g.ni) + g.shape[1:])
         return out if many else out[0]
