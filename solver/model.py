@@ -4,7 +4,10 @@ A :class:`Model` is built from a case spec by :func:`solver.cases.setup.build_mo
 advanced by a :class:`solver.simulation.Simulation`. It owns the phases and the clock they
 share, and :meth:`Model.state` / :meth:`Model.restore` carry everything a bit-for-bit resume
 needs. With both phases the model steps them through :class:`solver.coupling.coupled.Coupling`
-(one model step = one liquid step and its DEM sub-steps).
+(one model step = one liquid step and its DEM sub-steps). In the phase-concurrent layout
+(:class:`solver.coupling.concurrent.ConcurrentCoupling`, given as ``stepper``) a rank holds
+one phase, the particles or its liquid block, and the stepper runs it against the partner
+rank that holds the other.
 """
 
 from __future__ import annotations
@@ -13,6 +16,7 @@ from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
 if TYPE_CHECKING:
+    from solver.coupling.concurrent import ConcurrentCoupling
     from solver.coupling.coupled import Coupling, CouplingConfig
     from solver.dem.particles import DemState
     from solver.dem.system import DemSystem
@@ -28,7 +32,9 @@ class ModelState:
     ``particles``: the global particle state (gathered on rank 0 by :meth:`Model.state`,
     None on the other ranks; restorable on any rank count). ``liquid``: this rank's
     ``FluidSolver.state()`` (restorable on the same decomposition only); ``coupling``: this
-    rank's ``Coupling.state()`` (same).
+    rank's ``Coupling.state()`` (same). In the phase-concurrent layout a liquid rank has
+    ``liquid`` and a particle rank none; the particles are gathered on world rank 0, a
+    particle rank.
     """
 
     time: float
@@ -51,15 +57,23 @@ class Model:
     coupling : how particles and liquid are coupled when there are both (default
         :class:`~solver.coupling.coupled.CouplingConfig`); the liquid's step is then
         ``coupling.substeps`` DEM steps.
+    stepper : the phase-concurrent coupled step of this rank
+        (:class:`~solver.coupling.concurrent.ConcurrentCoupling`); then exactly one of
+        ``particles`` and ``liquid`` is given: the phase the stepper runs on this rank.
     """
 
     def __init__(self, grid: PeriodicGrid, walls: WallMesh | None = None,
                  particles: DemSystem | None = None, liquid: FluidSolver | None = None,
-                 liquid_dt: float | None = None, coupling: CouplingConfig | None = None):
+                 liquid_dt: float | None = None, coupling: CouplingConfig | None = None,
+                 stepper: ConcurrentCoupling | None = None):
         if particles is None and liquid is None:
             raise ValueError("a model needs particles, a liquid, or both")
-        self.coupling: Coupling | None = None
-        if particles is not None and liquid is not None:
+        self.coupling: Coupling | ConcurrentCoupling | None = None
+        if stepper is not None:
+            if stepper.particles is not particles or stepper.liquid is not liquid:
+                raise ValueError("the stepper must run this rank's own phase")
+            self.coupling = stepper
+        elif particles is not None and liquid is not None:
             from solver.coupling.coupled import Coupling
 
             self.coupling = Coupling(grid, particles, liquid, coupling)
@@ -83,6 +97,8 @@ class Model:
 
     @property
     def time(self) -> float:
+        if self.coupling is not None:
+            return self.coupling.time
         return self.particles.time if self.particles is not None else self.liquid.t
 
     @property
@@ -115,7 +131,11 @@ class Model:
 
     def restore(self, state: ModelState) -> None:
         """Continue from ``state``: the particle part given whole to every rank."""
-        if (self.particles is None) != (state.particles is None):
+        split = self.coupling is not None and self.coupling.phases_split
+        # a liquid rank of the concurrent layout may be handed the particles (restart
+        # code broadcasts them to every rank): its partner ranks restore them
+        if (self.particles is None) != (state.particles is None) and not (
+                split and self.particles is None):
             raise ValueError("the state's particles do not match this model's")
         if (self.liquid is None) != (state.liquid is None):
             raise ValueError("the state's liquid does not match this model's")
@@ -130,11 +150,17 @@ class Model:
             self.coupling.restore(state.coupling)
 
     # -- diagnostics ----------------------------------------------------------------------
+    def _from_particles(self, value):
+        """A particle-group value on every rank (the concurrent layout's liquid ranks)."""
+        return value if self.coupling is None else self.coupling.share(value)
+
     @property
     def n_particles(self) -> int:
         """Particles in the whole domain (collective)."""
-        return 0 if self.particles is None else self.particles.n_particles
+        n = 0 if self.particles is None else self.particles.n_particles
+        return int(self._from_particles(n))
 
     def kinetic_energy(self) -> float:
         """Kinetic energy of all particles (J, collective)."""
-        return 0.0 if self.particles is None else self.particles.kinetic_energy()
+        e = 0.0 if self.particles is None else self.particles.kinetic_energy()
+        return float(self._from_particles(e))

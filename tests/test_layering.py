@@ -1,6 +1,7 @@
 """The one-way dependencies of the package (docs/internals.md).
 
-The physics packages (``solver.dem``, ``solver.grid``, ``solver.fluid``) never import the
+The physics packages (``solver.dem``, ``solver.grid``, ``solver.fluid``, and the coupling of
+two of them, ``solver.coupling``, its concurrent layout included) never import the
 validation cases, the case layer, the CLI or mpi4py: MPI lives in ``solver.parallel`` and
 the entry points, and a physics module must be importable (and testable) without either.
 """
@@ -15,7 +16,7 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1] / "solver"
-PHYSICS = ("dem", "grid", "fluid")
+PHYSICS = ("dem", "grid", "fluid", "coupling")
 FORBIDDEN = ("mpi4py", "solver.validation", "solver.cases", "solver.cli", "service",
              "matplotlib")
 
@@ -39,7 +40,8 @@ def test_physics_modules_import_nothing_above_them(package):
 
 
 def test_importing_the_physics_loads_no_mpi_and_no_validation():
-    code = ("import sys, solver.dem, solver.grid, solver.fluid\n"
+    code = ("import sys, solver.dem, solver.grid, solver.fluid, solver.coupling.coupled\n"
+            "import solver.coupling.concurrent\n"
             "print('\\n'.join(sorted(sys.modules)))")
     loaded = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                             check=True).stdout.split()

@@ -242,14 +242,19 @@ def _exchange(grid, comm, halo: int = 3):
     return MPIAxialExchange(comm, grid.n_axial, halo)
 
 
-def bed_model(comm=None, steps_between_updates: int = 10):
+def bed_model(comm=None, steps_between_updates: int = 10, *, layout: str = "colocated",
+              time_coupling: str = "sequential"):
     """The coupled check bed: 60 S + 30 L grains dropped into a pipe under the drive.
 
     A random, seeded, non-overlapping mix in the lower half of the coarse pipe, released
     at rest into water at rest under the reference drive (U0 = 0.15 m/s, T = 0.18 s);
     laminar liquid, 50 DEM steps per liquid step in 5 force updates. Deterministic for a
-    rank count; ``comm`` None or of size 1 is one rank.
+    rank count; ``comm`` None or of size 1 is one rank. ``layout``: "colocated"
+    (``coupled_model``) or "concurrent" (``concurrent_model``: an even number of ranks,
+    ``time_coupling`` "lagged"); ``time_coupling``: "sequential" or "lagged"
+    (``CouplingConfig``). The grains are added on the ranks that hold particles.
     """
+    from solver.cases.concurrent import concurrent_model
     from solver.cases.setup import coupled_model
     from solver.coupling.coupled import CouplingConfig
     from solver.dem.contact import ContactModel, Species
@@ -257,14 +262,19 @@ def bed_model(comm=None, steps_between_updates: int = 10):
     from solver.fluid.solver import FluidConfig, oscillating_drive
     from solver.grid.walls import inscribed_radius
 
+    if layout not in ("colocated", "concurrent"):
+        raise ValueError(f"layout must be 'colocated' or 'concurrent', got {layout!r}")
+    build = concurrent_model if layout == "concurrent" else coupled_model
     grid = pipe()
     species = [Species(g.diameter, g.density, g.name) for g in reference.MIX]
     pos, idx = pipe_bed(species, list(CHECK_BED), inscribed_radius(grid), grid.length,
                         np.random.default_rng(5))
-    model = coupled_model(grid, species, ContactModel(), fluid_config=FluidConfig(),
-                          drive=oscillating_drive(0.15, 0.18), comm=comm,
-                          coupling=CouplingConfig(substeps=50, force_updates=5))
-    model.particles.add_particles(pos, idx)
+    model = build(grid, species, ContactModel(), fluid_config=FluidConfig(),
+                  drive=oscillating_drive(0.15, 0.18), comm=comm,
+                  coupling=CouplingConfig(substeps=50, force_updates=5,
+                                          time_coupling=time_coupling))
+    if model.particles is not None:
+        model.particles.add_particles(pos, idx)
     return model
 
 
@@ -320,8 +330,10 @@ def _counts(grid, ranks: int) -> list[int]:
     return liquid_counts(grid, ranks)
 
 
-def _mpi_npz(ranks: int, *args: str, timeout: float = 600.0) -> dict[str, np.ndarray]:
-    """Run ``solver.validation.mpi.coupling`` on ``ranks`` ranks; its saved arrays."""
+def _mpi_npz(ranks: int, *args: str, timeout: float = 600.0,
+             module: str = "solver.validation.mpi.coupling") -> dict[str, np.ndarray]:
+    """Run the MPI check ``module`` (default ``solver.validation.mpi.coupling``) on
+    ``ranks`` ranks; its saved arrays."""
     import tempfile
     from pathlib import Path
 
@@ -329,8 +341,7 @@ def _mpi_npz(ranks: int, *args: str, timeout: float = 600.0) -> dict[str, np.nda
 
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(tmp) / "out.npz"
-        run_mpi(["solver.validation.mpi.coupling", args[0], str(out), *args[1:]], ranks,
-                timeout=timeout)
+        run_mpi([module, args[0], str(out), *args[1:]], ranks, timeout=timeout)
         with np.load(out) as f:
             return {k: f[k] for k in f.files}
 
@@ -536,4 +547,71 @@ def ergun(velocities: tuple, diameter: float, particles: int, relax_times: float
                                 "u_pipe": superficial_velocity(liquid),
                                 "porosity_core": eps_core, "porosity_pipe": eps_mean,
                                 "re_p": RHO_F * u_core * diameter / MU}))
+    return out
+
+
+# -- the phase-concurrent layout ----------------------------------------------------------
+def serial_bed_result(steps: int, time_coupling: str) -> dict[str, np.ndarray]:
+    """The check bed on one rank, in process, after ``steps`` liquid steps (keys as
+    ``solver.validation.mpi.concurrent.result``, and ``particle_pos0``)."""
+    from solver.validation.mpi.concurrent import result
+
+    model = bed_model(None, time_coupling=time_coupling)
+    start = model.particles.gather()["pos"]
+    model.advance(steps)
+    out = result(model, None)
+    out["particle_pos0"] = start
+    return out
+
+
+def bed_differences(res: dict[str, np.ndarray], base: dict[str, np.ndarray]
+                    ) -> dict[str, float]:
+    """Relative differences of a check-bed run from a reference run of it.
+
+    positions: max over particles of |x − x_ref| over the reference's largest
+    displacement; velocities: the same over its largest speed; liquid_velocity,
+    pressure: max |f − f_ref| / max |f_ref| over the nodes.
+    """
+    if not np.array_equal(res["particle_gid"], base["particle_gid"]):
+        raise AssertionError("the runs hold different particles")
+    scale_x = np.abs(base["particle_pos"] - base["particle_pos0"]).max()
+    return {
+        "positions": float(np.abs(res["particle_pos"] - base["particle_pos"]).max() / scale_x),
+        "velocities": float(np.abs(res["particle_vel"] - base["particle_vel"]).max()
+                            / np.abs(base["particle_vel"]).max()),
+        "liquid_velocity": float(np.abs(res["liquid_u"] - base["liquid_u"]).max()
+                                 / np.abs(base["liquid_u"]).max()),
+        "pressure": float(np.abs(res["liquid_p"] - base["liquid_p"]).max()
+                          / np.abs(base["liquid_p"]).max()),
+    }
+
+
+@validation_case("decomposition-concurrent", reduced={"ranks": (2,), "steps": 20},
+                 ranks=(2, 4), steps=40)
+def decomposition_concurrent(ranks: tuple[int, ...], steps: int) -> list[Measurement]:
+    """The phase-concurrent layout equals the serial lagged coupling to 1e-8.
+
+    The check bed (:func:`bed_model`, 90 grains falling into the driven liquid) with the
+    lagged time coupling on one rank (in process) and in the concurrent layout on each of
+    ``ranks`` (half particle ranks, half liquid ranks; 4 ranks oversubscribe this
+    machine), after ``steps`` liquid steps (50 DEM steps each): positions, velocities,
+    liquid velocity and pressure as in :func:`bed_differences`, within 1e-8 (the issue's
+    limit; on 1 + 1 ranks the arithmetic is the serial one, with 2 + 2 only the order of
+    sums differs). And, to show the comparison tells the time couplings apart, the
+    concurrent run must be further than 1e-6 in particle velocity from the serial
+    *sequential* run (the lag moves the grains measurably in this time).
+    """
+    lagged = serial_bed_result(steps, "lagged")
+    sequential = serial_bed_result(steps, "sequential")
+    out = []
+    for r in ranks:
+        res = _mpi_npz(r, "run", "--steps", str(steps), timeout=900.0,
+                       module="solver.validation.mpi.concurrent")
+        par = {"ranks": r, "steps": steps, "layout": "concurrent"}
+        for name, value in bed_differences(res, lagged).items():
+            out.append(Measurement(name, value, 0.0, 1e-8, par, absolute=True))
+        gap = bed_differences(res, sequential)
+        out.append(Measurement("velocities_vs_sequential", gap["velocities"], 0.0, 1e-6,
+                               {**par, **{f"{k}_vs_sequential": v for k, v in gap.items()}},
+                               passed_override=gap["velocities"] > 1e-6))
     return out
