@@ -73,11 +73,15 @@ def build_model(spec: CaseSpec, grid: PeriodicGrid, comm: Communicator | None = 
     return Model(grid, walls, particles=system)
 
 
+#: How the phases of a coupled model are laid out on the ranks (:func:`coupled_model`).
+LAYOUTS = ("colocated", "concurrent")
+
+
 def coupled_model(grid: PeriodicGrid, species: list, contact, *, fluid_config=None,
                   drive=None, gravity=(0.0, 0.0, -9.81), dem_dt: float | None = None,
                   coupling=None, comm: Communicator | None = None, walls: bool = True,
-                  halo: int = 3) -> Model:
-    """Particles and liquid on ``grid``, co-located rank by rank, coupled.
+                  extra_walls=None, halo: int = 3, layout: str = "colocated") -> Model:
+    """Particles and liquid on ``grid``, coupled, co-located rank by rank or concurrent.
 
     Parameters
     ----------
@@ -88,11 +92,25 @@ def coupled_model(grid: PeriodicGrid, species: list, contact, *, fluid_config=No
     coupling : ``solver.coupling.coupled.CouplingConfig`` (default settings if None).
     comm : the ranks' mpi4py communicator, or None for one rank without MPI.
     walls : give the DEM the grid's wall faces.
+    extra_walls : a ``WallMesh`` for the particles only (e.g. a column's floor), added.
     halo : the liquid's axial ghost layers.
+    layout : "colocated": each rank's DEM slab covers the dual cells of the liquid node
+        planes it owns (``solver.coupling.layout.colocated_box``). "concurrent": half the
+        ranks hold the particles, half the liquid, advancing at the same time
+        (``solver.cases.concurrent.concurrent_model``: lagged time coupling, an even
+        number of ranks; the model then holds only this rank's phase).
 
-    Each rank's DEM slab covers the dual cells of the liquid node planes it owns
-    (``solver.coupling.layout.colocated_box``). No particles yet: add them, then step.
+    No particles yet: add them (on the ranks that hold them), then step.
     """
+    if layout not in LAYOUTS:
+        raise ValueError(f"layout must be one of {LAYOUTS}, got {layout!r}")
+    if layout == "concurrent":
+        from solver.cases.concurrent import concurrent_model
+
+        return concurrent_model(grid, species, contact, fluid_config=fluid_config,
+                                drive=drive, gravity=gravity, dem_dt=dem_dt,
+                                coupling=coupling, comm=comm, walls=walls,
+                                extra_walls=extra_walls, halo=halo)
     from solver.coupling.layout import colocated_box
     from solver.dem.system import DemSystem
     from solver.dem.walls import WallMesh
@@ -112,6 +130,8 @@ def coupled_model(grid: PeriodicGrid, species: list, contact, *, fluid_config=No
     liquid = FluidSolver(block, ex, fluid_config, drive)
     box, bounds = colocated_box(grid, counts)
     wall_mesh = WallMesh(*wall_quads(grid)) if walls else None
+    if extra_walls is not None:
+        wall_mesh = extra_walls if wall_mesh is None else WallMesh.merge(wall_mesh, extra_walls)
     dem = DemSystem(species, contact, box, walls=wall_mesh, gravity=gravity, dt=dem_dt,
                     comm=comm if comm is not None and comm.Get_size() > 1 else None,
                     slab_bounds=bounds)
