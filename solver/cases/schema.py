@@ -57,8 +57,10 @@ class CaseSection(_Section):
     """``[case]``: what the case is called and which kind of run it is."""
 
     name: Name = Field(description="case name; also the default output directory name")
-    kind: Literal["dem-settling"] = Field(
-        "dem-settling", description="dem-settling: DEM only, a bed settling in a pipe")
+    kind: Literal["dem-settling", "oscillating-flow"] = Field(
+        "dem-settling", description="dem-settling: DEM only, a bed settling in a pipe; "
+                                    "oscillating-flow: a settled bed under the oscillating "
+                                    "liquid flow, two-way coupled")
     description: str = Field("", description="free text, copied into the HDF5 file")
 
 
@@ -116,37 +118,48 @@ class RunSection(_Section):
     ranks: Annotated[int, Field(ge=1, le=1024)] | None = Field(
         None, description="MPI ranks (default: 2, capped at the machine's core count)")
     end_time: PositiveFloat | None = Field(None, description="run for this long (s)")
-    settle: bool = Field(False, description="run until the bed is at rest")
+    periods: PositiveFloat | None = Field(
+        None, description="oscillating-flow: run for this many drive periods (t/T)")
+    settle: bool = Field(False, description="dem-settling: run until the bed is at rest")
     max_time: PositiveFloat | None = Field(
         None, description="with settle: give up after this long (s); default 2.0")
     ke_per_particle: PositiveFloat | None = Field(
         None, description="with settle: 'at rest' threshold on the mean kinetic energy per "
                           "particle (J); default 1e-6 m g d of the lightest species")
     snapshot_interval: PositiveFloat = Field(0.02, description="time between snapshots (s)")
+    metrics_interval: PositiveFloat | None = Field(
+        None, description="oscillating-flow: time between segregation metrics (s); "
+                          "default T/20")
     checkpoint_interval: PositiveFloat = Field(
         0.05, description="time between checkpoints (s) that --resume continues from")
-    dt: PositiveFloat | None = Field(None, description="time step (s); default t_c/20")
+    dt: PositiveFloat | None = Field(None, description="DEM time step (s); default t_c/20")
     seed: Annotated[int, Field(ge=0)] = Field(0, description="random seed of the insertion")
 
     @model_validator(mode="after")
     def _one_stop_criterion(self) -> RunSection:
-        if self.settle and self.end_time is not None:
-            raise ValueError("give either end_time or settle = true, not both")
-        if not self.settle and self.end_time is None:
-            raise ValueError("give end_time (s) or settle = true")
+        given = [n for n in ("end_time", "periods") if getattr(self, n) is not None]
+        if self.settle:
+            given.append("settle = true")
+        if len(given) > 1:
+            raise ValueError(f"give one of end_time, periods or settle = true, not "
+                             f"{' and '.join(given)}")
+        if not given:
+            raise ValueError("give end_time (s), periods or settle = true")
         if not self.settle:
             for name in ("max_time", "ke_per_particle"):
                 if getattr(self, name) is not None:
                     raise ValueError(f"{name} applies only with settle = true")
         return self
 
-    @property
-    def target_time(self) -> float:
-        """The simulated time the run will not exceed (s)."""
-        if self.settle:
-            return self.max_time if self.max_time is not None else 2.0
-        assert self.end_time is not None
-        return self.end_time
+
+class BedSection(_Section):
+    """``[bed]``: how an oscillating-flow case's initial bed is made: random insertion
+    (``run.seed``), then settling under gravity less buoyancy, DEM only, until at rest."""
+
+    max_time: PositiveFloat = Field(1.0, description="give up settling after this long (s)")
+    ke_per_particle: PositiveFloat | None = Field(
+        None, description="'at rest' threshold on the mean kinetic energy per particle (J); "
+                          "default 1e-6 m g d of the lightest species")
 
 
 class ForcesSection(_Section):
@@ -182,6 +195,28 @@ class CouplingSection(_Section):
         return self
 
 
+class LiquidSection(_Section):
+    """``[liquid]``: the liquid phase of an oscillating-flow case (MODEL.md §2)."""
+
+    density: PositiveFloat = Field(reference.WATER_DENSITY, description="ρf (kg/m³)")
+    viscosity: PositiveFloat = Field(reference.WATER_VISCOSITY,
+                                     description="kinematic viscosity ν (m²/s)")
+    turbulence: Literal["k-epsilon", "laminar"] = Field(
+        "k-epsilon", description="k-epsilon (standard, log-law wall functions) or laminar")
+    turbulence_intensity: Annotated[float, Field(gt=0.0, le=1.0, allow_inf_nan=False)] = Field(
+        0.05, description="initial k = 1.5 (I U0)² of the liquid at rest (k-epsilon)")
+    mixing_length: PositiveFloat | None = Field(
+        None, description="initial ε = C_μ^¾ k^1.5 / ℓ (m); default 0.07 pipe diameters")
+
+
+class DriveSection(_Section):
+    """``[drive]``: the oscillating axial pressure gradient F(t) = U0 ω cos ωt (MODEL.md §5)."""
+
+    u0: NonNegativeFloat = Field(0.15, description="bulk-velocity amplitude U0 of a plug flow "
+                                                   "(m/s)")
+    period: PositiveFloat = Field(0.18, description="oscillation period T (s)")
+
+
 class OutputSection(_Section):
     """``[output]``: where the results go."""
 
@@ -198,12 +233,36 @@ class CaseSpec(_Section):
     species: Annotated[list[SpeciesSection], Field(min_length=1, max_length=64)]
     contact: ContactSection
     run: RunSection
+    liquid: LiquidSection | None = None
+    drive: DriveSection | None = None
     coupling: CouplingSection | None = None
+    bed: BedSection | None = None
     output: OutputSection = OutputSection()
 
     @property
     def n_particles(self) -> int:
         return sum(s.count for s in self.species)
+
+    @property
+    def coupled(self) -> bool:
+        """True for a case with a liquid (kind oscillating-flow)."""
+        return self.case.kind == "oscillating-flow"
+
+    @property
+    def period(self) -> float | None:
+        """The drive period T (s) of a coupled case, else None."""
+        return (self.drive or DriveSection()).period if self.coupled else None
+
+    @property
+    def target_time(self) -> float:
+        """The simulated time the run will not exceed (s)."""
+        r = self.run
+        if r.settle:
+            return r.max_time if r.max_time is not None else 2.0
+        if r.periods is not None:
+            return r.periods * (self.drive or DriveSection()).period
+        assert r.end_time is not None
+        return r.end_time
 
     def physics(self) -> dict[str, Any]:
         """The fields that make two runs 'the same case': all but output, ranks, description."""
@@ -265,9 +324,17 @@ def check_case(spec: CaseSpec, ranks: int | None = None) -> list[tuple[str, str]
         problems.append((where, f"{n} rank(s) cut the {spec.geometry.pipe_length:g} m pipe "
                                 f"into slabs {width:.4g} m wide, less than twice the contact "
                                 f"range ({need:.4g} m): {advice}"))
-    if spec.coupling is not None and spec.case.kind == "dem-settling":
-        problems.append(("coupling", "applies to cases with a liquid; a dem-settling case "
-                                     "has none"))
+    if spec.case.kind == "dem-settling":
+        for name in ("liquid", "drive", "coupling", "bed"):
+            if getattr(spec, name) is not None:
+                problems.append((name, "applies to cases with a liquid; a dem-settling case "
+                                       "has none"))
+        for name in ("periods", "metrics_interval"):
+            if getattr(spec.run, name) is not None:
+                problems.append((f"run.{name}", "applies to oscillating-flow cases only"))
+    elif spec.run.settle:
+        problems.append(("run.settle", "an oscillating-flow case settles its bed before "
+                                       "t = 0 ([bed]); give run.periods or run.end_time"))
     if spec.run.dt is not None and spec.run.dt > spec.run.snapshot_interval:
         problems.append(("run.dt", f"{spec.run.dt:g} s is longer than snapshot_interval "
                                    f"{spec.run.snapshot_interval:g} s"))

@@ -264,7 +264,7 @@ class CaseRun:
         # Checks divide the snapshot interval, so snapshots fall on checks.
         n_checks = max(1, math.ceil(interval / CHECK_INTERVAL - 1e-9))
         self.check_every = max(interval / n_checks, model.dt)
-        self.sim = Simulation(model, spec.run.target_time)
+        self.sim = Simulation(model, spec.target_time)
         self.sim.add_callback("check", self._check, TimeInterval(self.check_every))
         self.sim.add_callback("snapshot", self._snapshot, TimeInterval(interval))
         self.sim.add_callback("signals", self._signals, TimeInterval(self.check_every))
@@ -275,7 +275,7 @@ class CaseRun:
         self.last_snapshot = float(self.meta.get("last_snapshot", math.nan))
         # KE per particle divides by the count at the start, as settle() does.
         self.ke_count = int(self.meta.get("ke_count", max(1, model.n_particles)))
-        self.bar = _Progress(self.rank == 0, spec.run.target_time, self.threshold)
+        self.bar = _Progress(self.rank == 0, spec.target_time, self.threshold)
         self.interrupted = False
 
     # -- callbacks (collective: every rank runs each at the same step) --------------------
@@ -399,7 +399,7 @@ class CaseRun:
                   "inserted", file=sys.stderr, flush=True)
         if spec.run.settle and not settled:
             print(f"segsim: warning: the bed did not come to rest within max_time "
-                  f"{spec.run.target_time:g} s (KE/particle {final_ke:.2e} J, threshold "
+                  f"{spec.target_time:g} s (KE/particle {final_ke:.2e} J, threshold "
                   f"{self.threshold:.1e} J)", file=sys.stderr, flush=True)
 
 

@@ -148,10 +148,14 @@ def test_every_problem_is_reported_at_once():
 def test_stop_criterion_is_required_and_exclusive():
     d = base()
     d["run"]["settle"] = True
-    assert "run: give either end_time or settle = true, not both" in error_of(d)
+    assert ("run: give one of end_time, periods or settle = true, not end_time and "
+            "settle = true") in error_of(d)
+    d = base()
+    d["run"]["periods"] = 2.0
+    assert "not end_time and periods" in error_of(d)
     d = base()
     del d["run"]["end_time"]
-    assert "run: give end_time" in error_of(d)
+    assert "run: give end_time (s), periods or settle = true" in error_of(d)
     d = base()
     d["run"]["max_time"] = 1.0
     assert "max_time applies only with settle = true" in error_of(d)
