@@ -2,19 +2,20 @@
 
 One coupled step t^n → t^{n+1} = t^n + Δt_f, Δt_f = n_sub Δt_DEM:
 
-1. Liquid: the step with the particles' averages over the previous interval, its liquid
-   fraction Φ = max(Φ_min, 1 − C̄) at t^{n+1} (C̄ V = the kernel-deposited solid volume,
-   averaged over the interval's force updates) and the momentum source R̄ (the reaction
-   to the fluid forces the particles felt, averaged over the interval). Its fields at
-   t^{n+1} are stacked for sampling (``sampling.node_fields``).
+1. Liquid: the step with what the particles gave in the previous interval: its liquid
+   fraction Φ = max(Φ_min, 1 − C) at t^{n+1} (C V = the kernel-deposited solid volume of
+   the particles where the interval left them, at t^n) and the momentum source R̄ (the
+   reaction to the fluid forces the particles felt, averaged over the interval's
+   sub-steps). Its fields at t^{n+1} are stacked for sampling (``sampling.node_fields``).
 2. Particles: n_sub DEM steps in ``force_updates`` equal chunks. Before each chunk the
    fluid forces are evaluated at the particle centres with the liquid's fields
    interpolated linearly in time between t^n and t^{n+1} at the chunk's midpoint, and
    held over the chunk as the particles' external force (``ext_force``, ``ext_torque``).
    The slowest-relaxing force here, drag, has a particle response time of tens of ms in
    the reference case, against chunks of a fraction of a millisecond.
-3. After each chunk the reaction is deposited at the particles' new positions: minus the
-   drag, lift and added-mass force each particle felt. The added mass is implicit: the
+3. After each chunk each particle adds to its own ``coupling_reaction`` minus the drag,
+   lift and added-mass force it felt; at the interval's end these are deposited, once,
+   with the solid volume, at the particles' final positions. The added mass is implicit: the
    DEM integrates with the effective mass m + C_A ρf V_p (gravity still acts on m), and
    the particle's acceleration over the chunk, Δv / τ, completes the added-mass force
    C_A ρf V_p (Du_f/Dt − dv/dt) that goes back.

@@ -107,6 +107,10 @@ def spread(pos: np.ndarray, volume: np.ndarray, force: np.ndarray, cells: np.nda
     solid : (ni + 2 halo, nj, nk) out, += Σ w V_p (m³).
     source : (3, ni + 2 halo, nj, nk) out, += Σ w F (N).
 
+    The Gaussian is separable, exp(−r²/b²) = exp(−Δx²/b²) exp(−Δs²/b²) (Δs in the
+    section), so each particle evaluates one exponential per axial plane and one per
+    section candidate, and the node weights are their products (inside the cut).
+
     Returns the number of particles whose kernel left the buffer (0 when the halo is
     wide enough; the caller raises otherwise).
     """
@@ -116,6 +120,15 @@ def spread(pos: np.ndarray, volume: np.ndarray, force: np.ndarray, cells: np.nda
     cut2 = cut * cut
     inv_b2 = 1.0 / (bandwidth * bandwidth)
     lost = 0
+    n_planes = 2 * window + 2
+    ax_w = np.empty(n_planes)
+    ax_d2 = np.empty(n_planes)
+    ax_l = np.empty(n_planes, dtype=np.int64)
+    max_cand = 0
+    for c in range(cand_start.shape[0] - 1):
+        max_cand = max(max_cand, cand_start[c + 1] - cand_start[c])
+    sec_w = np.empty(max_cand)
+    sec_d2 = np.empty(max_cand)
     for p in range(pos.shape[0]):
         ci, cj, ck = cells[p, 0], cells[p, 1], cells[p, 2]
         # the particle's x brought into the period around its cell
@@ -124,37 +137,53 @@ def spread(pos: np.ndarray, volume: np.ndarray, force: np.ndarray, cells: np.nda
         xp = pos[p, 0] - period * math.floor((pos[p, 0] - xc) / period + 0.5)
         yp, zp = pos[p, 1], pos[p, 2]
         c = cj * (nk - 1) + ck
+        q0, q1 = cand_start[c], cand_start[c + 1]
+        for a in range(n_planes):
+            g = ci - window + a
+            wraps = g // n_global
+            dx = plane_x[g - wraps * n_global] + wraps * period - xp
+            ax_d2[a] = dx * dx
+            ax_w[a] = math.exp(-dx * dx * inv_b2) if dx * dx < cut2 else 0.0
+            ax_l[a] = _local_plane(g, n_global, i_offset, ni, halo)
+        for q in range(q0, q1):
+            node = cand_nodes[q]
+            j = node // nk
+            k = node - j * nk
+            dy = section[j, k, 0] - yp
+            dz = section[j, k, 1] - zp
+            d2 = dy * dy + dz * dz
+            sec_d2[q - q0] = d2
+            sec_w[q - q0] = section_volume[j, k] * math.exp(-d2 * inv_b2) if d2 < cut2 else 0.0
         total = 0.0
-        for sweep in range(2):
-            out_of_buffer = False
-            for g in range(ci - window, ci + window + 2):
-                wraps = g // n_global
-                dx = plane_x[g - wraps * n_global] + wraps * period - xp
-                if dx * dx >= cut2:
+        for a in range(n_planes):
+            if ax_w[a] == 0.0:
+                continue
+            for q in range(q1 - q0):
+                if ax_d2[a] + sec_d2[q] < cut2:
+                    total += ax_w[a] * sec_w[q]
+        out_of_buffer = False
+        vp = volume[p] / total
+        fx, fy, fz = force[p, 0] / total, force[p, 1] / total, force[p, 2] / total
+        for a in range(n_planes):
+            if ax_w[a] == 0.0:
+                continue
+            lp = ax_l[a]
+            if lp < 0:
+                out_of_buffer = True
+                continue
+            for q in range(q1 - q0):
+                if ax_d2[a] + sec_d2[q] >= cut2:
                     continue
-                lp = _local_plane(g, n_global, i_offset, ni, halo)
-                for q in range(cand_start[c], cand_start[c + 1]):
-                    node = cand_nodes[q]
-                    j = node // nk
-                    k = node - j * nk
-                    dy = section[j, k, 0] - yp
-                    dz = section[j, k, 1] - zp
-                    r2 = dx * dx + dy * dy + dz * dz
-                    if r2 >= cut2:
-                        continue
-                    w = section_volume[j, k] * math.exp(-r2 * inv_b2)
-                    if sweep == 0:
-                        total += w
-                    elif lp < 0:
-                        out_of_buffer = True
-                    else:
-                        s = w / total
-                        solid[lp, j, k] += s * volume[p]
-                        source[0, lp, j, k] += s * force[p, 0]
-                        source[1, lp, j, k] += s * force[p, 1]
-                        source[2, lp, j, k] += s * force[p, 2]
-            if out_of_buffer:
-                lost += 1
+                w = ax_w[a] * sec_w[q]
+                node = cand_nodes[q0 + q]
+                j = node // nk
+                k = node - j * nk
+                solid[lp, j, k] += w * vp
+                source[0, lp, j, k] += w * fx
+                source[1, lp, j, k] += w * fy
+                source[2, lp, j, k] += w * fz
+        if out_of_buffer:
+            lost += 1
     return lost
 
 

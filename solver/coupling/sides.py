@@ -141,15 +141,18 @@ class ParticleSide:
 
         Returns
         -------
-        solid (ni, nj, nk), m³, and source (3, ni, nj, nk), N: the deposited solid volume
-        and force on the liquid after each chunk, averaged over the chunks.
+        solid (ni, nj, nk), m³, and source (3, ni, nj, nk), N: the solid volume at the
+        interval's end and the force on the liquid averaged over its chunks, deposited
+        once, at the particles' positions at the end (they move a small fraction of the
+        kernel's width in an interval; the sums are exact wherever they are deposited).
         """
         clock = time.perf_counter
         cfg, dem = self.cfg, self.particles
         chunk = cfg.substeps // cfg.force_updates
         tau = chunk * dem.dt
-        solid_sum = source_sum = None
         t_start = dem.time
+        p, n, _ = self._rows()
+        p.coupling_reaction[:n] = 0.0
         for c in range(cfg.force_updates):
             ta = clock()
             self._set_forces(level_a, level_b, float(weights[c]), t_start + (c + 0.5) * tau)
@@ -157,17 +160,19 @@ class ParticleSide:
             dem.run(chunk)
             tc = clock()
             p, n, species = self._rows()
-            # what the particle felt from drag, lift and added mass over the chunk
+            # what the particle felt from drag, lift and added mass over the chunk; the
+            # liquid gets the opposite, averaged over the chunks (a per-particle field, so
+            # it follows the particle through sorting and migration)
             felt = (p.coupling_force[:n]
                     - self.added_mass_s[species, None] * (p.vel[:n] - p.vel_ref[:n]) / tau)
-            solid, source = self._deposit(-felt)
-            if solid_sum is None:
-                solid_sum, source_sum = np.zeros_like(solid), np.zeros_like(source)
-            solid_sum += solid
-            source_sum += source
+            p.coupling_reaction[:n] -= felt / cfg.force_updates
             self.timers["dem"] += tc - tb
             self.timers["coupling"] += (tb - ta) + (clock() - tc)
-        return solid_sum / cfg.force_updates, source_sum / cfg.force_updates
+        ta = clock()
+        p, n, _ = self._rows()
+        solid, source = self._deposit(p.coupling_reaction[:n])
+        self.timers["coupling"] += clock() - ta
+        return solid, source
 
     def _set_forces(self, level_a: np.ndarray, level_b: np.ndarray, s: float,
                     t: float) -> None:
