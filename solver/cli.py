@@ -1,9 +1,11 @@
-"""The ``segsim`` command line: ``segsim validate`` and ``segsim run``.
+"""The ``segsim`` command line: ``segsim validate``, ``segsim run`` and ``segsim plot``.
 
 Exit codes of ``segsim validate`` (docs/cli.md): 0 every measurement passed; 1 at least one
 failed (all are still run and printed); 2 a usage error: an unknown case name, a malformed
 ``--set`` (no ``=``, a parameter no named case has, a value of the wrong type, or one the
 case rejects), or a bad option. ``segsim run``: see :func:`solver.cases.run.run_case_file`.
+``segsim plot OUT``: 0 the figures were written (their paths printed); 2 OUT has no metrics
+store (the message names the path).
 """
 
 from __future__ import annotations
@@ -109,6 +111,19 @@ def cmd_run(args: argparse.Namespace) -> int:
     return run_case_file(args.case, ranks=args.ranks, out=args.out, resume=args.resume)
 
 
+def cmd_plot(args: argparse.Namespace) -> int:
+    from solver.plot import plot_run
+
+    try:
+        paths = plot_run(args.out)
+    except FileNotFoundError as exc:
+        print(f"segsim: {exc}", file=sys.stderr)
+        return 2
+    for p in paths:
+        print(p)
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="segsim", description=__doc__)
     sub = p.add_subparsers(dest="command", required=True)
@@ -130,6 +145,11 @@ def build_parser() -> argparse.ArgumentParser:
                    help="continue the unfinished run in the output directory from its "
                         "last checkpoint")
     r.set_defaults(func=cmd_run)
+
+    pl = sub.add_parser("plot", help="figures of a run's segregation metrics (PNG)")
+    pl.add_argument("out", metavar="OUT", help="the run's output directory (with "
+                    "metrics.zarr); the figures go into OUT/figures/")
+    pl.set_defaults(func=cmd_plot)
     return p
 
 

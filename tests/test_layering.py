@@ -4,6 +4,8 @@ The physics packages (``solver.dem``, ``solver.grid``, ``solver.fluid``, and the
 two of them, ``solver.coupling``, its concurrent layout included) never import the
 validation cases, the case layer, the CLI or mpi4py: MPI lives in ``solver.parallel`` and
 the entry points, and a physics module must be importable (and testable) without either.
+The segregation diagnostics (``solver.diagnostics``) follow the same rule, and import
+neither matplotlib nor ``solver.plot``.
 """
 
 from __future__ import annotations
@@ -16,9 +18,9 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1] / "solver"
-PHYSICS = ("dem", "grid", "fluid", "coupling")
+PHYSICS = ("dem", "grid", "fluid", "coupling", "diagnostics")
 FORBIDDEN = ("mpi4py", "solver.validation", "solver.cases", "solver.cli", "service",
-             "matplotlib")
+             "matplotlib", "solver.plot")
 
 
 def _imports(path: Path) -> list[str]:
@@ -42,9 +44,11 @@ def test_physics_modules_import_nothing_above_them(package):
 def test_importing_the_physics_loads_no_mpi_and_no_validation():
     code = ("import sys, solver.dem, solver.grid, solver.fluid, solver.coupling.coupled\n"
             "import solver.coupling.concurrent\n"
+            "import solver.diagnostics.segregation\n"
             "print('\\n'.join(sorted(sys.modules)))")
     loaded = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                             check=True).stdout.split()
     assert "solver.fluid.solver" in loaded          # the import did load the physics
+    assert "solver.diagnostics.segregation" in loaded
     bad = [m for m in loaded if m.startswith(FORBIDDEN)]
     assert not bad, bad

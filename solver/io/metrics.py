@@ -1,0 +1,289 @@
+"""The segregation metrics store ``OUT/metrics.zarr`` (zarr 3), appended as a run goes.
+
+Layout (xarray's zarr conventions: each array's ``dimension_names`` are its dimensions)::
+
+    metrics.zarr/           attrs: case (the case spec, JSON), segsim_version, created (UTC),
+                                   complete (bool), pipe_diameter (m), pipe_length (m),
+                                   period (s, if given), and the caller's metric settings
+      time       (time,)                  float64 s    output times, strictly increasing
+      t_over_T   (time,)                  float64 1    time / period (only with a period)
+      species    (species,)               str          species names
+      diameter   (species,)               float64 m
+      band       (band,)                  float64 m    centre height z_b of each band
+      x          (x,)                     float64 m    centre of each axial bin
+      distribution         (time, species, band)   %
+      distribution_change  (time, species, band)   %  (percentage points from t = 0)
+      mean_height          (time, species)         m
+      segregation_index    (time,)                 1
+      visible_fraction     (time, species)         1
+      visible_area_fraction (time, species)        1
+      surface_height       (time, x)               m
+
+Every array carries ``units`` and ``long_name`` attributes. The metrics themselves are
+computed by :mod:`solver.diagnostics.segregation` (keys :data:`VARIABLES`); this module only
+stores them.
+
+One writer (zarr has no synchronizers). The time arrays are chunked one time per chunk, so
+an append writes new chunk files and never rewrites an earlier one. Each append resizes the
+arrays, writes the new row and then re-writes the consolidated metadata (one file, replaced
+atomically): a reader of the consolidated metadata — ``xarray.open_zarr(path)``, and both
+readers here — sees every array at the length of the last completed append, during the run
+and after a crash alike. (``consolidated=False`` reads the arrays' own metadata, which
+during an append, or after a crash inside one, may disagree on the length of ``time``.)
+The store is built under a temporary name and renamed into place, so it never appears
+half made.
+"""
+
+from __future__ import annotations
+
+import datetime as _dt
+import json
+import os
+import shutil
+import warnings
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from types import TracebackType
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+import zarr
+from numpy.typing import ArrayLike
+
+import solver
+
+if TYPE_CHECKING:
+    import xarray
+
+METRICS = "metrics.zarr"
+
+#: Data variables: name -> (dimensions after ``time``, units, long name).
+VARIABLES: dict[str, tuple[tuple[str, ...], str, str]] = {
+    "distribution": (("species", "band"), "%",
+                     "share of the species' grains whose centre height lies in the band"),
+    "distribution_change": (("species", "band"), "%",
+                            "change of the distribution from t = 0 (percentage points)"),
+    "mean_height": (("species",), "m",
+                    "mean centre height of the species' grains above the pipe bottom"),
+    "segregation_index": ((), "1",
+                          "(mean height of the large grains - of the small) / mean of "
+                          "their diameters"),
+    "visible_fraction": (("species",), "1",
+                         "share of the species among the grains visible from above"),
+    "visible_area_fraction": (("species",), "1",
+                              "share of the top view's covered area showing the species"),
+    "surface_height": (("x",), "m", "bed-surface height above the pipe bottom"),
+}
+
+#: Coordinates: name -> (dimension, units, long name).
+COORDINATES: dict[str, tuple[str, str, str]] = {
+    "time": ("time", "s", "time since the drive started"),
+    "t_over_T": ("time", "1", "time / drive period"),
+    "species": ("species", "1", "species name"),
+    "diameter": ("species", "m", "grain diameter"),
+    "band": ("band", "m", "centre height of the band above the pipe bottom"),
+    "x": ("x", "m", "axial bin centre"),
+}
+
+_CONSOLIDATED_WARNING = "Consolidated metadata is currently not part"
+
+
+def _consolidate(path: Path) -> None:
+    # Consolidated metadata is not (yet) in the zarr 3 spec; zarr warns on every call. We
+    # rely on it as the atomic record of the arrays' lengths (module docstring).
+    with warnings.catch_warnings():
+        warnings.filterwarnings("ignore", message=_CONSOLIDATED_WARNING)
+        zarr.consolidate_metadata(str(path))
+
+
+def _open_consolidated(path: Path, mode: str) -> zarr.Group:
+    try:
+        return zarr.open_group(str(path), mode=mode, use_consolidated=True, zarr_format=3)
+    except (FileNotFoundError, ValueError, KeyError) as exc:
+        raise FileNotFoundError(f"{path}: not a metrics store ({exc})") from None
+
+
+def _create(path: Path, attrs: dict[str, Any], fixed: dict[str, np.ndarray],
+            growing: list[str], sizes: dict[str, int]) -> None:
+    """Lay out an empty store at ``path``: the fixed coordinates written, the arrays along
+    ``time`` at length 0, one time per chunk."""
+    shutil.rmtree(path, ignore_errors=True)
+    root = zarr.open_group(str(path), mode="w", zarr_format=3, attributes=attrs)
+    for name, data in fixed.items():
+        dim, units, long_name = COORDINATES[name]
+        a = root.create_array(name, shape=data.shape,
+                              dtype=str if name == "species" else np.float64,
+                              dimension_names=(dim,),
+                              attributes={"units": units, "long_name": long_name})
+        a[:] = data
+    for name in growing:
+        if name in VARIABLES:
+            dims, units, long_name = VARIABLES[name]
+        else:
+            dims = ()
+            _, units, long_name = COORDINATES[name]
+        shape = tuple(sizes[d] for d in dims)
+        attributes = {"units": units, "long_name": long_name}
+        # The non-dimension coordinates, named as xarray's (CF) decoding expects.
+        extra = [c for c in ("t_over_T", "diameter")
+                 if (c in growing or c in fixed) and COORDINATES[c][0] in ("time", *dims)]
+        if name in VARIABLES and extra:
+            attributes["coordinates"] = " ".join(extra)
+        root.create_array(name, shape=(0, *shape), chunks=(1, *shape), dtype=np.float64,
+                          fill_value=np.nan, dimension_names=("time", *dims),
+                          attributes=attributes)
+
+
+class MetricsWriter:
+    """Create ``<directory>/metrics.zarr`` and append the metrics of one time at a time.
+
+    Use as a context manager: leaving the block normally marks the store complete; leaving
+    it by an exception leaves ``complete`` False (the times written stay readable).
+
+    Parameters
+    ----------
+    directory : output directory (must exist); an existing ``metrics.zarr`` is replaced
+    species : (S,) names
+    species_diameter : (S,) m
+    pipe_diameter, pipe_length : D, L (m)
+    band : (nb,) m, band centre heights (``segregation.band_centres``)
+    x : (nx,) m, axial bin centres (``segregation.axial_bin_centres``)
+    case : the case spec, any JSON-able dict (stored as the ``case`` attribute)
+    period : drive period T (s): adds ``t_over_T``; None for a run without one
+    attrs : further store attributes (e.g. the band and bin widths), JSON-able
+    """
+
+    def __init__(self, directory: str | os.PathLike[str], *, species: Sequence[str],
+                 species_diameter: ArrayLike, pipe_diameter: float, pipe_length: float,
+                 band: ArrayLike, x: ArrayLike, case: Mapping[str, Any],
+                 period: float | None = None, attrs: Mapping[str, Any] | None = None):
+        self.path = Path(directory) / METRICS
+        if period is not None and not period > 0:
+            raise ValueError(f"period must be > 0 s, got {period}")
+        self.period = None if period is None else float(period)
+        self.count = 0
+        self._last = -np.inf
+        names = [str(s) for s in species]
+        diameter = np.asarray(species_diameter, dtype=np.float64).ravel()
+        if diameter.size != len(names):
+            raise ValueError(f"{len(names)} species names but {diameter.size} diameters")
+        self._sizes = {"species": len(names), "band": np.size(band), "x": np.size(x)}
+        root_attrs = {"case": dict(case), "segsim_version": solver.__version__,
+                      "created": _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"),
+                      "pipe_diameter": float(pipe_diameter), "pipe_length": float(pipe_length),
+                      **({} if period is None else {"period": self.period}),
+                      **dict(attrs or {}), "complete": False}
+        try:
+            json.dumps(root_attrs, allow_nan=False)
+        except (TypeError, ValueError) as exc:
+            raise ValueError(f"metrics store attributes must be JSON: {exc}") from None
+
+        tmp = self.path.with_name(self.path.name + ".new")
+        fixed = {"species": np.array(names, dtype=str), "diameter": diameter,
+                 "band": np.asarray(band, dtype=np.float64).ravel(),
+                 "x": np.asarray(x, dtype=np.float64).ravel()}
+        growing = ["time", *(["t_over_T"] if period is not None else []), *VARIABLES]
+        _create(tmp, root_attrs, fixed, growing, self._sizes)
+        _consolidate(tmp)
+        if self.path.exists():
+            shutil.rmtree(self.path)
+        os.replace(tmp, self.path)
+        self._root: zarr.Group | None = zarr.open_group(str(self.path), mode="r+",
+                                                        zarr_format=3)
+        self._arrays = {name: self._root[name] for name in growing}
+
+    def append(self, time: float, metrics: Mapping[str, ArrayLike]) -> None:
+        """Append the metrics of one output time.
+
+        Parameters
+        ----------
+        time : s, later than the last appended
+        metrics : every key of :data:`VARIABLES` (``segregation.segregation_metrics``
+            gives exactly these), each of its shape without ``time``
+
+        Raises
+        ------
+        ValueError
+            on a missing or unknown key, a wrong shape, or a time not after the last.
+        """
+        if self._root is None:
+            raise RuntimeError(f"{self.path}: the metrics store is closed")
+        missing, extra = set(VARIABLES) - set(metrics), set(metrics) - set(VARIABLES)
+        if missing or extra:
+            raise ValueError(f"metrics: missing {sorted(missing)}, unknown {sorted(extra)}")
+        if not time > self._last:
+            raise ValueError(f"time {time} s is not after the last appended ({self._last} s)")
+        rows: dict[str, np.ndarray] = {"time": np.asarray(time, dtype=np.float64)}
+        if self.period is not None:
+            rows["t_over_T"] = np.asarray(time / self.period)
+        for name, (dims, _, _) in VARIABLES.items():
+            value = np.asarray(metrics[name], dtype=np.float64)
+            shape = tuple(self._sizes[d] for d in dims)
+            if value.shape != shape:
+                raise ValueError(f"metrics[{name!r}]: shape {value.shape}, expected {shape} "
+                                 f"({', '.join(dims) or 'scalar'})")
+            rows[name] = value
+        n = self.count
+        for name, a in self._arrays.items():
+            a.resize((n + 1, *a.shape[1:]))
+            a[n] = rows[name]
+        # Last: the consolidated metadata is what readers take the length of time from.
+        _consolidate(self.path)
+        self.count = n + 1
+        self._last = float(time)
+
+    def close(self, complete: bool = True) -> Path:
+        """Mark the store ``complete`` (or not) and stop writing. Returns its path."""
+        if self._root is not None:
+            self._root = None
+            # Through the consolidated view, so that the root metadata is written once,
+            # attributes and consolidated lengths together.
+            g = _open_consolidated(self.path, "r+")
+            g.attrs["complete"] = bool(complete)
+        return self.path
+
+    def __enter__(self) -> MetricsWriter:
+        return self
+
+    def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,
+                 tb: TracebackType | None) -> None:
+        self.close(complete=exc_type is None)
+
+
+def read_metrics(path: str | os.PathLike[str]) -> dict[str, Any]:
+    """The store as plain numpy: every coordinate and variable by name, and ``attrs``.
+
+    ``species`` is a list of str; the rest are float64 arrays (shapes in the module
+    docstring); ``attrs`` the store attributes (``case`` a dict). Reads the consolidated
+    metadata, so a store being written, or left by a crashed run, reads up to its last
+    completed append.
+
+    Raises
+    ------
+    FileNotFoundError
+        naming the path, if it is not a metrics store.
+    """
+    p = Path(path)
+    g = _open_consolidated(p, "r")
+    out: dict[str, Any] = {"attrs": dict(g.attrs)}
+    for name in (*COORDINATES, *VARIABLES):
+        if name in g:
+            data = g[name][...]
+            out[name] = [str(s) for s in data] if name == "species" else np.asarray(data)
+    return out
+
+
+def open_metrics(path: str | os.PathLike[str]) -> xarray.Dataset:
+    """The store as an :class:`xarray.Dataset` (lazy, dask-backed), from the consolidated
+    metadata as :func:`read_metrics`.
+
+    Equivalent to ``xarray.open_zarr(path)``; the coordinates are ``time``, ``species``,
+    ``band``, ``x`` (and ``t_over_T``, ``diameter``). Raises FileNotFoundError naming the
+    path if it is not a metrics store.
+    """
+    # xarray (and pandas under it) cost ~0.5 s to import: not for a run that only writes.
+    import xarray
+
+    p = Path(path)
+    _open_consolidated(p, "r")       # the clear error for a missing or foreign store
+    return xarray.open_zarr(str(p), consolidated=True, zarr_format=3)

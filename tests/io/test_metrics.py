@@ -1,0 +1,170 @@
+"""The metrics store: written one time at a time, read back by xarray during and after the
+run, and after a crash."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+import textwrap
+
+import numpy as np
+import pytest
+import xarray as xr
+
+import solver
+from solver.diagnostics import segregation as seg
+from solver.io.metrics import METRICS, VARIABLES, MetricsWriter, open_metrics, read_metrics
+
+R, L = 0.025, 0.09
+D = np.array([0.002, 0.003])
+CASE = {"case": {"name": "demo", "kind": "dem-settling"},
+        "species": [{"name": "S", "diameter": 0.002}, {"name": "L", "diameter": 0.003}]}
+PERIOD = 0.18
+
+
+def arrangement(k: int) -> tuple[np.ndarray, np.ndarray]:
+    """A random bed whose L grains rise by k mm: a different row of metrics per k."""
+    rng = np.random.default_rng(k)
+    n = 400
+    sp = (rng.random(n) < 1 / 3).astype(np.int64)
+    pos = np.stack([L * rng.random(n), 0.02 * (rng.random(n) - 0.5),
+                    -R + 0.0015 + 0.008 * rng.random(n) + 1e-3 * k * sp], axis=1)
+    return pos, sp
+
+
+def writer(directory, period=PERIOD) -> MetricsWriter:
+    return MetricsWriter(directory, species=["S", "L"], species_diameter=D,
+                         pipe_diameter=2 * R, pipe_length=L, band=seg.band_centres(R),
+                         x=seg.axial_bin_centres(L, D.max()), case=CASE, period=period,
+                         attrs={"band_width": seg.BAND_WIDTH, "large_species": "L"})
+
+
+def rows(n: int) -> list[dict[str, np.ndarray]]:
+    first = seg.segregation_metrics(*arrangement(0), D, R, L)
+    return [seg.segregation_metrics(*arrangement(k), D, R, L,
+                                    initial=first["distribution"]) for k in range(n)]
+
+
+def test_xarray_reads_the_store_during_and_after_the_run(tmp_path):
+    times = [0.0, 0.09, 0.18]
+    expected = rows(3)
+    w = writer(tmp_path)
+    path = tmp_path / METRICS
+    assert xr.open_zarr(path).sizes["time"] == 0          # readable before any append
+    for k, (t, m) in enumerate(zip(times, expected, strict=True)):
+        w.append(t, m)
+        ds = xr.open_zarr(path)                            # the run is still going
+        assert np.allclose(ds["time"], times[:k + 1])
+        assert np.allclose(ds["segregation_index"][-1], m["segregation_index"])
+        ds = xr.open_zarr(path, consolidated=False)        # between appends: consistent
+        assert ds.sizes["time"] == k + 1
+        assert not ds.attrs["complete"]
+    assert w.close() == path
+
+    ds = open_metrics(path)
+    assert ds.attrs["complete"] and ds.attrs["case"] == CASE
+    assert ds.attrs["segsim_version"] == solver.__version__
+    assert ds.attrs["period"] == PERIOD and ds.attrs["large_species"] == "L"
+    assert list(ds["species"].values) == ["S", "L"]
+    assert np.allclose(ds["band"], seg.band_centres(R))
+    assert np.allclose(ds["t_over_T"], np.array(times) / PERIOD)
+    assert set(ds.coords) == {"time", "t_over_T", "species", "diameter", "band", "x"}
+    for name, (dims, units, long_name) in VARIABLES.items():
+        assert ds[name].dims == ("time", *dims)
+        assert ds[name].attrs["units"] == units and ds[name].attrs["long_name"] == long_name
+        for k in range(3):
+            assert np.allclose(ds[name][k], expected[k][name], equal_nan=True)
+    assert ds["time"].attrs["units"] == "s" and ds["band"].attrs["units"] == "m"
+    # Labelled selection works on the coordinates.
+    assert float(ds["mean_height"].sel(species="L").isel(time=-1)) == pytest.approx(
+        expected[-1]["mean_height"][1])
+
+
+def test_read_metrics_gives_plain_numpy(tmp_path):
+    expected = rows(2)
+    with writer(tmp_path, period=None) as w:
+        for t, m in zip((0.0, 0.5), expected, strict=True):
+            w.append(t, m)
+    data = read_metrics(tmp_path / METRICS)
+    assert "t_over_T" not in data and "period" not in data["attrs"]
+    assert data["species"] == ["S", "L"] and np.allclose(data["diameter"], D)
+    assert data["distribution"].shape == (2, 2, 50)
+    assert np.allclose(data["surface_height"][1], expected[1]["surface_height"])
+    assert data["attrs"]["complete"] is True
+    json.dumps(data["attrs"])      # as the HTTP service will send it
+
+
+def test_a_crashed_run_reads_up_to_its_last_complete_append(tmp_path):
+    # Two appends, then the process dies inside the third, after some of its arrays were
+    # resized and written: no close, no cleanup.
+    code = textwrap.dedent(f"""
+        import os
+        import numpy as np
+        from solver.diagnostics import segregation as seg
+        from solver.io.metrics import MetricsWriter
+        R, L, D = {R!r}, {L!r}, np.array({D.tolist()!r})
+        w = MetricsWriter({str(tmp_path)!r}, species=["S", "L"], species_diameter=D,
+                          pipe_diameter=2 * R, pipe_length=L, band=seg.band_centres(R),
+                          x=seg.axial_bin_centres(L, D.max()), case={{}}, period=0.18)
+        rng = np.random.default_rng(0)
+        pos = np.stack([L * rng.random(50), np.zeros(50), -R + 0.002 + 0.01 * rng.random(50)],
+                       axis=1)
+        for t in (0.0, 0.1):
+            w.append(t, seg.segregation_metrics(pos, np.arange(50) % 2, D, R, L))
+        for name in ("time", "distribution"):
+            a = w._arrays[name]
+            a.resize((3, *a.shape[1:]))
+            a[2] = 7.0
+        os._exit(1)
+    """)
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert r.returncode == 1, r.stderr
+    data = read_metrics(tmp_path / METRICS)
+    assert np.allclose(data["time"], [0.0, 0.1]) and data["distribution"].shape[0] == 2
+    assert data["attrs"]["complete"] is False
+    ds = xr.open_zarr(tmp_path / METRICS)
+    assert ds.sizes["time"] == 2 and not ds.attrs["complete"]
+    assert np.isfinite(ds["distribution"].values[:, 0]).all()
+
+
+def test_an_exception_leaves_the_store_incomplete_but_readable(tmp_path):
+    with pytest.raises(RuntimeError), writer(tmp_path) as w:
+        w.append(0.0, rows(1)[0])
+        raise RuntimeError("solver blew up")
+    ds = open_metrics(tmp_path / METRICS)
+    assert ds.sizes["time"] == 1 and not ds.attrs["complete"]
+
+
+def test_append_refuses_bad_rows(tmp_path):
+    w = writer(tmp_path)
+    m = rows(1)[0]
+    with pytest.raises(ValueError, match="missing"):
+        w.append(0.0, {k: v for k, v in m.items() if k != "mean_height"})
+    with pytest.raises(ValueError, match="surface_height"):
+        w.append(0.0, {**m, "surface_height": np.zeros(7)})
+    w.append(0.0, m)
+    with pytest.raises(ValueError, match="not after"):
+        w.append(0.0, m)
+    w.close()
+    with pytest.raises(RuntimeError, match="closed"):
+        w.append(1.0, m)
+    assert read_metrics(tmp_path / METRICS)["time"].size == 1
+
+
+def test_the_case_must_be_json_and_a_rerun_replaces_the_store(tmp_path):
+    with pytest.raises(ValueError, match="JSON"):
+        MetricsWriter(tmp_path, species=["S"], species_diameter=[0.002], pipe_diameter=0.05,
+                      pipe_length=0.09, band=[0.0005], x=[0.045], case={"bad": object()})
+    with writer(tmp_path) as w:
+        w.append(0.0, rows(1)[0])
+    with writer(tmp_path):
+        pass
+    assert read_metrics(tmp_path / METRICS)["time"].size == 0
+    assert sorted(p.name for p in tmp_path.iterdir()) == [METRICS]   # no temporary left
+
+
+def test_a_missing_store_is_named(tmp_path):
+    for read in (read_metrics, open_metrics):
+        with pytest.raises(FileNotFoundError, match=str(tmp_path / "nothing")):
+            read(tmp_path / "nothing")
