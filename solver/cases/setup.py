@@ -136,3 +136,37 @@ def coupled_model(grid: PeriodicGrid, species: list, contact, *, fluid_config=No
                     comm=comm if comm is not None and comm.Get_size() > 1 else None,
                     slab_bounds=bounds)
     return Model(grid, wall_mesh, particles=dem, liquid=liquid, coupling=coupling)
+
+
+def build_coupled_model(spec: CaseSpec, grid: PeriodicGrid, comm: Communicator | None = None
+                        ) -> Model:
+    """The coupled model of an oscillating-flow case: liquid at rest, no particles yet.
+
+    The liquid from ``[liquid]`` (k–ε with θ = 1, backward Euler, as its validation runs)
+    under the drive of ``[drive]``, the coupling of ``[coupling]``, co-located on the
+    ranks of ``comm``. Under k–ε the liquid at rest starts with k = 1.5 (I U0)² and
+    ε = C_μ^¾ k^1.5 / ℓ (I ``turbulence_intensity``, ℓ ``mixing_length``, default 0.07 D):
+    the standard inlet estimate, which keeps the model from starting at k, ε → 0, where
+    ν_t = C_μ k²/ε is undetermined (a start from 1e-8 blew up within T/4 in the reference
+    bed).
+    """
+    from solver.cases.schema import DriveSection, LiquidSection, to_coupling
+    from solver.fluid.solver import FluidConfig, oscillating_drive
+    from solver.reference import GRAVITY
+
+    liquid = spec.liquid or LiquidSection()
+    drive = spec.drive or DriveSection()
+    turbulent = liquid.turbulence == "k-epsilon"
+    config = FluidConfig(nu=liquid.viscosity, rho=liquid.density,
+                         turbulence=liquid.turbulence, theta=1.0 if turbulent else 0.5)
+    model = coupled_model(grid, to_species(spec), to_contact(spec), fluid_config=config,
+                          drive=oscillating_drive(drive.u0, drive.period),
+                          gravity=(0.0, 0.0, -GRAVITY), dem_dt=spec.run.dt,
+                          coupling=to_coupling(spec), comm=comm)
+    if turbulent:
+        c = config.kepsilon
+        k0 = max(1.5 * (liquid.turbulence_intensity * drive.u0) ** 2, c.k_min)
+        length = liquid.mixing_length or 0.07 * spec.geometry.pipe_diameter
+        model.liquid.k[:] = k0
+        model.liquid.eps[:] = max(c.c_mu**0.75 * k0**1.5 / length, c.eps_min)
+    return model

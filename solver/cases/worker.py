@@ -165,6 +165,11 @@ def run_worker(case_path: str, out: str, comm: Communicator, resume: bool = Fals
     except ValueError as exc:
         _rank0_print(comm, f"{case_path}: {exc}")
         return EXIT_INVALID
+    if spec.coupled:
+        from solver.cases.coupled_run import run_coupled
+
+        return run_coupled(spec, case_path, grid, Path(out), comm, resume, ctx, stop,
+                           wall_start)
 
     # Rank 0 checks the output directory (read-only) and inserts the bed, or with --resume
     # reads the checkpoint; the result is broadcast, so every rank adds the same global set

@@ -9,6 +9,9 @@ Layout::
                          loop_state (JSON: the time loop's schedules), ...
     /particles/   one dataset per per-particle field of :data:`solver.dem.particles.FIELDS`,
                   one row per particle (rows rank by rank, each in its owned order)
+    /ranks/       (coupled runs) one uint8 dataset per rank, ``rank_<r>``: that rank's
+                  liquid and coupling state (``Model.state()``), pickled; restorable only on
+                  the same rank count and by the same segsim version
 
 The file is written as ``checkpoint.h5.tmp``, synced to disk and renamed over
 ``checkpoint.h5``, so a run killed while writing always leaves the previous checkpoint whole.
@@ -20,6 +23,7 @@ import datetime as _dt
 import hashlib
 import json
 import os
+import pickle
 from collections.abc import Mapping
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -45,8 +49,11 @@ def case_identity(physics: Mapping[str, Any]) -> tuple[str, str]:
 
 
 def write_checkpoint(path: str | os.PathLike[str], state: DemState,
-                     meta: Mapping[str, Any]) -> None:
-    """Write ``state`` and ``meta`` (HDF5-storable attributes) atomically to ``path``."""
+                     meta: Mapping[str, Any], rank_states: list[Any] | None = None) -> None:
+    """Write ``state`` and ``meta`` (HDF5-storable attributes) atomically to ``path``.
+
+    ``rank_states``: per-rank state objects of a coupled run (pickled, see the layout).
+    """
     p = Path(path)
     tmp = p.with_name(p.name + TMP_SUFFIX)
     with h5py.File(tmp, "w") as f:
@@ -62,6 +69,11 @@ def write_checkpoint(path: str | os.PathLike[str], state: DemState,
         g = f.create_group("particles")
         for name, data in state.fields.items():
             g.create_dataset(name, data=data)
+        if rank_states is not None:
+            r = f.create_group("ranks")
+            for rank, obj in enumerate(rank_states):
+                blob = pickle.dumps(obj, protocol=pickle.HIGHEST_PROTOCOL)
+                r.create_dataset(f"rank_{rank}", data=np.frombuffer(blob, dtype=np.uint8))
     # Synced before the rename: the new name never points at data still in flight.
     fd = os.open(tmp, os.O_RDONLY)
     try:
@@ -97,6 +109,18 @@ def read_checkpoint(path: str | os.PathLike[str]) -> tuple[DemState, dict[str, A
     with h5py.File(path, "r") as f:
         fields = {name: ds[()] for name, ds in f["particles"].items()}
     return DemState(float(meta["time"]), int(meta["step"]), fields), meta
+
+
+def read_rank_states(path: str | os.PathLike[str]) -> list[Any]:
+    """The per-rank states of a coupled run's checkpoint, in rank order ([] if none).
+
+    Only for checkpoints this installation wrote (they are pickles).
+    """
+    with h5py.File(path, "r") as f:
+        if "ranks" not in f:
+            return []
+        g = f["ranks"]
+        return [pickle.loads(g[f"rank_{r}"][()].tobytes()) for r in range(len(g))]
 
 
 def _plain(value: Any) -> Any:

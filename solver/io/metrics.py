@@ -192,6 +192,38 @@ class MetricsWriter:
                                                         zarr_format=3)
         self._arrays = {name: self._root[name] for name in growing}
 
+    @classmethod
+    def resume(cls, directory: str | os.PathLike[str], count: int) -> MetricsWriter:
+        """Reopen an unfinished run's store to append after its first ``count`` times.
+
+        Times written after the checkpoint a run resumes from (``count`` of them are
+        older) are dropped, so the resumed run writes them again, identically.
+
+        Raises
+        ------
+        FileNotFoundError
+            naming the path, if there is no store; ValueError if it holds fewer times.
+        """
+        self = cls.__new__(cls)
+        self.path = Path(directory) / METRICS
+        g = _open_consolidated(self.path, "r+")
+        have = int(g["time"].shape[0])
+        if count > have:
+            raise ValueError(f"{self.path}: holds {have} times, the checkpoint expects "
+                             f"{count}")
+        self.period = g.attrs.get("period")
+        growing = ["time", *(["t_over_T"] if "t_over_T" in g else []), *VARIABLES]
+        self._sizes = {"species": int(g["species"].shape[0]), "band": int(g["band"].shape[0]),
+                       "x": int(g["x"].shape[0])}
+        self._root = zarr.open_group(str(self.path), mode="r+", zarr_format=3)
+        self._arrays = {name: self._root[name] for name in growing}
+        for a in self._arrays.values():
+            a.resize((count, *a.shape[1:]))
+        _consolidate(self.path)
+        self.count = count
+        self._last = float(self._arrays["time"][count - 1]) if count else -np.inf
+        return self
+
     def append(self, time: float, metrics: Mapping[str, ArrayLike]) -> None:
         """Append the metrics of one output time.
 

@@ -168,3 +168,34 @@ def test_a_missing_store_is_named(tmp_path):
     for read in (read_metrics, open_metrics):
         with pytest.raises(FileNotFoundError, match=str(tmp_path / "nothing")):
             read(tmp_path / "nothing")
+
+
+def test_resume_drops_the_times_after_the_checkpoint(tmp_path):
+    """A resumed run rewrites the times after its checkpoint: the store ends as if the
+    run had never stopped."""
+    from solver.io.metrics import MetricsWriter, read_metrics
+
+    kw = dict(species=["S", "L"], species_diameter=[0.002, 0.003], pipe_diameter=0.05,
+              pipe_length=0.09, band=[0.0005, 0.0015], x=[0.01, 0.03, 0.05], case={"n": 1},
+              period=0.18)
+
+    def metrics(v):
+        return {"distribution": np.full((2, 2), v), "distribution_change": np.zeros((2, 2)),
+                "mean_height": [v, 2 * v], "segregation_index": v,
+                "visible_fraction": [0.5, 0.5], "visible_area_fraction": [0.4, 0.6],
+                "surface_height": [v, v, v]}
+
+    w = MetricsWriter(tmp_path, **kw)
+    for t in range(5):
+        w.append(0.01 * t, metrics(t))
+    w.close(complete=False)
+    w = MetricsWriter.resume(tmp_path, 3)
+    for t in range(3, 6):
+        w.append(0.01 * t, metrics(t))
+    w.close()
+    m = read_metrics(tmp_path / "metrics.zarr")
+    np.testing.assert_array_equal(m["time"], 0.01 * np.arange(6))
+    np.testing.assert_array_equal(m["segregation_index"], np.arange(6.0))
+    np.testing.assert_allclose(m["t_over_T"], 0.01 * np.arange(6) / 0.18)
+    with pytest.raises(ValueError, match="holds 6 times"):
+        MetricsWriter.resume(tmp_path, 7)

@@ -1,0 +1,139 @@
+"""Settled beds, cached by their content: the initial state of an oscillating-flow case.
+
+A bed is the case's random, seeded, non-overlapping insertion (:func:`setup.initial_bed`)
+settled under gravity and buoyancy, DEM only (no liquid motion), until at rest
+(``[bed]``). It depends on the mix, the densities, the geometry and grid (the walls are
+the grid's faces), the contact law, the seed, the DEM step, the settling criteria, the
+liquid's density and the solver version — and on nothing else, so cases that differ
+only in the drive, the coupling or the output share one bed. The key is the sha256 of
+those fields as canonical JSON; the bed is stored as ``<key>.h5`` (the checkpoint
+format, :mod:`solver.io.checkpoint`) in the cache directory: ``$SEGSIM_CACHE/beds``, by
+default ``~/.cache/segsim/beds``. Written atomically, so concurrent runs that settle the
+same bed at the same time both end with a whole file.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+import solver
+from solver.cases.schema import BedSection, CaseSpec, LiquidSection, to_contact, to_species
+
+if TYPE_CHECKING:
+    from solver.dem.particles import DemState
+    from solver.grid.domain import PeriodicGrid
+    from solver.parallel.comm import Communicator
+
+
+def cache_dir() -> Path:
+    """Where settled beds are kept: ``$SEGSIM_CACHE/beds`` or ``~/.cache/segsim/beds``."""
+    root = os.environ.get("SEGSIM_CACHE")
+    base = Path(root) if root else Path.home() / ".cache" / "segsim"
+    return base / "beds"
+
+
+def bed_identity(spec: CaseSpec) -> dict[str, Any]:
+    """The fields a settled bed depends on (module docstring), as plain data."""
+    data = spec.model_dump(mode="json")
+    return {
+        "species": data["species"], "geometry": data["geometry"], "contact": data["contact"],
+        "seed": spec.run.seed, "dt": spec.run.dt,
+        "bed": (spec.bed or BedSection()).model_dump(mode="json"),
+        "liquid_density": (spec.liquid or LiquidSection()).density,
+        "segsim_version": solver.__version__,
+    }
+
+
+def bed_key(spec: CaseSpec) -> str:
+    """sha256 hex of :func:`bed_identity` as canonical JSON."""
+    text = json.dumps(bed_identity(spec), sort_keys=True, separators=(",", ":"))
+    return hashlib.sha256(text.encode()).hexdigest()
+
+
+def settle_bed(spec: CaseSpec, grid: PeriodicGrid, comm: Communicator | None = None,
+               progress=None) -> DemState:
+    """Insert and settle the case's bed, DEM only (collective over ``comm``).
+
+    Gravity acts on every grain and the liquid's buoyancy ρf V_p g is an external force per
+    grain, so each species settles under its own submerged weight. Returns the global
+    state (on rank 0; None elsewhere) at time 0 with the velocities zeroed.
+    """
+    from solver.cases.setup import initial_bed
+    from solver.dem.insertion import settle
+    from solver.dem.particles import DemState, ParticleBox
+    from solver.dem.system import DemSystem
+    from solver.dem.walls import WallMesh
+    from solver.grid.walls import periodic_extent, wall_quads
+    from solver.reference import GRAVITY
+
+    bed = spec.bed or BedSection()
+    rho_f = (spec.liquid or LiquidSection()).density
+    x0, length = periodic_extent(grid)
+    species = to_species(spec)
+    system = DemSystem(species, to_contact(spec), ParticleBox(x0, length, periodic=True),
+                       walls=WallMesh(*wall_quads(grid)), gravity=(0.0, 0.0, -GRAVITY),
+                       dt=spec.run.dt,
+                       comm=comm if comm is not None and comm.Get_size() > 1 else None)
+    rank = 0 if comm is None else comm.Get_rank()
+    placed: tuple[str, Any] = ("", None)
+    if rank == 0:
+        try:
+            placed = ("ok", initial_bed(spec, grid))
+        except ValueError as exc:   # the mix does not fit: every rank must hear of it
+            placed = ("invalid", str(exc))
+    if comm is not None:
+        placed = comm.bcast(placed, root=0)
+    if placed[0] != "ok":
+        raise ValueError(placed[1])
+    pos, idx = placed[1]
+    system.add_particles(pos, idx)
+    p = system.p
+    n = p.n_own
+    volume = np.array([np.pi / 6.0 * s.diameter**3 for s in species])
+    p.ext_force[:n] = 0.0
+    p.ext_force[:n, 2] = rho_f * volume[p.species[:n]] * GRAVITY
+    settle(system, ke_per_particle=bed.ke_per_particle, max_time=bed.max_time,
+           progress=progress)
+    state = system.gather_state()
+    if state is None:
+        return None
+    f = state.fields
+    for name in ("vel", "vel_c", "omega", "omega_c", "ext_force", "ext_torque", "force_out"):
+        f[name] = np.zeros_like(f[name])
+    order = np.argsort(f["gid"], kind="stable")
+    return DemState(0.0, 0, {k: v[order] for k, v in f.items()})
+
+
+def settled_bed(spec: CaseSpec, grid: PeriodicGrid, comm: Communicator | None = None,
+                progress=None) -> tuple[DemState | None, bool]:
+    """The case's settled bed from the cache, or settled now and cached (collective).
+
+    Returns (state on rank 0, None elsewhere; True if it came from the cache).
+    """
+    from solver.io import checkpoint as ckpt
+
+    rank = 0 if comm is None else comm.Get_rank()
+    path = cache_dir() / f"{bed_key(spec)}.h5"
+    cached = path.is_file() if rank == 0 else None
+    if comm is not None:
+        cached = comm.bcast(cached, root=0)
+    if cached:
+        if rank != 0:
+            return None, True
+        state, _ = ckpt.read_checkpoint(path)
+        return state, True
+    state = settle_bed(spec, grid, comm, progress)
+    if rank == 0:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        # a unique temporary name per writer, then an atomic rename (module docstring)
+        ckpt.write_checkpoint(path.with_name(f"{path.stem}.{os.getpid()}.h5"), state,
+                              {"bed_identity": json.dumps(bed_identity(spec),
+                                                          sort_keys=True)})
+        os.replace(path.with_name(f"{path.stem}.{os.getpid()}.h5"), path)
+    return state, False

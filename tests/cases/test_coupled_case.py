@@ -1,0 +1,161 @@
+"""An oscillating-flow case end to end: settled bed (cached), coupled run, metrics,
+figures; killed and resumed it finishes with the metrics of an uninterrupted run."""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from solver.io.metrics import read_metrics
+
+CASE = """
+[case]
+name = "tiny_flow"
+kind = "oscillating-flow"
+
+[geometry]
+n_cross = 16
+n_axial = 24
+
+[[species]]
+name = "S"
+diameter = 0.002
+density = 1996.4
+count = 60
+
+[[species]]
+name = "L"
+diameter = 0.003
+density = 1996.4
+count = 30
+
+[contact]
+k_n = 5000.0
+restitution = 0.5
+friction = 0.5
+
+[drive]
+u0 = {u0}
+period = 0.18
+
+[coupling]
+substeps = 100
+force_updates = 4
+
+[bed]
+max_time = 0.3
+
+[run]
+periods = 0.3
+metrics_interval = 0.009
+snapshot_interval = 0.018
+checkpoint_interval = 0.018
+seed = 2
+"""
+
+# Test-only fault injection (loaded by every rank through PYTHONPATH): rank 0 is killed by
+# SIGKILL in its 60th coupled step (t = 27.4 ms; liquid steps of 0.465 ms), after the
+# checkpoint at t = 18 ms and the metrics at 18 and 27 ms: the one at 27 ms was written
+# after the checkpoint and must be dropped and written again on resume.
+KILL = """
+import os
+import signal
+
+from solver.coupling import coupled as _coupled
+
+_step = _coupled.Coupling.step
+_calls = [0]
+
+
+def _killed_step(self):
+    _calls[0] += 1
+    if _calls[0] >= 60 and self.particles.topo.rank == 0:
+        os.kill(os.getpid(), signal.SIGKILL)
+    return _step(self)
+
+
+_coupled.Coupling.step = _killed_step
+"""
+
+
+def segsim(*args: str, cwd: Path, env: dict[str, str]) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "solver.cli", *args], cwd=cwd,
+                          capture_output=True, text=True, timeout=300, env=env)
+
+
+@pytest.fixture(scope="module")
+def work(tmp_path_factory) -> tuple[Path, dict[str, str]]:
+    root = tmp_path_factory.mktemp("coupled_case")
+    (root / "case.toml").write_text(CASE.format(u0=0.15))
+    (root / "hook").mkdir()
+    (root / "hook" / "sitecustomize.py").write_text(KILL)
+    env = {**os.environ, "SEGSIM_CACHE": str(root / "cache")}
+    proc = segsim("run", "case.toml", "--ranks", "1", "--out", "ref", cwd=root, env=env)
+    assert proc.returncode == 0, proc.stderr
+    assert "settled bed made" in proc.stderr
+    killed = {**env, "PYTHONPATH": str(root / "hook")}
+    proc = segsim("run", "case.toml", "--ranks", "1", "--out", "killed", cwd=root, env=killed)
+    assert proc.returncode == 1, proc.stderr
+    return root, env
+
+
+@pytest.mark.mpi
+def test_outputs_of_a_finished_run(work):
+    import xarray as xr
+
+    root, _ = work
+    out = root / "ref"
+    assert {"case.toml", "particles.h5", "summary.json", "metrics.zarr", "figures"} <= {
+        p.name for p in out.iterdir()}
+    assert not (out / "checkpoint.h5").exists()
+    ds = xr.open_zarr(out / "metrics.zarr")
+    assert set(ds.dims) == {"time", "species", "band", "x"}
+    assert list(ds["species"].values) == ["S", "L"]
+    assert ds["time"].size == 7 and ds.attrs["complete"] is True
+    assert ds["distribution"].attrs["units"] == "%"
+    np.testing.assert_allclose(ds["distribution"].sum("band"), 100.0)
+    np.testing.assert_allclose(ds["t_over_T"], ds["time"] / 0.18)
+    assert ds.attrs["case"]["drive"]["u0"] == 0.15
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["n_particles"] == 90 and set(summary["phase_s"]) >= {"liquid", "dem"}
+    pngs = sorted(p.name for p in (out / "figures").glob("*.png"))
+    assert {"top_view.png", "segregation.png", "distribution_change.png"} <= set(pngs)
+
+
+@pytest.mark.mpi
+def test_killed_run_resumes_to_the_uninterrupted_metrics(work):
+    root, env = work
+    out = root / "resumed"
+    shutil.copytree(root / "killed", out)
+    assert (out / "checkpoint.h5").exists() and not (out / "summary.json").exists()
+    assert read_metrics(out / "metrics.zarr")["time"].size == 4   # 0, 9, 18, 27 ms
+    proc = segsim("run", "case.toml", "--ranks", "1", "--out", "resumed", "--resume",
+                  cwd=root, env=env)
+    assert proc.returncode == 0, proc.stderr
+    got, want = read_metrics(out / "metrics.zarr"), read_metrics(root / "ref" / "metrics.zarr")
+    for name in ("time", "distribution", "mean_height", "segregation_index",
+                 "visible_fraction", "surface_height"):
+        assert np.array_equal(got[name], want[name], equal_nan=True), name
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["resumed_from"]["time_s"] == pytest.approx(0.018, abs=5e-4)
+
+
+@pytest.mark.mpi
+def test_second_run_reuses_the_settled_bed_and_a_bad_case_names_the_field(work):
+    root, env = work
+    (root / "faster.toml").write_text(CASE.format(u0=0.2).replace("periods = 0.3",
+                                                                   "periods = 0.05"))
+    proc = segsim("run", "faster.toml", "--ranks", "1", "--out", "faster", cwd=root, env=env)
+    assert proc.returncode == 0, proc.stderr
+    assert "settled bed from the cache" in proc.stderr     # only the drive differs
+    (root / "bad.toml").write_text(CASE.format(u0=-0.1))
+    proc = segsim("run", "bad.toml", "--out", "bad", cwd=root, env=env)
+    assert proc.returncode == 2 and "drive.u0: must be >= 0" in proc.stderr
+    assert not (root / "bad").exists()
