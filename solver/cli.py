@@ -108,7 +108,13 @@ def cmd_validate(args: argparse.Namespace) -> int:
 def cmd_run(args: argparse.Namespace) -> int:
     from solver.cases.run import run_case_file
 
-    return run_case_file(args.case, ranks=args.ranks, out=args.out, resume=args.resume)
+    try:
+        overrides = _parse_sets(args.set)
+    except UsageError as exc:
+        print(f"segsim run: {exc}", file=sys.stderr)
+        return 2
+    return run_case_file(args.case, ranks=args.ranks, out=args.out, resume=args.resume,
+                         overrides=overrides)
 
 
 def cmd_plot(args: argparse.Namespace) -> int:
@@ -144,6 +150,9 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--resume", action="store_true",
                    help="continue the unfinished run in the output directory from its "
                         "last checkpoint")
+    r.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                   help="set a case field by its dotted name, e.g. drive.u0=0.2 or "
+                        "species[1].count=400 (repeatable; validated like the file)")
     r.set_defaults(func=cmd_run)
 
     pl = sub.add_parser("plot", help="figures of a run's segregation metrics (PNG)")

@@ -198,7 +198,8 @@ def prepare_output_dir(out_dir: Path, case_path: str | os.PathLike[str]) -> None
 
 
 def run_case_file(path: str | os.PathLike[str], ranks: int | None = None,
-                  out: str | os.PathLike[str] | None = None, resume: bool = False) -> int:
+                  out: str | os.PathLike[str] | None = None, resume: bool = False,
+                  overrides: dict[str, Any] | None = None) -> int:
     """Validate a case file, then run it on ``ranks`` MPI ranks.
 
     Parameters
@@ -208,6 +209,9 @@ def run_case_file(path: str | os.PathLike[str], ranks: int | None = None,
     out : output directory; default ``[output] dir``, else ``runs/<case.name>``
     resume : continue the unfinished run in the output directory from its checkpoint
         (any rank count), instead of starting afresh
+    overrides : fields set by dotted name (``--set drive.u0=0.2``), validated with the
+        file; the case the run uses (and copies into the output directory) is the file
+        with these set
 
     Returns
     -------
@@ -218,7 +222,13 @@ def run_case_file(path: str | os.PathLike[str], ranks: int | None = None,
     """
     path = resolve_case_path(path)
     try:
-        spec = load_case(path, ranks=ranks)
+        if overrides:
+            from solver.cases.schema import apply_overrides, parse_case, read_case_data
+
+            data = apply_overrides(read_case_data(path), overrides, str(path))
+            spec = parse_case(data, f"{path} with --set", ranks=ranks)
+        else:
+            spec = load_case(path, ranks=ranks)
         n = ranks if ranks is not None else (spec.run.ranks or default_ranks())
         out_dir = resolve_output_dir(spec, out)
         if resume:
@@ -245,6 +255,16 @@ def run_case_file(path: str | os.PathLike[str], ranks: int | None = None,
     print(f"segsim: case {spec.case.name!r} from {path} ({spec.n_particles} particles) on "
           f"{n} rank(s) -> {out_dir}", file=sys.stderr, flush=True)
     launched = time.time()
+    effective = None
+    if overrides:
+        import tempfile
+
+        from solver.cases.schema import dump_toml
+
+        # the worker reads (and copies into the output directory) the case as run
+        effective = Path(tempfile.mkdtemp(prefix="segsim-case-")) / Path(path).name
+        effective.write_text(dump_toml(data), encoding="utf-8")
+        path = effective
     try:
         proc = run_mpi(["solver.cases.worker", str(Path(path).absolute()), "--out",
                         str(out_dir), *(["--resume"] if resume else [])], n, check=False,
@@ -261,6 +281,11 @@ def run_case_file(path: str | os.PathLike[str], ranks: int | None = None,
                   "its results are complete", file=sys.stderr)
             return EXIT_OK
         return _report_stop(out_dir, launched, 128 + exc.signum)
+    finally:
+        if effective is not None:   # the output directory holds its copy
+            import shutil
+
+            shutil.rmtree(effective.parent, ignore_errors=True)
     if proc.returncode in (EXIT_OK, EXIT_INVALID):
         return proc.returncode
     if proc.returncode in (EXIT_INTERRUPTED, EXIT_TERMINATED):   # the ranks were signalled

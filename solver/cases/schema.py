@@ -16,8 +16,10 @@ Units are SI throughout: m, kg/m³, s, N/m, J. docs/cli.md lists every field.
 from __future__ import annotations
 
 import difflib
+import json
 import math
 import os
+import re
 import tomllib
 from pathlib import Path
 from typing import TYPE_CHECKING, Annotated, Any, Literal
@@ -463,6 +465,114 @@ def parse_case(data: dict[str, Any], source: str = "<case>", ranks: int | None =
     return spec
 
 
+_INDEX = re.compile(r"^([A-Za-z_][A-Za-z0-9_]*)(?:\[(\d+)\])?$")
+
+
+def apply_overrides(data: dict[str, Any], overrides: dict[str, Any], source: str = "<case>"
+                    ) -> dict[str, Any]:
+    """A copy of the parsed case ``data`` with ``overrides`` set by dotted name.
+
+    Keys like ``drive.u0``, ``run.periods``, ``species[1].count``: each part a table (made
+    if missing) or, with ``[i]``, an entry of an array of tables. The value replaces
+    whatever was there; validation (:func:`parse_case`) then judges it like the file's own.
+
+    Raises
+    ------
+    CaseError
+        naming ``source`` and the key, for a malformed key or an index out of range.
+    """
+    import copy
+
+    out = copy.deepcopy(data)
+    for key, value in overrides.items():
+        parts = key.split(".")
+        node: Any = out
+        for depth, part in enumerate(parts):
+            m = _INDEX.match(part)
+            if m is None:
+                raise CaseError(f"{source}: --set {key}: {part!r} is not a field name "
+                                "(fields are dotted names, e.g. drive.u0 or species[1].count)")
+            name, index = m.group(1), m.group(2)
+            last = depth == len(parts) - 1
+            if not isinstance(node, dict):
+                raise CaseError(f"{source}: --set {key}: {'.'.join(parts[:depth])} is not a "
+                                "table")
+            if index is None:
+                if last:
+                    node[name] = value
+                else:
+                    node = node.setdefault(name, {})
+                continue
+            entries = node.get(name)
+            i = int(index)
+            if not isinstance(entries, list) or i >= len(entries):
+                have = len(entries) if isinstance(entries, list) else 0
+                raise CaseError(f"{source}: --set {key}: {name} has {have} entr(y/ies), no "
+                                f"[{i}]")
+            if last:
+                entries[i] = value
+            else:
+                node = entries[i]
+    return out
+
+
+def dump_toml(data: dict[str, Any]) -> str:
+    """A case (nested dicts of scalars, arrays of tables) as TOML text.
+
+    Enough for case files: tables, arrays of tables, strings, booleans, integers, floats
+    and arrays of those; what :func:`tomllib.loads` reads back to ``data``.
+    """
+    def value(v: Any) -> str:
+        if isinstance(v, bool):
+            return "true" if v else "false"
+        if isinstance(v, int | float):
+            return repr(v)
+        if isinstance(v, str):
+            return json.dumps(v, ensure_ascii=False)
+        if isinstance(v, list | tuple):
+            return "[" + ", ".join(value(x) for x in v) + "]"
+        raise TypeError(f"cannot write {v!r} to TOML")
+
+    def tables(prefix: str, table: dict[str, Any], lines: list[str], header: str) -> None:
+        plain = {k: v for k, v in table.items()
+                 if not isinstance(v, dict) and not _table_list(v)}
+        if header:
+            lines.append(header)
+        lines.extend(f"{k} = {value(v)}" for k, v in plain.items())
+        if header or plain:
+            lines.append("")
+        for k, v in table.items():
+            name = f"{prefix}{k}"
+            if isinstance(v, dict):
+                tables(f"{name}.", v, lines, f"[{name}]")
+            elif _table_list(v):
+                for entry in v:
+                    tables(f"{name}.", entry, lines, f"[[{name}]]")
+
+    lines: list[str] = []
+    tables("", data, lines, "")
+    return "\n".join(lines)
+
+
+def _table_list(v: Any) -> bool:
+    return isinstance(v, list) and bool(v) and all(isinstance(x, dict) for x in v)
+
+
+def read_case_data(path: str | os.PathLike[str]) -> dict[str, Any]:
+    """The case file parsed as TOML (not yet validated). Raises CaseError naming it."""
+    p = Path(path)
+    try:
+        text = p.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise CaseError(f"{p}: no such case file") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise CaseError(f"{p}: cannot read the case file: {exc}") from None
+    try:
+        return tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise CaseError(f"{p}: invalid TOML: {exc}") from None
+
+
 def load_case(path: str | os.PathLike[str], ranks: int | None = None) -> CaseSpec:
     """Read and validate a TOML case file.
 
@@ -477,18 +587,7 @@ def load_case(path: str | os.PathLike[str], ranks: int | None = None) -> CaseSpe
         for a missing or unreadable file, TOML syntax errors (with line and column) and
         every schema violation (with the dotted field path).
     """
-    p = Path(path)
-    try:
-        text = p.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise CaseError(f"{p}: no such case file") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise CaseError(f"{p}: cannot read the case file: {exc}") from None
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise CaseError(f"{p}: invalid TOML: {exc}") from None
-    return parse_case(data, str(p), ranks)
+    return parse_case(read_case_data(path), str(Path(path)), ranks)
 
 
 # ---------------------------------------------------------------------- to the solver

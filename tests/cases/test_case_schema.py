@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import copy
+import re
 import tomllib
 from importlib import resources
 from pathlib import Path
@@ -299,3 +300,42 @@ def test_coupling_needs_a_liquid():
     data = base()
     data["coupling"] = {}
     assert "case.toml: coupling: applies to cases with a liquid" in error_of(data)
+
+
+def test_overrides_by_dotted_name_and_toml_round_trip():
+    from solver.cases.schema import apply_overrides, dump_toml, read_case_data
+
+    data = read_case_data(resources.files("solver.cases") / "oscillating_pipe.toml")
+    assert tomllib.loads(dump_toml(data)) == data           # every shipped field survives
+    new = apply_overrides(data, {"drive.u0": 0.25, "species[1].count": 100,
+                                 "coupling.forces.saffman": False, "run.periods": 1.0})
+    assert data["drive"]["u0"] == 0.15                       # the original is untouched
+    spec = parse_case(tomllib.loads(dump_toml(new)))
+    assert spec.drive.u0 == 0.25 and spec.species[1].count == 100
+    assert spec.coupling.forces.saffman is False and spec.target_time == pytest.approx(0.18)
+
+
+@pytest.mark.parametrize(("key", "value", "expected"), [
+    ("species[5].count", 1, "--set species[5].count: species has 2 entr(y/ies), no [5]"),
+    ("drive..u0", 1.0, "--set drive..u0: '' is not a field name"),
+    ("drive.u0.x", 1.0, "--set drive.u0.x: drive.u0 is not a table"),
+])
+def test_bad_override_keys_are_named(key, value, expected):
+    from solver.cases.schema import apply_overrides, read_case_data
+
+    data = read_case_data(resources.files("solver.cases") / "oscillating_pipe.toml")
+    with pytest.raises(CaseError, match=re.escape(expected)):
+        apply_overrides(data, {key: value}, "case.toml")
+
+
+def test_run_with_a_bad_override_names_the_field_and_writes_nothing(tmp_path, capsys):
+    from solver.cli import main
+
+    out = tmp_path / "out"
+    assert main(["run", "oscillating_pipe", "--out", str(out), "--set", "drive.u0=-1"]) == 2
+    assert "drive.u0: must be >= 0 (got -1)" in capsys.readouterr().err
+    assert main(["run", "oscillating_pipe", "--out", str(out), "--set", "drive.speed=1"]) == 2
+    assert "drive.speed: unknown field" in capsys.readouterr().err
+    assert main(["run", "oscillating_pipe", "--out", str(out), "--set", "drive.u0"]) == 2
+    assert "expected KEY=VALUE" in capsys.readouterr().err
+    assert not out.exists()
