@@ -214,6 +214,7 @@ class CoupledRun:
         self.last_metrics = float(self.meta.get("last_metrics", math.nan))
         self.bar = _Progress(self.rank == 0, spec.target_time / self.period, self.period)
         self.interrupted = False
+        self.output_time = 0.0   # s in metrics, snapshots, checkpoints and figures
 
     # -- callbacks (collective) ---------------------------------------------------------
     def _progress(self, sim: Any) -> None:
@@ -227,6 +228,11 @@ class CoupledRun:
     def _metrics(self, sim: Any = None) -> None:
         from solver.diagnostics import segregation as seg
 
+        t0 = time.perf_counter()
+        self._write_metrics(seg)
+        self.output_time += time.perf_counter() - t0
+
+    def _write_metrics(self, seg: Any) -> None:
         model = self.model
         data = model.particles.gather()
         self.last_metrics = model.time
@@ -240,13 +246,20 @@ class CoupledRun:
         self.metrics.append(model.time, m)
 
     def _snapshot(self, sim: Any = None) -> None:
+        t0 = time.perf_counter()
         model = self.model
         data = model.particles.gather()
         self.last_snapshot = model.time
         if self.snapshots is not None:
             self.snapshots.write(model.time, model.step_count, data)
+        self.output_time += time.perf_counter() - t0
 
     def _checkpoint(self, sim: Any) -> None:
+        t0 = time.perf_counter()
+        self._write_checkpoint(sim)
+        self.output_time += time.perf_counter() - t0
+
+    def _write_checkpoint(self, sim: Any) -> None:
         from solver.io import checkpoint as ckpt
 
         state = self.model.state()
@@ -306,6 +319,7 @@ class CoupledRun:
     def _timers(self) -> dict[str, float]:
         """Wall time by phase (s), the largest over the ranks (collective; on rank 0)."""
         mine = dict(self.model.coupling.timers) if self.model.coupling is not None else {}
+        mine["output"] = self.output_time
         every = self.comm.gather(mine, root=0)
         if every is None:
             return {}
@@ -338,8 +352,7 @@ class CoupledRun:
             "loop_time_s": loop_time,
             "phase_s": timers,
         }
-        snap.write_json_atomic(self.out_dir / snap.SUMMARY, summary)
-        (self.out_dir / ckpt.CHECKPOINT).unlink(missing_ok=True)
+        t0 = time.perf_counter()
         try:
             from solver.plot import plot_run
 
@@ -347,6 +360,10 @@ class CoupledRun:
             note = f"; {len(figures)} figures in {self.out_dir / 'figures'}"
         except Exception as exc:   # the run's results stand without its figures
             note = f"; the figures failed ({exc}): run segsim plot {self.out_dir}"
+        summary["figures_s"] = time.perf_counter() - t0
+        summary["wall_time_s"] = time.perf_counter() - wall_start
+        snap.write_json_atomic(self.out_dir / snap.SUMMARY, summary)
+        (self.out_dir / ckpt.CHECKPOINT).unlink(missing_ok=True)
         print(f"segsim: {spec.case.name}: {n_total} particles, t/T = "
               f"{model.time / self.period:.3g} in {summary['wall_time_s']:.1f} s on "
               f"{self.comm.Get_size()} rank(s); metrics in "

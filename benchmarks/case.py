@@ -1,0 +1,67 @@
+"""The reference case end to end; prints one JSON object.
+
+    .venv/bin/python benchmarks/case.py [--ranks 2] [--periods 5.6] [--keep DIR]
+
+Runs ``segsim run oscillating_pipe`` (the shipped reference case, ``--set
+run.periods=...``) as a user would — a real ``mpiexec`` on ``--ranks`` ranks, the
+co-located layout, every output written (metrics every T/20, snapshots, checkpoints, the
+figures) — into a temporary directory, with the settled bed from the cache when it is
+there. Printed: ``wall_s`` (the whole command: launch, bed, run, outputs), ``setup_s``
+(the worker's time before the loop: grid, the bed settled or read from the cache, the
+model, the first outputs), ``phase_s`` (seconds by phase,
+the largest over the ranks: liquid, dem, coupling, communication — inside the phases in
+the co-located layout, so 0 here — and output), ``loop_s``, ``steps``, ``periods``, the
+final segregation index and the bed source.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import re
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--ranks", type=int, default=2)
+    ap.add_argument("--periods", type=float, default=5.6)
+    ap.add_argument("--keep", default=None, help="write the run here instead of a temp dir")
+    args = ap.parse_args()
+    from solver.io.metrics import read_metrics
+
+    with tempfile.TemporaryDirectory() as tmp:
+        out = Path(args.keep) if args.keep else Path(tmp) / "run"
+        cmd = [sys.executable, "-m", "solver.cli", "run", "oscillating_pipe", "--out", str(out),
+               "--ranks", str(args.ranks), "--set", f"run.periods={args.periods}"]
+        t0 = time.perf_counter()
+        proc = subprocess.run(cmd, capture_output=True, text=True)
+        wall = time.perf_counter() - t0
+        if proc.returncode != 0:
+            raise SystemExit(f"the reference case failed ({proc.returncode}):\n"
+                             f"{proc.stderr[-3000:]}")
+        summary = json.loads((out / "summary.json").read_text())
+        metrics = read_metrics(out / "metrics.zarr")
+        cached = re.search(r"settled bed (from the cache|made)", proc.stderr)
+        phase = dict(summary["phase_s"])
+        phase.setdefault("communication", 0.0)
+        phase["output"] = phase.get("output", 0.0) + summary.get("figures_s", 0.0)
+        print(json.dumps({
+            "benchmark": "case", "case": "oscillating_pipe", "ranks": args.ranks,
+            "layout": "colocated", "wall_s": wall,
+            "setup_s": summary["wall_time_s"] - summary["loop_time_s"]
+            - summary.get("figures_s", 0.0),
+            "bed": cached.group(1) if cached else None, "loop_s": summary["loop_time_s"],
+            "phase_s": phase, "steps": summary["steps"], "periods": summary["periods"],
+            "n_particles": summary["n_particles"],
+            "segregation_index": [float(metrics["segregation_index"][0]),
+                                  float(metrics["segregation_index"][-1])],
+        }))
+
+
+if __name__ == "__main__":
+    main()
