@@ -3,7 +3,10 @@
     .venv/bin/python benchmarks/coupled.py [--steps 20] [--warmup 3] [--repeats 3]
         [--n-cross 16] [--n-axial 24] [--cache-dir DIR] [--quick]
 
-The set-up is reference-like: the reference mix (``solver.reference.MIX``: 1,067 S grains
+By default the grid, the liquid (k–ε), the drive and the coupling (n_sub, force updates,
+bandwidth) are the reference case's (``--case oscillating_pipe``: its 12 × 16 coupling
+grid, 200 DEM steps per liquid step); ``--case none`` gives the laminar set-up below. The
+bed: the reference mix (``solver.reference.MIX``: 1,067 S grains
 of 2 mm and 533 L of 3 mm, 1996.4 kg/m³) inserted at random in the lower half of the
 pipe (D 50 mm, L 90 mm; ``solver.dem.insertion.pipe_bed``, seed --seed) and settled
 DEM-only under gravity (``solver.dem.insertion.settle``, at most --settle-time s; cached
@@ -81,9 +84,24 @@ LIQUID_PARTS = (
 
 
 # -- the settled bed ----------------------------------------------------------------------
+def case_of(a):
+    """The case whose settings the benchmark takes (``--case``), or None."""
+    if a.case in ("", "none"):
+        return None
+    from solver.cases.run import resolve_case_path
+    from solver.cases.schema import load_case
+
+    return load_case(resolve_case_path(a.case))
+
+
 def grid_of(a):
     from solver.grid.pipe import make_pipe
 
+    spec = case_of(a)
+    if spec is not None:
+        from solver.cases.setup import build_grid
+
+        return build_grid(spec)
     return make_pipe(diameter=0.05, length=0.09, n_axial=a.n_axial, n_cross=a.n_cross,
                      first_cell=1e-3)
 
@@ -110,6 +128,7 @@ def settled_bed(a) -> tuple[Path, dict]:
 
     species, counts = species_and_counts(a)
     key = {"counts": counts, "seed": a.seed, "n_axial": a.n_axial, "n_cross": a.n_cross,
+           "case": a.case,
            "settle_time": a.settle_time, "contact": repr(ContactModel()),
            "species": [dataclasses.asdict(s) for s in species]}
     digest = hashlib.sha256(json.dumps(key, sort_keys=True).encode()).hexdigest()[:16]
@@ -150,6 +169,16 @@ def build(a, comm, layout: str):
     from solver.fluid.solver import FluidConfig, oscillating_drive
 
     species, _ = species_and_counts(a)
+    spec = case_of(a)
+    if spec is not None:     # the case's liquid, drive and coupling
+        from solver.cases.setup import build_coupled_model
+
+        model = build_coupled_model(spec, grid_of(a), comm, layout=layout)
+        if model.particles is not None:
+            with np.load(a.bed) as f:
+                model.particles.add_particles(f["pos"], f["species"], vel=f["vel"],
+                                              omega=f["omega"])
+        return model
     config = CouplingConfig()
     build_model = coupled_model
     if layout == "concurrent":
@@ -246,7 +275,8 @@ def run_layout(a, layout: str, bed: Path, tmp: Path) -> dict:
     out = tmp / f"{layout}.json"
     args = [__file__, "--_worker", layout, "--bed", str(bed), "--out", str(out),
             "--steps", str(a.steps), "--warmup", str(a.warmup), "--n-cross", str(a.n_cross),
-            "--n-axial", str(a.n_axial), "--profile-steps", str(a.profile_steps)]
+            "--n-axial", str(a.n_axial), "--profile-steps", str(a.profile_steps),
+            "--case", a.case]
     if a.quick:
         args.append("--quick")
     ranks = LAYOUTS[layout]
@@ -269,8 +299,11 @@ def main() -> int:
     ap.add_argument("--repeats", type=int, default=3,
                     help="runs per layout; the fastest is reported (the least disturbed "
                          "by other work on the machine)")
-    ap.add_argument("--n-cross", type=int, default=16)
-    ap.add_argument("--n-axial", type=int, default=24)
+    ap.add_argument("--case", default="oscillating_pipe",
+                    help="take the grid, liquid, drive and coupling from this case (the "
+                         "reference case by default); 'none': the laminar 16 x 24 set-up")
+    ap.add_argument("--n-cross", type=int, default=16, help="with --case none")
+    ap.add_argument("--n-axial", type=int, default=24, help="with --case none")
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--settle-time", type=float, default=0.3, help="DEM-only settle cap (s)")
     ap.add_argument("--profile-steps", type=int, default=10)
@@ -281,6 +314,9 @@ def main() -> int:
     ap.add_argument("--bed", help=argparse.SUPPRESS)
     ap.add_argument("--out", help=argparse.SUPPRESS)
     a = ap.parse_args()
+    spec = case_of(a)
+    if spec is not None:
+        a.n_cross, a.n_axial = spec.geometry.n_cross, spec.geometry.n_axial
     os.environ.setdefault("NUMBA_NUM_THREADS", "1")
     if a.layout:
         worker(a)
@@ -307,7 +343,8 @@ def main() -> int:
            "ms_per_fluid_step": layouts[best]["ms_per_fluid_step"],
            "phase_ms": layouts[best]["phase_ms"],
            "layouts": layouts, "liquid_profile": profile,
-           "grid": {"n_axial": a.n_axial, "n_cross": a.n_cross}, "bed": bed_info,
+           "case": a.case, "grid": {"n_axial": a.n_axial, "n_cross": a.n_cross},
+           "bed": bed_info,
            "steps": a.steps, "warmup": a.warmup, "cores": os.cpu_count(),
            "load_average_before": load_before, "load_average_after": os.getloadavg(),
            "benchmark_wall_s": time.perf_counter() - t0}

@@ -138,13 +138,14 @@ def coupled_model(grid: PeriodicGrid, species: list, contact, *, fluid_config=No
     return Model(grid, wall_mesh, particles=dem, liquid=liquid, coupling=coupling)
 
 
-def build_coupled_model(spec: CaseSpec, grid: PeriodicGrid, comm: Communicator | None = None
-                        ) -> Model:
+def build_coupled_model(spec: CaseSpec, grid: PeriodicGrid, comm: Communicator | None = None,
+                        layout: str = "colocated") -> Model:
     """The coupled model of an oscillating-flow case: liquid at rest, no particles yet.
 
     The liquid from ``[liquid]`` (k–ε with θ = 1, backward Euler, as its validation runs)
     under the drive of ``[drive]``, the coupling of ``[coupling]``, co-located on the
-    ranks of ``comm``. Under k–ε the liquid at rest starts with k = 1.5 (I U0)² and
+    ranks of ``comm`` (``layout`` as :func:`coupled_model`'s; "concurrent" runs the lagged
+    time coupling). Under k–ε the liquid at rest starts with k = 1.5 (I U0)² and
     ε = C_μ^¾ k^1.5 / ℓ (I ``turbulence_intensity``, ℓ ``mixing_length``, default 0.07 D):
     the standard inlet estimate, which keeps the model from starting at k, ε → 0, where
     ν_t = C_μ k²/ε is undetermined (a start from 1e-8 blew up within T/4 in the reference
@@ -159,11 +160,16 @@ def build_coupled_model(spec: CaseSpec, grid: PeriodicGrid, comm: Communicator |
     turbulent = liquid.turbulence == "k-epsilon"
     config = FluidConfig(nu=liquid.viscosity, rho=liquid.density,
                          turbulence=liquid.turbulence, theta=1.0 if turbulent else 0.5)
+    coupling = to_coupling(spec)
+    if layout == "concurrent":   # the phases run at once only with the lagged coupling
+        import dataclasses
+
+        coupling = dataclasses.replace(coupling, time_coupling="lagged")
     model = coupled_model(grid, to_species(spec), to_contact(spec), fluid_config=config,
                           drive=oscillating_drive(drive.u0, drive.period),
                           gravity=(0.0, 0.0, -GRAVITY), dem_dt=spec.run.dt,
-                          coupling=to_coupling(spec), comm=comm)
-    if turbulent:
+                          coupling=coupling, comm=comm, layout=layout)
+    if turbulent and model.liquid is not None:
         c = config.kepsilon
         k0 = max(1.5 * (liquid.turbulence_intensity * drive.u0) ** 2, c.k_min)
         length = liquid.mixing_length or 0.07 * spec.geometry.pipe_diameter
