@@ -10,7 +10,9 @@ Called by :func:`solver.cases.worker.run_worker` on every rank for ``kind =
    restored into it, the liquid at rest; t = 0 when the drive starts;
 4. the time loop (:class:`CoupledRun`): progress (t/T, steps per second, ETA), the
    segregation metrics appended to ``metrics.zarr`` every ``run.metrics_interval``,
-   particle snapshots to ``particles.h5``, the cooperative signal check, and checkpoints
+   particle snapshots to ``particles.h5`` and, with the liquid's fields, to
+   ``snapshots.h5`` (+ ``snapshots.xmf`` for ParaView), the cooperative signal check, and
+   checkpoints
    (particles gathered; each rank's liquid and coupling state, restorable on the same
    rank count);
 5. at the end: the final metrics and snapshot, ``summary.json`` with the wall time by
@@ -40,6 +42,8 @@ from solver.parallel.comm import Communicator
 
 #: Seconds of wall time between progress-bar updates (at most; checked every step).
 PROGRESS_EVERY = 0.5
+#: Particles and the liquid's fields at the snapshot times, with ``snapshots.xmf``.
+FIELD_SNAPSHOTS = "snapshots.h5"
 
 
 class _Progress:
@@ -171,17 +175,19 @@ class CoupledRun:
         self.physics_json, self.physics_hash = ckpt.case_identity(spec.physics())
         self.initial = (None if not self.resumed or self.rank != 0
                         else np.asarray(json.loads(self.meta["initial_distribution"])))
-        self.snapshots = self.metrics = None
+        self.snapshots = self.fields = self.metrics = None
         if self.rank == 0 and self.resumed:
             self.snapshots = snap.SnapshotWriter.resume(out_dir, int(self.meta["n_snapshots"]),
                                                         model.time)
+            self.fields = snap.SnapshotWriter.resume(out_dir, int(self.meta["n_snapshots"]),
+                                                     model.time, name=FIELD_SNAPSHOTS)
             self.metrics = MetricsWriter.resume(out_dir, int(self.meta["n_metrics"]))
             errors.remove_error(out_dir)
         elif self.rank == 0:
             from solver.cases import run as run_mod
 
             run_mod.prepare_output_dir(out_dir, case_path)
-            self.snapshots = snap.SnapshotWriter(out_dir, {
+            attrs = {
                 "case_name": spec.case.name, "case_kind": spec.case.kind,
                 "description": spec.case.description,
                 "species_names": [s.name for s in spec.species],
@@ -189,7 +195,10 @@ class CoupledRun:
                 "species_density": [s.density for s in spec.species],
                 "n_particles": spec.n_particles, "dt": model.particles.dt,
                 "ranks": comm.Get_size(), "period": self.period,
-            })
+            }
+            self.snapshots = snap.SnapshotWriter(out_dir, attrs)
+            self.fields = snap.SnapshotWriter(out_dir, attrs, name=FIELD_SNAPSHOTS,
+                                              grid_nodes=model.grid.nodes)
             bin_width = float(self.diameters.max())
             self.metrics = MetricsWriter(
                 out_dir, species=[s.name for s in spec.species],
@@ -249,10 +258,28 @@ class CoupledRun:
         t0 = time.perf_counter()
         model = self.model
         data = model.particles.gather()
+        liquid = self._liquid_fields()
         self.last_snapshot = model.time
         if self.snapshots is not None:
             self.snapshots.write(model.time, model.step_count, data)
+            self.fields.write(model.time, model.step_count, data, liquid)
         self.output_time += time.perf_counter() - t0
+
+    def _liquid_fields(self) -> dict[str, np.ndarray]:
+        """The liquid's node fields on the whole grid, the closing plane included
+        (collective): (n_axial + 1, nj, nk) scalars, (..., 3) velocity."""
+        liquid = self.model.liquid
+        own = liquid.g.owned
+        ex = liquid.ex
+        fields = {"velocity": np.moveaxis(liquid.u[:, own], 0, -1),
+                  "pressure": liquid.p[own], "liquid_fraction": liquid.liquid_fraction[own]}
+        if liquid.turbulent:
+            fields.update(k=liquid.k[own], epsilon=liquid.eps[own])
+        out = {}
+        for name, a in fields.items():
+            whole = ex.gather(np.ascontiguousarray(a))
+            out[name] = np.concatenate([whole, whole[:1]])   # plane n is plane 0
+        return out
 
     def _checkpoint(self, sim: Any) -> None:
         t0 = time.perf_counter()
@@ -328,6 +355,7 @@ class CoupledRun:
     def _close(self, complete: bool) -> None:
         if self.snapshots is not None:
             self.snapshots.close(complete=complete)
+            self.fields.close(complete=complete)
         if self.metrics is not None:
             self.metrics.close(complete=complete)
 

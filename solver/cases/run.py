@@ -188,7 +188,8 @@ def prepare_output_dir(out_dir: Path, case_path: str | os.PathLike[str]) -> None
     """
     out_dir.mkdir(parents=True, exist_ok=True)
     for name in (snap.PARTICLES, snap.PARTICLES + snap.PARTIAL_SUFFIX, snap.SUMMARY,
-                 ckpt.CHECKPOINT, ckpt.CHECKPOINT + ckpt.TMP_SUFFIX):
+                 ckpt.CHECKPOINT, ckpt.CHECKPOINT + ckpt.TMP_SUFFIX, "snapshots.h5",
+                 "snapshots.h5" + snap.PARTIAL_SUFFIX, "snapshots.xmf"):
         (out_dir / name).unlink(missing_ok=True)
     errors.remove_error(out_dir)
     target = out_dir / snap.CASE_COPY

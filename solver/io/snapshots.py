@@ -43,7 +43,8 @@ OUTPUT_FILES = (PARTICLES, PARTICLES + PARTIAL_SUFFIX, CASE_COPY, SUMMARY)
 
 UNITS = {"time": "s", "pos": "m", "vel": "m/s", "omega": "rad/s", "diameter": "m",
          "gid": "1", "species": "1", "dt": "s", "species_diameter": "m",
-         "species_density": "kg/m^3"}
+         "species_density": "kg/m^3", "velocity": "m/s", "pressure": "Pa",
+         "liquid_fraction": "1", "k": "m^2/s^2", "epsilon": "m^2/s^3"}
 
 
 class SnapshotWriter:
@@ -59,11 +60,14 @@ class SnapshotWriter:
     attrs : root attributes (case name, species, dt, ...); values must be HDF5-storable
     """
 
-    def __init__(self, directory: str | os.PathLike[str], attrs: Mapping[str, Any]):
-        self.final = Path(directory) / PARTICLES
+    def __init__(self, directory: str | os.PathLike[str], attrs: Mapping[str, Any],
+                 name: str = PARTICLES, grid_nodes: np.ndarray | None = None):
+        self.final = Path(directory) / name
         self.partial = self.final.with_name(self.final.name + PARTIAL_SUFFIX)
         self.count = 0
         self._file: h5py.File | None = h5py.File(self.partial, "w")
+        if grid_nodes is not None:   # the liquid's lattice (n_axial + 1, nj, nk, 3), m
+            self._file.create_dataset("grid/XYZ", data=np.asarray(grid_nodes, np.float64))
         root = self._file.attrs
         root["segsim_version"] = solver.__version__
         root["units"] = json.dumps(UNITS)
@@ -76,8 +80,8 @@ class SnapshotWriter:
         self._file.flush()
 
     @classmethod
-    def resume(cls, directory: str | os.PathLike[str], count: int, time: float
-               ) -> SnapshotWriter:
+    def resume(cls, directory: str | os.PathLike[str], count: int, time: float,
+               name: str = PARTICLES) -> SnapshotWriter:
         """Reopen an unfinished run's ``particles.h5.partial`` to append after snapshot
         ``count - 1``.
 
@@ -91,7 +95,7 @@ class SnapshotWriter:
             if the file is missing, unreadable, or holds fewer than ``count`` snapshots.
         """
         self = cls.__new__(cls)
-        self.final = Path(directory) / PARTICLES
+        self.final = Path(directory) / name
         self.partial = self.final.with_name(self.final.name + PARTIAL_SUFFIX)
         try:
             f = h5py.File(self.partial, "r+")
@@ -111,7 +115,8 @@ class SnapshotWriter:
         f.flush()
         return self
 
-    def write(self, time: float, step: int, particles: Mapping[str, np.ndarray]) -> None:
+    def write(self, time: float, step: int, particles: Mapping[str, np.ndarray],
+              liquid: Mapping[str, np.ndarray] | None = None) -> None:
         """Append one snapshot.
 
         Parameters
@@ -120,6 +125,8 @@ class SnapshotWriter:
         step : time-step count
         particles : as :meth:`DemSystem.gather` gives it: gid (n,), species (n,),
             radius (n,) m, pos, vel (n, 3) m, m/s, omega (n, 3) rad/s
+        liquid : node fields on the grid of ``grid_nodes``, name -> (ni, nj, nk) or
+            (ni, nj, nk, 3), written under ``liquid/`` (units in :data:`UNITS`)
         """
         if self._file is None:
             raise RuntimeError("the snapshot file is closed")
@@ -137,20 +144,32 @@ class SnapshotWriter:
         for name, data in cols.items():
             ds = g.create_dataset(name, data=data)
             ds.attrs["units"] = UNITS[name]
+        for name, data in (liquid or {}).items():
+            ds = g.create_dataset(f"liquid/{name}", data=np.asarray(data, dtype=np.float64))
+            ds.attrs["units"] = UNITS.get(name, "")
         self.count += 1
         # Flushed per snapshot: a crash later still leaves a readable partial file.
         self._file.flush()
 
     def close(self, complete: bool) -> Path:
-        """Close the file; rename it to ``particles.h5`` if ``complete``. Returns its path."""
+        """Close the file; rename it to its final name if ``complete``. Returns its path.
+
+        A file with a grid also gets its XDMF description (:func:`write_xdmf`), next to
+        it under the same stem, naming the file as it is now called.
+        """
         if self._file is not None:
             self._file.attrs["complete"] = bool(complete)
             self._file.close()
             self._file = None
+        path = self.partial
         if complete:
             os.replace(self.partial, self.final)
-            return self.final
-        return self.partial
+            path = self.final
+        with h5py.File(path, "r") as f:
+            has_grid = "grid" in f
+        if has_grid:
+            write_xdmf(path)
+        return path
 
     def __enter__(self) -> SnapshotWriter:
         return self
@@ -158,6 +177,64 @@ class SnapshotWriter:
     def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,
                  tb: TracebackType | None) -> None:
         self.close(complete=exc_type is None)
+
+
+def write_xdmf(h5path: str | os.PathLike[str]) -> Path:
+    """The XDMF (v3) description of a snapshot file with a grid, for ParaView.
+
+    A temporal collection with one entry per snapshot, each a spatial collection of the
+    liquid (a ``3DSMesh`` of the grid's nodes with every ``liquid/`` field as a node
+    Scalar or Vector) and the particles (a ``Polyvertex`` of their centres with species,
+    diameter and velocity). Written next to the file: ``<stem>.xmf``.
+    """
+    import xml.etree.ElementTree as ET
+
+    h5path = Path(h5path)
+    href = h5path.name
+    root = ET.Element("Xdmf", Version="3.0")
+    domain = ET.SubElement(root, "Domain")
+    series = ET.SubElement(domain, "Grid", Name="snapshots", GridType="Collection",
+                           CollectionType="Temporal")
+
+    def item(parent, dims, path, number="Float", precision="8"):
+        it = ET.SubElement(parent, "DataItem", Dimensions=" ".join(str(d) for d in dims),
+                           NumberType=number, Precision=precision, Format="HDF")
+        it.text = f"{href}:{path}"
+
+    with h5py.File(h5path, "r") as f:
+        grid_shape = f["grid/XYZ"].shape
+        for key in sorted(f["snapshots"]):
+            g = f["snapshots"][key]
+            step = ET.SubElement(series, "Grid", Name=f"t{key}", GridType="Collection",
+                                 CollectionType="Spatial")
+            ET.SubElement(step, "Time", Value=repr(float(g.attrs["time"])))
+            mesh = ET.SubElement(step, "Grid", Name="liquid", GridType="Uniform")
+            ET.SubElement(mesh, "Topology", TopologyType="3DSMesh",
+                          Dimensions=" ".join(str(d) for d in grid_shape[:3]))
+            geo = ET.SubElement(mesh, "Geometry", GeometryType="XYZ")
+            item(geo, grid_shape, "/grid/XYZ")
+            for name, ds in (g["liquid"].items() if "liquid" in g else ()):
+                att = ET.SubElement(mesh, "Attribute", Name=name, Center="Node",
+                                    AttributeType="Vector" if ds.ndim == 4 else "Scalar")
+                item(att, ds.shape, ds.name)
+            n = g["pos"].shape[0]
+            cloud = ET.SubElement(step, "Grid", Name="particles", GridType="Uniform")
+            ET.SubElement(cloud, "Topology", TopologyType="Polyvertex",
+                          NumberOfElements=str(n))
+            geo = ET.SubElement(cloud, "Geometry", GeometryType="XYZ")
+            item(geo, (n, 3), g["pos"].name)
+            for name, kind in (("species", "Scalar"), ("diameter", "Scalar"),
+                               ("vel", "Vector")):
+                att = ET.SubElement(cloud, "Attribute", Name=name, Center="Node",
+                                    AttributeType=kind)
+                ds = g[name]
+                item(att, ds.shape, ds.name, "Int" if name == "species" else "Float",
+                     "4" if name == "species" else "8")
+    out = h5path.with_name(h5path.name.split(".")[0] + ".xmf")
+    ET.indent(root)
+    write_text_atomic(out, '<?xml version="1.0" ?>\n<!DOCTYPE Xdmf SYSTEM "Xdmf.dtd" []>\n'
+                      + ET.tostring(root, encoding="unicode") + "\n")
+    return out
 
 
 def snapshot_times(path: str | os.PathLike[str]) -> np.ndarray:

@@ -112,8 +112,8 @@ def test_outputs_of_a_finished_run(work):
 
     root, _ = work
     out = root / "ref"
-    assert {"case.toml", "particles.h5", "summary.json", "metrics.zarr", "figures"} <= {
-        p.name for p in out.iterdir()}
+    assert {"case.toml", "particles.h5", "summary.json", "metrics.zarr", "figures",
+            "snapshots.h5", "snapshots.xmf"} <= {p.name for p in out.iterdir()}
     assert not (out / "checkpoint.h5").exists()
     ds = xr.open_zarr(out / "metrics.zarr")
     assert set(ds.dims) == {"time", "species", "band", "x"}
@@ -145,6 +145,18 @@ def test_killed_run_resumes_to_the_uninterrupted_metrics(work):
         assert np.array_equal(got[name], want[name], equal_nan=True), name
     summary = json.loads((out / "summary.json").read_text())
     assert summary["resumed_from"]["time_s"] == pytest.approx(0.018, abs=5e-4)
+    import h5py
+
+    for name in ("particles.h5", "snapshots.h5"):    # each snapshot once, as uninterrupted
+        with h5py.File(out / name) as a, h5py.File(root / "ref" / name) as b:
+            assert sorted(a["snapshots"]) == sorted(b["snapshots"])
+            for key in a["snapshots"]:
+                assert np.array_equal(a["snapshots"][key]["pos"][()],
+                                      b["snapshots"][key]["pos"][()])
+    with h5py.File(out / "snapshots.h5") as a, h5py.File(root / "ref" / "snapshots.h5") as b:
+        last = sorted(a["snapshots"])[-1]
+        assert np.array_equal(a[f"snapshots/{last}/liquid/velocity"][()],
+                              b[f"snapshots/{last}/liquid/velocity"][()])
 
 
 @pytest.mark.mpi

@@ -84,3 +84,38 @@ def test_atomic_json(tmp_path):
     write_json_atomic(tmp_path / "s.json", {"a": np.float64(1.5)})
     assert (tmp_path / "s.json").read_text().strip().endswith("}")
     assert not list(tmp_path.glob("*.tmp"))
+
+
+def test_field_snapshots_and_their_xdmf_name_every_dataset(tmp_path):
+    """Each DataItem of snapshots.xmf names a dataset of snapshots.h5 of its dimensions."""
+    import xml.etree.ElementTree as ET
+
+    import h5py
+
+    from solver.io.snapshots import SnapshotWriter
+
+    nodes = np.stack(np.meshgrid(np.linspace(0, 1, 5), np.linspace(0, 1, 4),
+                                 np.linspace(0, 1, 3), indexing="ij"), axis=-1)
+    rng = np.random.default_rng(0)
+    w = SnapshotWriter(tmp_path, {"species_names": ["S", "L"]}, name="snapshots.h5",
+                       grid_nodes=nodes)
+    for t in (0.0, 0.01):
+        parts = {"gid": np.arange(6), "species": np.array([0, 1] * 3),
+                 "radius": np.full(6, 1e-3), "pos": rng.uniform(size=(6, 3)),
+                 "vel": np.zeros((6, 3)), "omega": np.zeros((6, 3))}
+        w.write(t, int(t * 100), parts, {"velocity": rng.normal(size=(5, 4, 3, 3)),
+                                         "pressure": rng.normal(size=(5, 4, 3))})
+    assert w.close(complete=True).name == "snapshots.h5"
+    root = ET.parse(tmp_path / "snapshots.xmf").getroot()
+    steps = root.findall("./Domain/Grid/Grid")
+    assert [float(s.find("Time").get("Value")) for s in steps] == [0.0, 0.01]
+    items = root.iter("DataItem")
+    with h5py.File(tmp_path / "snapshots.h5") as f:
+        n = 0
+        for it in items:
+            file, path = it.text.split(":")
+            assert file == "snapshots.h5"
+            dims = tuple(int(d) for d in it.get("Dimensions").split())
+            assert f[path].shape == dims, path
+            n += 1
+    assert n == 2 * (1 + 2 + 1 + 3)     # per time: grid, 2 fields, particle centres, 3 attrs
