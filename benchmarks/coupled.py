@@ -173,7 +173,8 @@ def build(a, comm, layout: str):
     if spec is not None:     # the case's liquid, drive and coupling
         from solver.cases.setup import build_coupled_model
 
-        model = build_coupled_model(spec, grid_of(a), comm, layout=layout)
+        model = build_coupled_model(spec, grid_of(a), comm,
+                                    layout="concurrent" if layout == "concurrent" else "colocated")
         if model.particles is not None:
             with np.load(a.bed) as f:
                 model.particles.add_particles(f["pos"], f["species"], vel=f["vel"],
