@@ -615,3 +615,312 @@ def decomposition_concurrent(ranks: tuple[int, ...], steps: int) -> list[Measure
                                {**par, **{f"{k}_vs_sequential": v for k, v in gap.items()}},
                                passed_override=gap["velocities"] > 1e-6))
     return out
+
+
+# -- fluidization -------------------------------------------------------------------------
+def wen_yu_velocity(d: float, rho_p: float) -> float:
+    """Wen & Yu's (1966) minimum fluidization velocity (m/s) of spheres of ``d`` (m).
+
+    Re_mf = √(33.7² + 0.0408 Ar) − 33.7 with Ar = ρf (ρp − ρf) g d³ / μ².
+    """
+    ar = RHO_F * (rho_p - RHO_F) * G * d**3 / MU**2
+    return (math.sqrt(33.7**2 + 0.0408 * ar) - 33.7) * MU / (RHO_F * d)
+
+
+def ergun_velocity(d: float, rho_p: float, porosity: float, wall: float = 1.0) -> float:
+    """Superficial velocity (m/s) at which Ergun's gradient carries the bed's buoyant
+    weight per volume, (1 − ε)(ρp − ρf) g: the U_mf Ergun gives at this porosity.
+
+    ``wall``: Mehta & Hawley's (1969) factor A_w = 1 + 2d / (3D(1 − ε)) of a column of
+    diameter D (the wall's share of the wetted surface), which multiplies the viscous
+    term by A_w² and the inertial one by A_w; 1 for an unbounded bed.
+    """
+    c = 1.0 - porosity
+    weight = c * (rho_p - RHO_F) * G
+
+    def excess(u):
+        return (150.0 * wall**2 * MU * u * c**2 / (porosity**3 * d**2)
+                + 1.75 * wall * RHO_F * u * u * c / (porosity**3 * d) - weight)
+
+    return brentq(excess, 1e-9, 10.0)
+
+
+class VelocityControl:
+    """The drive F(t) e_x (m/s²) that holds the liquid's superficial velocity at a target.
+
+    A PI controller updated once per liquid step Δt from the measured U:
+    F = I + k_p (U* − U)/Δt, I += k_i (U* − U)/Δt. Proportional action is needed: once
+    the bed is fluidized the mixture has almost nothing holding it back (wall shear only),
+    so for F the column is an integrator, and a purely integral controller on an integrator
+    oscillates with growing amplitude (seen in a trial with I only: U swung by ±40 U_mf
+    within 0.4 s). With k_p = 0.5, k_i = 0.05 the loop on an integrator has poles 0.86 and
+    0.64 per step; on the fixed bed it holds U to 1e-5 of the target.
+
+    The same object must be the liquid's drive and the particles' (``coupled_model(...,
+    drive=...)``): the particles feel ρf V_p F through the pressure-gradient force, and the
+    coupling keeps the drive it was built with.
+    """
+
+    def __init__(self, gain_p: float = 0.5, gain_i: float = 0.05):
+        self.gain_p, self.gain_i = gain_p, gain_i
+        self.target = 0.0
+        self.force = 0.0
+        self.integral = 0.0
+
+    def __call__(self, t: float) -> np.ndarray:
+        return np.array([self.force, 0.0, 0.0])
+
+    def update(self, u: float, dt: float) -> None:
+        """After a liquid step of ``dt`` (s) that reached superficial velocity ``u`` (m/s)."""
+        err = (self.target - u) / dt
+        self.integral += self.gain_i * err
+        self.force = self.integral + self.gain_p * err
+
+
+def discharge_velocity(liquid, dx: float) -> float:
+    """Q / A (m/s): the axial face fluxes over all planes per the pipe's volume (``dx`` the
+    axial spacing, m), collective. The face fluxes are the discharge that continuity holds
+    exactly; the node velocities' Σ Φ u V (``superficial_velocity``, in the levels'
+    ``u_nodes_end``) differ from it by 0.5–1% here, next to the bed's jumps of Φ."""
+    g = liquid.g
+    flux = liquid.ex.sum(float(liquid.flux[0][g.owned].sum()))
+    return float(flux * dx / liquid.ex.sum(float(g.volume[g.owned].sum())))
+
+
+def slab_porosity(pos: np.ndarray, d: float, radius: float, lo: float, hi: float,
+                  samples: int = 400_000) -> float:
+    """Porosity of equal spheres (centres ``pos``, diameter ``d``, m) in the slab
+    lo < x < hi of the cylinder of ``radius`` (m) about the axis, by point sampling
+    (standard error of the solid fraction √(C(1−C)/samples), 8e-4 with the default)."""
+    from scipy.spatial import cKDTree
+
+    rng = np.random.default_rng(0)
+    r = radius * np.sqrt(rng.uniform(size=samples))
+    th = rng.uniform(0.0, 2 * np.pi, samples)
+    pts = np.column_stack([rng.uniform(lo, hi, samples), r * np.cos(th), r * np.sin(th)])
+    dist, _ = cKDTree(pos).query(pts)
+    return float(1.0 - np.mean(dist < 0.5 * d))
+
+
+def column_grid(diameter: float, length: float, n_axial: int, n_cross: int):
+    """The column: the periodic pipe grid with uniform section spacing (no wall clustering).
+
+    No wall clustering, because the flow is laminar Darcy flow with no wall layer to
+    resolve, and clustered cells (0.5 mm at the wall, a fifth of the kernel) carry a slow
+    node-scale flow next to the wall that the kernel-smoothed drag cannot damp: in a
+    trial on that grid the fixed bed's pressure drop crept up by 20% over 0.4 s, against
+    steady within 0.1 s on the uniform section (both ending within 2.5%).
+    """
+    from solver.grid.pipe import make_pipe
+
+    return make_pipe(diameter=diameter, length=length, n_axial=n_axial, n_cross=n_cross,
+                     first_cell=None)
+
+
+def settled_bed(grid, species, contact, count: int, floor, floor_x: float, seed: int):
+    """A bed of ``count`` grains of species 0 settled on the floor, DEM only (DemState).
+
+    Random non-overlapping centres in a 75 mm band above the floor at ``floor_x`` (m),
+    settled under the buoyancy-reduced gravity g (ρp − ρf)/ρp along −x (the liquid's
+    hydrostatic buoyancy, which the coupled run adds as a force) with the column's walls
+    and floor, until at rest (``solver.dem.insertion.settle``).
+    """
+    from solver.dem.insertion import random_insertion, settle
+    from solver.dem.particles import ParticleBox
+    from solver.dem.system import DemSystem
+    from solver.dem.walls import WallMesh
+    from solver.grid.walls import inscribed_radius, wall_quads
+
+    sp = species[0]
+    radius = inscribed_radius(grid)
+    r = np.full(count, 0.5 * sp.diameter)
+
+    def sampler(rad, n_try, g):
+        n = len(rad)
+        rho = (radius - rad)[:, None] * np.sqrt(g.random((n, n_try)))
+        th = 2.0 * np.pi * g.random((n, n_try))
+        x = floor_x + rad[:, None] + 0.075 * g.random((n, n_try))
+        return np.stack([x, rho * np.cos(th), rho * np.sin(th)], axis=-1)
+
+    pos, ok = random_insertion(r, sampler, np.array([0.0, -radius, -radius]),
+                               np.array([grid.length, radius, radius]),
+                               np.random.default_rng(seed), tries=300,
+                               periodic=(True, False, False))
+    if not ok.all():
+        raise ValueError(f"particles: only {int(ok.sum())} of {count} fit above the floor")
+    g_reduced = G * (sp.density - RHO_F) / sp.density
+    dem = DemSystem(species, contact, ParticleBox(0.0, grid.length),
+                    walls=WallMesh.merge(WallMesh(*wall_quads(grid)), floor),
+                    gravity=(-g_reduced, 0.0, 0.0))
+    dem.add_particles(pos, np.zeros(count, dtype=np.int64))
+    settle(dem, max_time=1.0)
+    return dem.state()
+
+
+@validation_case("fluidization",
+                 reduced={"fixed": (0.5, 0.8), "fluidized": (1.5,), "level_time": 0.1},
+                 fixed=(0.4, 0.6, 0.8), fluidized=(1.4, 1.8), level_time=0.2,
+                 diameter=2e-3, density=2000.0, particles=2000, distributor=7e-3,
+                 friction=0.2, liquid_step=1.1e-3, seed=1)
+def fluidization(fixed: tuple, fluidized: tuple, level_time: float, diameter: float,
+                 density: float, particles: int, distributor: float, friction: float,
+                 liquid_step: float, seed: int) -> list[Measurement]:
+    """An upward flow lifts a bed in a column at Wen–Yu's U_mf; ΔP then stays at W'/A.
+
+    Column: a pipe of 25 mm, periodic over 90 mm (32 x 16 cells, uniform section,
+    :func:`column_grid`), gravity along −x, a floor for the particles only at x = 4 mm
+    (the liquid flows through it). ``particles`` grains of ``diameter`` and ``density``
+    are settled on it (:func:`settled_bed`; grain friction ``friction``, wall friction 0:
+    a 12-grain-wide column would hold part of the bed on its wall); the grains with
+    centres less than ``distributor`` above the floor are then held fixed, a porous
+    distributor of the bed's own packing. Why: the smoothing kernel does not see the
+    floor, so grains next to it spread part of their solid through it, see a looser bed
+    and less drag; a trial bed resting on the bare floor left 7% of its weight on it
+    when fluidized. Above the held layer Φ is the packing's (held grains are not counted).
+
+    The drive holds the superficial velocity (:class:`VelocityControl`,
+    :func:`discharge_velocity`) at each level U/U_mf,WY of ``fixed``, then of
+    ``fluidized``, for ``level_time`` each. ΔP is the hydrodynamic force on the mobile
+    grains, Σ (ext_force_x − ρf V_p g) (every fluid force less the hydrostatic buoyancy:
+    ΔP A in a bed), over their buoyant weight W' = Σ (ρp − ρf) V_p g, averaged over each
+    level's second half. U_mf is where the Ergun-form fit ΔP/W' = a U + b U² through the
+    fixed-bed levels reaches 1.
+
+    Checks:
+
+    - U_mf within 15% of Wen–Yu (issue). Wen–Yu's constants, 1/ε³ ≈ 14 and
+      (1 − ε)/ε³ ≈ 11 for spheres, stand for ε_mf ≈ 0.38–0.42, and U_mf changes ~6% per
+      0.01 of porosity, so the bed must be packed like theirs: grain friction 0.2 (glass
+      in water) settles it to ε ≈ 0.41 (:func:`slab_porosity` between 2 d above the floor
+      and 2 d below the top); with the DEM's usual 0.5, ε ≈ 0.42 and U_mf comes out 8%
+      higher. The column is only 12.5 grains wide: its wall adds wetted surface (and the
+      no-slip wall is resolved), so U_mf is ~10% below Ergun's at the same porosity
+      (Mehta–Hawley), which Wen–Yu's wide columns do not have; both are in the params.
+    - The plateau: the mean ΔP/W' over the fluidized levels within 5% of 1. By momentum
+      the rest is what supports the mobile grains: the distributor carries the grains
+      that touch the wall just above it (their liquid velocity is interpolated toward
+      the no-slip wall node up to 1.9 mm away, too slow to lift them: 1–3.5% of W', growing
+      with U, in ``support_over_weight``), and the bed's mean deceleration as its
+      expansion slows (< 1%).
+    - The fixed-bed levels are fixed: the mobile grains' mean height moved by less than
+      0.05 d there (a fluidized level lifts it by 0.45 d and more), so the fit has
+      fixed-bed points only.
+    """
+    from time import perf_counter
+
+    from solver.cases.setup import coupled_model
+    from solver.coupling.coupled import CouplingConfig
+    from solver.dem.contact import ContactModel, Species, default_time_step, pair_tables
+    from solver.dem.particles import DemState
+    from solver.dem.walls import plane_wall
+    from solver.fluid.solver import FluidConfig
+    from solver.grid.walls import inscribed_radius
+
+    wall_start = perf_counter()
+    col_d, col_l = 0.025, 0.09
+    grid = column_grid(col_d, col_l, 32, 16)
+    radius = inscribed_radius(grid)
+    floor_x = 4e-3
+    half = 0.5 * col_d + 1e-3
+    floor = plane_wall([floor_x, -half, -half], [0.0, 2 * half, 0.0], [0.0, 0.0, 2 * half],
+                       8, 8)
+    # k_n 500 N/m: the bed's weight overlaps contacts by ~0.1% of d, collisions at these
+    # speeds by less. With the default 5000 N/m a fixed bed at a 1.1 ms liquid step kept
+    # oscillating (ΔP/W' ± 0.04 about 0.30, steady at 0.56 ms), and it needs 3.2x the
+    # DEM steps; with 500 N/m it is steady at 1.1 ms
+    contact = ContactModel(k_n=500.0, friction=friction, friction_wall=0.0)
+    # species 1: the same grain, held fixed (the distributor)
+    species = [Species(diameter, density, "bed"), Species(diameter, density, "distributor")]
+    state = settled_bed(grid, species, contact, particles, floor, floor_x, seed)
+    pos = state.fields["pos"]
+    held = pos[:, 0] < floor_x + distributor
+    fields = {k: v.copy() for k, v in state.fields.items()}
+    fields["species"] = held.astype(np.int64)
+    for name in ("vel", "vel_c", "omega", "omega_c"):
+        fields[name][held] = 0.0        # held grains keep their velocity: none
+    top = float(pos[:, 0].max()) + 0.5 * diameter
+    porosity = slab_porosity(pos, diameter, radius, floor_x + 2 * diameter, top - 2 * diameter)
+
+    u_mf_wy = wen_yu_velocity(diameter, density)
+    control = VelocityControl()
+    dem_dt = default_time_step(pair_tables(species, contact))
+    # 1.1 ms liquid steps (U_mf 1.5% above the 0.56 ms result, the fixed-bed ΔP 2% below),
+    # two force updates each: the grains' drag relaxation time is ~50 ms
+    substeps = max(2, 2 * round(liquid_step / dem_dt / 2))
+    model = coupled_model(grid, species, contact, fluid_config=FluidConfig(), drive=control,
+                          gravity=(-G, 0.0, 0.0), dem_dt=dem_dt, extra_walls=floor,
+                          coupling=CouplingConfig(substeps=substeps, force_updates=2,
+                                                  bandwidth=2.5e-3))
+    dem, liquid = model.particles, model.liquid
+    dem.inv_mass_s[1] = 0.0
+    dem.inv_inertia_s[1] = 0.0
+    dem.restore(DemState(0.0, 0, fields))
+    vp = math.pi / 6.0 * diameter**3
+    mobile = int(np.count_nonzero(~held))
+    weight = mobile * (density - RHO_F) * vp * G
+    dt_f = model.coupling.dt
+    dx = grid.length / grid.n_axial
+    steps = int(round(level_time / dt_f))
+
+    def observe():
+        p = dem.p
+        n = p.n_own
+        m = p.species[:n] == 0
+        hyd = float(dem.topo.sum(np.array([(p.ext_force[:n, 0][m] - RHO_F * vp * G).sum()]))[0])
+        # the mobile grains' contacts with the held ones and the floor (their own cancel)
+        contact_x = p.force_out[:n, 0][m] + dem.mass_s[0] * G - p.ext_force[:n, 0][m]
+        sup = float(dem.topo.sum(np.array([contact_x.sum()]))[0])
+        h = float(dem.topo.sum(np.array([p.pos[:n, 0][m].sum()]))[0]) / mobile
+        return hyd / weight, sup / weight, h
+
+    g = liquid.g
+    x_nodes, vol = g.x[0][g.owned], g.volume[g.owned]
+    in_slab = (x_nodes > floor_x + 2 * diameter) & (x_nodes < top - 2 * diameter)
+
+    def smoothed_porosity():
+        """The volume mean of the liquid's Φ over the porosity's slab (what drag sees)."""
+        phi_v = (liquid.liquid_fraction[g.owned] * vol)[in_slab].sum()
+        return float(liquid.ex.sum(float(phi_v)) / liquid.ex.sum(float(vol[in_slab].sum())))
+
+    h0 = observe()[2]
+    levels = []
+    phi_bed = math.nan
+    for kind, level in [("fixed", u) for u in fixed] + [("fluidized", u) for u in fluidized]:
+        if kind == "fluidized" and math.isnan(phi_bed):
+            phi_bed = smoothed_porosity()
+        control.target = level * u_mf_wy
+        rec = []
+        for _ in range(steps):
+            model.advance(1)
+            u = discharge_velocity(liquid, dx)
+            control.update(u, dt_f)
+            rec.append((u, *observe()))
+        r = np.array(rec[steps // 2:])
+        levels.append({"kind": kind, "level": level, "u": float(r[:, 0].mean()),
+                       "u_nodes_end": superficial_velocity(liquid),
+                       "dp_over_weight": float(r[:, 1].mean()),
+                       "dp_spread": float(r[:, 1].std()),
+                       "support_over_weight": float(r[:, 2].mean()),
+                       "rise_over_d": float((r[-1, 3] - h0) / diameter)})
+    fix = [lv for lv in levels if lv["kind"] == "fixed"]
+    flu = [lv for lv in levels if lv["kind"] == "fluidized"]
+    u_fix = np.array([lv["u"] for lv in fix])
+    dp_fix = np.array([lv["dp_over_weight"] for lv in fix])
+    (a, b), *_ = np.linalg.lstsq(np.column_stack([u_fix, u_fix**2]), dp_fix, rcond=None)
+    roots = np.roots([b, a, -1.0])
+    positive = roots[(np.abs(roots.imag) < 1e-12) & (roots.real > 0.0)].real
+    u_mf = float(positive.min()) if positive.size else math.nan
+    plateau = float(np.mean([lv["dp_over_weight"] for lv in flu]))
+    wall = 1.0 + 2.0 * diameter / (3.0 * col_d * (1.0 - porosity))
+    par = {"u_mf_wen_yu": u_mf_wy,
+           "u_mf_ergun_at_porosity": ergun_velocity(diameter, density, porosity),
+           "u_mf_ergun_mehta_hawley": ergun_velocity(diameter, density, porosity, wall),
+           "porosity": porosity, "porosity_smoothed": phi_bed, "fit_a": float(a),
+           "fit_b": float(b), "levels": levels, "mobile": mobile,
+           "held": int(np.count_nonzero(held)), "dt_f": dt_f, "substeps": substeps,
+           "timers": dict(model.coupling.timers),
+           "wall_time": perf_counter() - wall_start}
+    return [Measurement("minimum_fluidization_velocity", u_mf, u_mf_wy, 0.15, par),
+            Measurement("plateau", plateau, 1.0, 0.05, {"levels": [lv["level"] for lv in flu]}),
+            Measurement("fixed_bed_rise", max(abs(lv["rise_over_d"]) for lv in fix), 0.0, 0.05,
+                        {"levels": [lv["level"] for lv in fix]}, absolute=True)]
