@@ -652,9 +652,9 @@ class VelocityControl:
     F = I + k_p (U* − U)/Δt, I += k_i (U* − U)/Δt. Proportional action is needed: once
     the bed is fluidized the mixture has almost nothing holding it back (wall shear only),
     so for F the column is an integrator, and a purely integral controller on an integrator
-    oscillates with growing amplitude (seen in a trial with I only: U swung by ±40 U_mf
-    within 0.4 s). With k_p = 0.5, k_i = 0.05 the loop on an integrator has poles 0.86 and
-    0.64 per step; on the fixed bed it holds U to 1e-5 of the target.
+    oscillates with growing amplitude (seen in a trial with I only: U swung by tens of
+    U_mf within 0.4 s). With k_p = 0.5, k_i = 0.05 the loop on a unit integrator has poles
+    0.86 and 0.64 per step; on the fixed bed it holds U to 1e-4 of the target.
 
     The same object must be the liquid's drive and the particles' (``coupled_model(...,
     drive=...)``): the particles feel ρf V_p F through the pressure-gradient force, and the
