@@ -149,9 +149,11 @@ class Coupling:
         self.liquid = liquid
         self.dt = self.cfg.substeps * particles.dt
         self.timers = {"liquid": 0.0, "dem": 0.0, "coupling": 0.0}
+        # the liquid's drive looked up at each call, so that the particles feel the same
+        # F(t) as the liquid even if the liquid's drive is replaced later
         self.particle_side = ParticleSide(grid, particles, liquid.g, liquid.ex,
-                                          liquid.cfg.rho, liquid.cfg.nu, liquid.drive,
-                                          self.cfg, self.timers)
+                                          liquid.cfg.rho, liquid.cfg.nu,
+                                          lambda t: liquid.drive(t), self.cfg, self.timers)
         self.liquid_side = LiquidSide(liquid, self.cfg, self.dt, self.timers)
         self.weights = chunk_weights(self.cfg.time_coupling, self.cfg.force_updates)
         self.steps = 0

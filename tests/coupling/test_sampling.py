@@ -61,3 +61,15 @@ def test_warm_start_is_kept_and_a_stale_one_recovers(liquid):
     cells2, _ = loc.locate(pos, stale)
     np.testing.assert_array_equal(cells, cells2)
     np.testing.assert_array_equal(stale, last)
+
+
+def test_particles_feel_the_liquids_drive_even_when_it_is_replaced():
+    """The particles' pressure-gradient force ρf V_p F(t) takes F from the liquid's
+    current drive: one set after the model was built reaches the particles too."""
+    from solver.fluid.solver import uniform_drive
+    from solver.validation.coupling import one_sphere, pipe
+
+    model = one_sphere(pipe(), 2e-3, 2000.0, two_way=False, dt_f=1e-3, substeps=2)
+    model.advance(1)
+    model.liquid.drive = uniform_drive(lambda t: 5.0 + t)
+    np.testing.assert_array_equal(model.coupling.particle_side.drive(0.25), [5.25, 0.0, 0.0])
