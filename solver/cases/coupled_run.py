@@ -145,7 +145,7 @@ def run_coupled(spec: CaseSpec, case_path: str, grid, out_dir: Path, comm: Commu
         wall_start)
 
 
-class CoupledRun:
+class CoupledRun(W.RunBase):
     """The time loop of an oscillating-flow case and its outputs (rank 0 writes).
 
     Callbacks, in this order at an event: ``progress``, ``metrics`` (``metrics.zarr``),
@@ -157,22 +157,16 @@ class CoupledRun:
                  resume_meta: dict[str, Any] | None):
         from solver.diagnostics import segregation as seg
         from solver.grid.walls import periodic_extent
-        from solver.io import checkpoint as ckpt
         from solver.io import errors
         from solver.io import snapshots as snap
         from solver.io.metrics import MetricsWriter
         from solver.simulation import Simulation, StepInterval, TimeInterval
 
-        self.spec, self.model, self.out_dir, self.comm = spec, model, out_dir, comm
-        self.ctx, self.stop = ctx, stop
-        self.meta = resume_meta or {}
-        self.resumed = resume_meta is not None
-        self.rank = comm.Get_rank()
+        super().__init__(spec, model, out_dir, comm, ctx, stop, resume_meta)
         self.period = float(spec.period)
         self.x0, self.length = periodic_extent(model.grid)
         self.diameters = np.array([s.diameter for s in spec.species])
         self.radius = 0.5 * spec.geometry.pipe_diameter
-        self.physics_json, self.physics_hash = ckpt.case_identity(spec.physics())
         self.initial = (None if not self.resumed or self.rank != 0
                         else np.asarray(json.loads(self.meta["initial_distribution"])))
         self.snapshots = self.fields = self.metrics = None
@@ -187,15 +181,7 @@ class CoupledRun:
             from solver.cases import run as run_mod
 
             run_mod.prepare_output_dir(out_dir, case_path)
-            attrs = {
-                "case_name": spec.case.name, "case_kind": spec.case.kind,
-                "description": spec.case.description,
-                "species_names": [s.name for s in spec.species],
-                "species_diameter": [s.diameter for s in spec.species],
-                "species_density": [s.density for s in spec.species],
-                "n_particles": spec.n_particles, "dt": model.particles.dt,
-                "ranks": comm.Get_size(), "period": self.period,
-            }
+            attrs = self.snapshot_attrs(model.particles.dt, period=self.period)
             self.snapshots = snap.SnapshotWriter(out_dir, attrs)
             self.fields = snap.SnapshotWriter(out_dir, attrs, name=FIELD_SNAPSHOTS,
                                               grid_nodes=model.grid.nodes)
@@ -222,17 +208,11 @@ class CoupledRun:
         self.last_snapshot = float(self.meta.get("last_snapshot", math.nan))
         self.last_metrics = float(self.meta.get("last_metrics", math.nan))
         self.bar = _Progress(self.rank == 0, spec.target_time / self.period, self.period)
-        self.interrupted = False
         self.output_time = 0.0   # s in metrics, snapshots, checkpoints and figures
 
     # -- callbacks (collective) ---------------------------------------------------------
     def _progress(self, sim: Any) -> None:
         self.bar.update(self.model.time, self.model.step_count)
-
-    def _signals(self, sim: Any) -> None:
-        if self.comm.allreduce(self.stop.signum or 0) > 0:
-            self.interrupted = True
-            sim.stop("interrupted")
 
     def _metrics(self, sim: Any = None) -> None:
         from solver.diagnostics import segregation as seg

@@ -221,7 +221,42 @@ def run_worker(case_path: str, out: str, comm: Communicator, resume: bool = Fals
     return run.execute(wall_start)
 
 
-class CaseRun:
+class RunBase:
+    """What every kind of run's time loop shares: who it is, where it writes, whether it
+    resumes, and the cooperative signal check (a callback)."""
+
+    def __init__(self, spec: CaseSpec, model: Model, out_dir: Path, comm: Communicator,
+                 ctx: RunContext, stop: StopRequest, resume_meta: dict[str, Any] | None):
+        from solver.io import checkpoint as ckpt
+
+        self.spec, self.model, self.out_dir, self.comm = spec, model, out_dir, comm
+        self.ctx, self.stop = ctx, stop
+        self.meta = resume_meta or {}
+        self.resumed = resume_meta is not None
+        self.rank = comm.Get_rank()
+        self.physics_json, self.physics_hash = ckpt.case_identity(spec.physics())
+        self.interrupted = False
+
+    def snapshot_attrs(self, dt: float, **extra: Any) -> dict[str, Any]:
+        """The root attributes of a snapshot file of this run."""
+        spec = self.spec
+        return {"case_name": spec.case.name, "case_kind": spec.case.kind,
+                "description": spec.case.description,
+                "species_names": [s.name for s in spec.species],
+                "species_diameter": [s.diameter for s in spec.species],
+                "species_density": [s.density for s in spec.species],
+                "n_particles": spec.n_particles, "dt": dt, "ranks": self.comm.Get_size(),
+                **extra}
+
+    def _signals(self, sim: Any) -> None:
+        # A signal on any rank stops all of them here, together (module docstring). Last
+        # at an event: no rank runs on while rank 0 still writes what the event gathered.
+        if self.comm.allreduce(self.stop.signum or 0) > 0:
+            self.interrupted = True
+            sim.stop("interrupted")
+
+
+class CaseRun(RunBase):
     """The time loop of one case (:class:`~solver.simulation.Simulation`) and its outputs.
 
     Callbacks, in this order at an event: ``check`` (kinetic energy, progress bar, the
@@ -235,17 +270,11 @@ class CaseRun:
     def __init__(self, spec: CaseSpec, case_path: str, model: Model, out_dir: Path,
                  comm: Communicator, ctx: RunContext, stop: StopRequest,
                  resume_meta: dict[str, Any] | None):
-        from solver.io import checkpoint as ckpt
         from solver.io import errors
         from solver.io import snapshots as snap
         from solver.simulation import Simulation, TimeInterval
 
-        self.spec, self.model, self.out_dir, self.comm = spec, model, out_dir, comm
-        self.ctx, self.stop = ctx, stop
-        self.meta = resume_meta or {}
-        self.resumed = resume_meta is not None
-        self.rank = comm.Get_rank()
-        self.physics_json, self.physics_hash = ckpt.case_identity(spec.physics())
+        super().__init__(spec, model, out_dir, comm, ctx, stop, resume_meta)
         self.writer = None
         if self.rank == 0 and self.resumed:
             self.writer = snap.SnapshotWriter.resume(out_dir, int(self.meta["n_snapshots"]),
@@ -255,14 +284,7 @@ class CaseRun:
             from solver.cases import run as run_mod
 
             run_mod.prepare_output_dir(out_dir, case_path)   # removes error.json too
-            self.writer = snap.SnapshotWriter(out_dir, {
-                "case_name": spec.case.name, "case_kind": spec.case.kind,
-                "description": spec.case.description,
-                "species_names": [s.name for s in spec.species],
-                "species_diameter": [s.diameter for s in spec.species],
-                "species_density": [s.density for s in spec.species],
-                "n_particles": spec.n_particles, "dt": model.dt, "ranks": comm.Get_size(),
-            })
+            self.writer = snap.SnapshotWriter(out_dir, self.snapshot_attrs(model.dt))
         self.threshold = ((spec.run.ke_per_particle or default_ke_threshold(spec))
                           if spec.run.settle else None)
         interval = spec.run.snapshot_interval
@@ -281,7 +303,6 @@ class CaseRun:
         # KE per particle divides by the count at the start, as settle() does.
         self.ke_count = int(self.meta.get("ke_count", max(1, model.n_particles)))
         self.bar = _Progress(self.rank == 0, spec.target_time, self.threshold)
-        self.interrupted = False
 
     # -- callbacks (collective: every rank runs each at the same step) --------------------
     def _check(self, sim: Any) -> None:
@@ -291,13 +312,6 @@ class CaseRun:
         rest = self.threshold if self.threshold is not None else 0.0
         if ke < rest and model.time > 5 * self.check_every:
             sim.stop(STOP_AT_REST)
-
-    def _signals(self, sim: Any) -> None:
-        # A signal on any rank stops all of them here, together (module docstring). Last
-        # at an event: no rank runs on while rank 0 still writes what the event gathered.
-        if self.comm.allreduce(self.stop.signum or 0) > 0:
-            self.interrupted = True
-            sim.stop("interrupted")
 
     def _snapshot(self, sim: Any = None) -> None:
         model = self.model

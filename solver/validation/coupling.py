@@ -444,9 +444,14 @@ def superficial_velocity(liquid) -> float:
     return float(liquid.ex.sum(flux) / liquid.ex.sum(vol.sum()))
 
 
-def filled_pipe(grid, diameter: float, count: int, seed: int = 2) -> np.ndarray:
-    """(count, 3) centres of equal spheres placed at random without overlap through the
-    whole periodic pipe (area-uniform candidates, many tries: a loose random packing)."""
+def filled_pipe(grid, diameter: float, count: int, seed: int = 2, tries: int = 1500,
+                floor: float | None = None, band: float = 0.0) -> np.ndarray:
+    """(count, 3) centres of equal spheres placed at random without overlap in the pipe.
+
+    Candidates are area-uniform over the section; along x uniform over the whole period,
+    or with ``floor`` (m) resting on a plane there: the lowest point at most ``band`` (m)
+    above it. Many tries give a loose random packing.
+    """
     from solver.dem.insertion import random_insertion
     from solver.grid.walls import inscribed_radius
 
@@ -457,15 +462,17 @@ def filled_pipe(grid, diameter: float, count: int, seed: int = 2) -> np.ndarray:
         n = len(rad)
         rho = (radius - rad)[:, None] * np.sqrt(g.random((n, n_try)))
         th = 2.0 * np.pi * g.random((n, n_try))
-        return np.stack([grid.length * g.random((n, n_try)), rho * np.cos(th),
-                         rho * np.sin(th)], axis=-1)
+        x = (grid.length * g.random((n, n_try)) if floor is None
+             else floor + rad[:, None] + band * g.random((n, n_try)))
+        return np.stack([x, rho * np.cos(th), rho * np.sin(th)], axis=-1)
 
     pos, ok = random_insertion(r, sampler, np.array([0.0, -radius, -radius]),
                                np.array([grid.length, radius, radius]),
-                               np.random.default_rng(seed), tries=1500,
+                               np.random.default_rng(seed), tries=tries,
                                periodic=(True, False, False))
     if not ok.all():
-        raise ValueError(f"particles: only {int(ok.sum())} of {count} fit in the pipe")
+        where = "in the pipe" if floor is None else "above the floor"
+        raise ValueError(f"particles: only {int(ok.sum())} of {count} fit {where}")
     return pos
 
 
@@ -725,29 +732,14 @@ def settled_bed(grid, species, contact, count: int, floor, floor_x: float, seed:
     hydrostatic buoyancy, which the coupled run adds as a force) with the column's walls
     and floor, until at rest (``solver.dem.insertion.settle``).
     """
-    from solver.dem.insertion import random_insertion, settle
+    from solver.dem.insertion import settle
     from solver.dem.particles import ParticleBox
     from solver.dem.system import DemSystem
     from solver.dem.walls import WallMesh
-    from solver.grid.walls import inscribed_radius, wall_quads
+    from solver.grid.walls import wall_quads
 
     sp = species[0]
-    radius = inscribed_radius(grid)
-    r = np.full(count, 0.5 * sp.diameter)
-
-    def sampler(rad, n_try, g):
-        n = len(rad)
-        rho = (radius - rad)[:, None] * np.sqrt(g.random((n, n_try)))
-        th = 2.0 * np.pi * g.random((n, n_try))
-        x = floor_x + rad[:, None] + 0.075 * g.random((n, n_try))
-        return np.stack([x, rho * np.cos(th), rho * np.sin(th)], axis=-1)
-
-    pos, ok = random_insertion(r, sampler, np.array([0.0, -radius, -radius]),
-                               np.array([grid.length, radius, radius]),
-                               np.random.default_rng(seed), tries=300,
-                               periodic=(True, False, False))
-    if not ok.all():
-        raise ValueError(f"particles: only {int(ok.sum())} of {count} fit above the floor")
+    pos = filled_pipe(grid, sp.diameter, count, seed, tries=300, floor=floor_x, band=0.075)
     g_reduced = G * (sp.density - RHO_F) / sp.density
     dem = DemSystem(species, contact, ParticleBox(0.0, grid.length),
                     walls=WallMesh.merge(WallMesh(*wall_quads(grid)), floor),
