@@ -111,7 +111,7 @@ def run_coupled(spec: CaseSpec, case_path: str, grid, out_dir: Path, comm: Commu
         state, meta = verdict[1] if rank == 0 else (None, None)
         meta = comm.bcast(meta, root=0)
         if meta.get("ranks") != comm.Get_size():
-            W._rank0_print(comm, f"{case_path}: --resume: the checkpoint was written on "
+            W._rank0_print(comm, f"{W.label(case_path)}: --resume: the checkpoint was written on "
                                  f"{meta.get('ranks')} rank(s); a coupled run resumes on the "
                                  "same rank count (its liquid state is per rank)")
             return W.EXIT_INVALID
@@ -122,7 +122,7 @@ def run_coupled(spec: CaseSpec, case_path: str, grid, out_dir: Path, comm: Commu
         try:
             bed, cached = beds.settled_bed(spec, grid, comm)
         except ValueError as exc:   # the mix does not fit (insertion), every rank alike
-            W._rank0_print(comm, f"{case_path}: species: {exc}")
+            W._rank0_print(comm, f"{W.label(case_path)}: species: {exc}")
             return W.EXIT_INVALID
         W._rank0_print(comm, f"segsim: settled bed {'from the cache' if cached else 'made'}"
                              f" ({beds.cache_dir()})")
@@ -131,7 +131,7 @@ def run_coupled(spec: CaseSpec, case_path: str, grid, out_dir: Path, comm: Commu
     try:
         model = setup.build_coupled_model(spec, grid, comm)
     except ValueError as exc:
-        W._rank0_print(comm, f"{case_path}: {exc}")
+        W._rank0_print(comm, f"{W.label(case_path)}: {exc}")
         return W.EXIT_INVALID
     ctx.model = model
     if resume:

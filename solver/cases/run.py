@@ -265,6 +265,7 @@ def run_case_file(path: str | os.PathLike[str], ranks: int | None = None,
         # the worker reads (and copies into the output directory) the case as run
         effective = Path(tempfile.mkdtemp(prefix="segsim-case-")) / Path(path).name
         effective.write_text(dump_toml(data), encoding="utf-8")
+        os.environ["SEGSIM_CASE_LABEL"] = f"{path} with --set"   # for the ranks' messages
         path = effective
     try:
         proc = run_mpi(["solver.cases.worker", str(Path(path).absolute()), "--out",
@@ -287,6 +288,7 @@ def run_case_file(path: str | os.PathLike[str], ranks: int | None = None,
             import shutil
 
             shutil.rmtree(effective.parent, ignore_errors=True)
+            os.environ.pop("SEGSIM_CASE_LABEL", None)
     if proc.returncode in (EXIT_OK, EXIT_INVALID):
         return proc.returncode
     if proc.returncode in (EXIT_INTERRUPTED, EXIT_TERMINATED):   # the ranks were signalled

@@ -134,6 +134,14 @@ class StopRequest:
         return 128 + (self.signum or signal.SIGINT)
 
 
+def label(case_path: str) -> str:
+    """How messages name the case: the file the user gave (the launcher passes it in
+    ``SEGSIM_CASE_LABEL`` when the worker reads a ``--set`` copy of it), else the path."""
+    import os
+
+    return os.environ.get("SEGSIM_CASE_LABEL", case_path)
+
+
 def _rank0_print(comm: Communicator, *args: Any) -> None:
     if comm.Get_rank() == 0:
         print(*args, file=sys.stderr, flush=True)
@@ -163,7 +171,7 @@ def run_worker(case_path: str, out: str, comm: Communicator, resume: bool = Fals
         _rank0_print(comm, exc)
         return EXIT_INVALID
     except ValueError as exc:
-        _rank0_print(comm, f"{case_path}: {exc}")
+        _rank0_print(comm, f"{label(case_path)}: {exc}")
         return EXIT_INVALID
     if spec.coupled:
         from solver.cases.coupled_run import run_coupled
@@ -187,7 +195,7 @@ def run_worker(case_path: str, out: str, comm: Communicator, resume: bool = Fals
         except CaseError as exc:
             payload = ("invalid", str(exc))
         except ValueError as exc:   # the mix does not fit: pipe_bed names "species counts"
-            payload = ("invalid", f"{case_path}: species: {exc}")
+            payload = ("invalid", f"{label(case_path)}: species: {exc}")
     else:
         payload = ("", None)
     payload = comm.bcast(payload, root=0)
@@ -200,13 +208,13 @@ def run_worker(case_path: str, out: str, comm: Communicator, resume: bool = Fals
         model = setup.build_model(spec, grid, comm)
         ctx.model = model
     except ValueError as exc:   # the same on every rank: the set-up is deterministic
-        _rank0_print(comm, f"{case_path}: {exc}")
+        _rank0_print(comm, f"{label(case_path)}: {exc}")
         return EXIT_INVALID
     meta: dict[str, Any] = {}
     if resume:
         state, meta = payload[1]
         if meta["dt"] != model.dt:   # e.g. another segsim version's default dt
-            _rank0_print(comm, f"{case_path}: run.dt: --resume: the checkpoint was run with "
+            _rank0_print(comm, f"{label(case_path)}: run.dt: --resume: the checkpoint was run with "
                                f"dt = {meta['dt']!r} s, this case now gives {model.dt!r} s "
                                "(a default dt of another segsim version?); resume with the "
                                "version that started it, or run without --resume to start "

@@ -244,7 +244,14 @@ class Deposition:
         self.bandwidth = float(bandwidth)
         self.window = int(np.ceil(self.reach / dx.min()))
         self.block = block
-        self.exchange = exchange.with_halo(self.window + 2)
+        try:
+            self.exchange = exchange.with_halo(self.window + 2)
+        except ValueError:   # a rank's block is thinner than the kernel's reach
+            raise ValueError(
+                f"coupling.bandwidth: the kernel (cut at {KERNEL_CUTOFF:g} b = "
+                f"{self.reach:.3g} m) reaches {self.window + 2} axial node planes beyond a "
+                f"rank's block, more than the thinnest block has: use fewer ranks, more "
+                f"axial cells (geometry.n_axial) or a smaller bandwidth") from None
         self.plane_x = np.ascontiguousarray(nodes[:n, 0, 0, 0])
         self.period = float(grid.length)
         self.section = np.ascontiguousarray(section)

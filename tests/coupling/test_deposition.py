@@ -102,3 +102,22 @@ def test_bandwidth_below_the_cells_is_refused(pipe):
     grid, block, ex = pipe
     with pytest.raises(ValueError, match="coupling.bandwidth"):
         Deposition(grid, block, ex, bandwidth=1e-3)
+
+
+def test_blocks_thinner_than_the_kernel_are_refused_naming_the_fields():
+    """4 ranks of 4 planes cannot hold the 5-plane halo of a 6 mm kernel on 5.6 mm cells."""
+    from solver.parallel.halo import split_axis
+
+    grid = make_pipe(diameter=2 * RADIUS, length=LENGTH, n_axial=16, n_cross=12,
+                     first_cell=3e-3)
+    block = from_periodic_grid(grid, 3, 0, 4)
+
+    class FourRanks(PeriodicExchange):      # the layout's arithmetic, without MPI
+        def with_halo(self, halo):
+            counts = split_axis(16, 4)[1]
+            if min(counts) < halo:
+                raise ValueError("thinner than the halo")
+            return self
+
+    with pytest.raises(ValueError, match=r"coupling\.bandwidth: .*\(geometry\.n_axial\)"):
+        Deposition(grid, block, FourRanks(4, 3), bandwidth=6e-3)
