@@ -36,7 +36,7 @@ import numpy as np
 
 import solver
 from solver.cases import worker as W
-from solver.cases.schema import CaseError, CaseSpec
+from solver.cases.schema import CaseSpec
 from solver.model import ModelState
 from solver.parallel.comm import Communicator
 
@@ -87,22 +87,10 @@ def run_coupled(spec: CaseSpec, case_path: str, grid, out_dir: Path, comm: Commu
                 wall_start: float) -> int:
     """Steps 1–3 of the module docstring, then :meth:`CoupledRun.execute`; exit code."""
     from solver.cases import beds, setup
-    from solver.cases import run as run_mod
     from solver.io import checkpoint as ckpt
 
     rank = comm.Get_rank()
-    verdict: tuple[str, Any] = ("", None)
-    if rank == 0:
-        try:
-            if resume:
-                run_mod.check_resume(out_dir, spec, case_path)
-                verdict = ("ok", ckpt.read_checkpoint(out_dir / ckpt.CHECKPOINT))
-            else:
-                run_mod.check_output_dir(out_dir, spec, case_path)
-                verdict = ("ok", None)
-        except CaseError as exc:
-            verdict = ("invalid", str(exc))
-    verdict = comm.bcast(verdict, root=0)
+    verdict = W.start_on_rank0(comm, out_dir, spec, case_path, resume)
     if verdict[0] == "invalid":
         W._rank0_print(comm, verdict[1])
         return W.EXIT_INVALID

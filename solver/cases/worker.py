@@ -147,6 +147,36 @@ def _rank0_print(comm: Communicator, *args: Any) -> None:
         print(*args, file=sys.stderr, flush=True)
 
 
+def start_on_rank0(comm: Communicator, out_dir: Path, spec: CaseSpec, case_path: str,
+                   resume: bool, fresh: Any = lambda: None) -> tuple[str, Any]:
+    """What a run starts from, decided on rank 0 and broadcast (collective).
+
+    Rank 0 checks the output directory (read-only) and, with ``resume``, reads the
+    checkpoint, else calls ``fresh()`` (e.g. the bed's insertion). Returns ("ok", the
+    checkpoint's (state, meta) or fresh()'s result) or ("invalid", the message) on every
+    rank, so all agree on failing. A ValueError of ``fresh()`` is the mix not fitting
+    (``pipe_bed`` names the species counts).
+    """
+    from solver.cases import run as run_mod
+    from solver.io import checkpoint as ckpt
+
+    payload: tuple[str, Any] = ("", None)
+    if comm.Get_rank() == 0:
+        try:
+            if resume:
+                run_mod.check_resume(out_dir, spec, case_path)
+                payload = ("ok", ckpt.read_checkpoint(out_dir / ckpt.CHECKPOINT))
+            else:
+                run_mod.check_output_dir(out_dir, spec, case_path)
+                try:
+                    payload = ("ok", fresh())
+                except ValueError as exc:
+                    payload = ("invalid", f"{label(case_path)}: species: {exc}")
+        except CaseError as exc:
+            payload = ("invalid", str(exc))
+    return comm.bcast(payload, root=0)
+
+
 def run_worker(case_path: str, out: str, comm: Communicator, resume: bool = False,
                ctx: RunContext | None = None, stop: StopRequest | None = None) -> int:
     """Run one case on the ranks of ``comm`` (an mpi4py communicator); returns the exit code.
@@ -156,13 +186,10 @@ def run_worker(case_path: str, out: str, comm: Communicator, resume: bool = Fals
     handler by the caller) is made cooperative during the time loop. See the module
     docstring for the order of work.
     """
-    from solver.cases import run as run_mod
     from solver.cases import setup
-    from solver.io import checkpoint as ckpt
 
     ctx = ctx if ctx is not None else RunContext()
     stop = stop if stop is not None else StopRequest()
-    rank = comm.Get_rank()
     wall_start = time.perf_counter()
     try:
         spec = load_case(case_path, ranks=comm.Get_size())
@@ -179,26 +206,11 @@ def run_worker(case_path: str, out: str, comm: Communicator, resume: bool = Fals
         return run_coupled(spec, case_path, grid, Path(out), comm, resume, ctx, stop,
                            wall_start)
 
-    # Rank 0 checks the output directory (read-only) and inserts the bed, or with --resume
-    # reads the checkpoint; the result is broadcast, so every rank adds the same global set
-    # and all agree on failing.
+    # Rank 0 inserts the bed (or with --resume reads the checkpoint); every rank adds the
+    # same global set.
     out_dir = Path(out)
-    payload: tuple[str, Any]
-    if rank == 0:
-        try:
-            if resume:
-                run_mod.check_resume(out_dir, spec, case_path)
-                payload = ("ok", ckpt.read_checkpoint(out_dir / ckpt.CHECKPOINT))
-            else:
-                run_mod.check_output_dir(out_dir, spec, case_path)
-                payload = ("ok", setup.initial_bed(spec, grid))
-        except CaseError as exc:
-            payload = ("invalid", str(exc))
-        except ValueError as exc:   # the mix does not fit: pipe_bed names "species counts"
-            payload = ("invalid", f"{label(case_path)}: species: {exc}")
-    else:
-        payload = ("", None)
-    payload = comm.bcast(payload, root=0)
+    payload = start_on_rank0(comm, out_dir, spec, case_path, resume,
+                             fresh=lambda: setup.initial_bed(spec, grid))
     if payload[0] == "invalid":
         _rank0_print(comm, payload[1])
         return EXIT_INVALID
