@@ -91,7 +91,7 @@ class ConcurrentCoupling:
         # particle rank: the last two liquid levels; liquid rank: the last averages
         self.fields_now: np.ndarray | None = None
         self.fields_prev: np.ndarray | None = None
-        self.solid_mean: np.ndarray | None = None
+        self.solid_volume: np.ndarray | None = None
         self.source_mean: np.ndarray | None = None
         self._time = 0.0 if liquid_side is None else float(liquid_side.liquid.t)
 
@@ -126,7 +126,7 @@ class ConcurrentCoupling:
     def _unpack(self, buf: np.ndarray) -> None:
         """The averages and the particles' clock out of a :meth:`_pack` buffer."""
         m = self._m
-        self.solid_mean = buf[:m].reshape(self.owned_shape).copy()
+        self.solid_volume = buf[:m].reshape(self.owned_shape).copy()
         self.source_mean = buf[m:4 * m].reshape((3,) + self.owned_shape).copy()
         self._time = float(buf[4 * m])
 
@@ -149,12 +149,12 @@ class ConcurrentCoupling:
             self._timed(self.link.recv, buf)
             self._unpack(buf)
             self.source_mean[:] = 0.0
-            fields = self.liquid_side.start(self.solid_mean)
+            fields = self.liquid_side.start(self.solid_volume)
             self._timed(self.link.send, fields)
 
     def _started(self) -> bool:
         return (self.fields_now if self.particle_side is not None
-                else self.solid_mean) is not None
+                else self.solid_volume) is not None
 
     def step(self) -> None:
         """One coupled step: this rank's phase, then the exchange with its partner."""
@@ -168,14 +168,14 @@ class ConcurrentCoupling:
             self._timed(self.link.exchange, self._pack(solid, source), fields)
             self.fields_prev, self.fields_now = self.fields_now, fields
         else:
-            fields = self.liquid_side.advance(self.solid_mean, self.source_mean)
+            fields = self.liquid_side.advance(self.solid_volume, self.source_mean)
             buf = np.empty(4 * self._m + 1)
             self._timed(self.link.exchange, fields, buf)
             self._unpack(buf)
         self.steps += 1
 
     # -- restart ------------------------------------------------------------------------------
-    _ARRAYS = ("fields_now", "fields_prev", "solid_mean", "source_mean")
+    _ARRAYS = ("fields_now", "fields_prev", "solid_volume", "source_mean")
 
     def state(self) -> dict[str, Any]:
         """This rank's coupling memory (copies); the phase carries its own part."""

@@ -160,7 +160,7 @@ class Coupling:
         self.fields_now: np.ndarray | None = None
         #: the level before ``fields_now`` (kept by the lagged coupling only)
         self.fields_prev: np.ndarray | None = None
-        self.solid_mean: np.ndarray | None = None
+        self.solid_volume: np.ndarray | None = None
         self.source_mean: np.ndarray | None = None
 
     # -- what the liquid side keeps -------------------------------------------------------
@@ -191,7 +191,7 @@ class Coupling:
     def start(self) -> None:
         """The liquid fraction of the initial particles, and the liquid's fields at t^0."""
         solid = self.particle_side.deposit_initial()
-        self.solid_mean = solid
+        self.solid_volume = solid
         self.source_mean = np.zeros((3,) + solid.shape)
         self.fields_now = self.liquid_side.start(solid)
 
@@ -199,14 +199,14 @@ class Coupling:
         """One coupled step (collective over the ranks)."""
         if self.fields_now is None:
             self.start()
-        fields_next = self.liquid_side.advance(self.solid_mean, self.source_mean)
+        fields_next = self.liquid_side.advance(self.solid_volume, self.source_mean)
         lagged = self.cfg.time_coupling == LAGGED
         if lagged:
             earlier = self.fields_prev if self.fields_prev is not None else self.fields_now
             levels = (earlier, self.fields_now)
         else:
             levels = (self.fields_now, fields_next)
-        self.solid_mean, self.source_mean = self.particle_side.run_interval(*levels,
+        self.solid_volume, self.source_mean = self.particle_side.run_interval(*levels,
                                                                             self.weights)
         self.fields_prev = self.fields_now if lagged else None
         self.fields_now = fields_next
@@ -218,7 +218,7 @@ class Coupling:
         return self.liquid_side.pending_impulse(self.source_mean)
 
     # -- restart ----------------------------------------------------------------------------
-    _ARRAYS = ("fields_now", "fields_prev", "solid_mean", "source_mean")
+    _ARRAYS = ("fields_now", "fields_prev", "solid_volume", "source_mean")
 
     def state(self) -> dict[str, Any]:
         """This rank's coupling memory (copies); the particles carry their own part."""

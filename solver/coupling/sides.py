@@ -253,12 +253,13 @@ class LiquidSide:
             self.liquid.set_liquid_fraction(self.liquid_fraction(solid))
         return node_fields(self.liquid, None, self.dt)
 
-    def advance(self, solid_mean: np.ndarray, source_mean: np.ndarray) -> np.ndarray:
-        """One liquid step with the particles' averages (collective); the new fields.
+    def advance(self, solid_volume: np.ndarray, source_mean: np.ndarray) -> np.ndarray:
+        """One liquid step with what the particles gave (collective); the new fields.
 
-        ``solid_mean`` (ni, nj, nk), m³, and ``source_mean`` (3, ni, nj, nk), N: an
-        interval's averages from :meth:`ParticleSide.run_interval`. Returns the stacked
-        node fields (NI, nj, nk, N_FIELDS) at the new level.
+        ``solid_volume`` (ni, nj, nk), m³, the deposited solid at the end of an interval,
+        and ``source_mean`` (3, ni, nj, nk), N, the reaction averaged over it, both from
+        :meth:`ParticleSide.run_interval`. Returns the stacked node fields
+        (NI, nj, nk, N_FIELDS) at the new level.
         """
         t0 = time.perf_counter()
         liquid = self.liquid
@@ -271,7 +272,7 @@ class LiquidSide:
             liquid.source = source
             self.impulse_to_liquid += self.dt * np.asarray(
                 liquid.ex.sum(source_mean.sum(axis=(1, 2, 3))))
-            liquid.step(self.dt, liquid_fraction_new=self.liquid_fraction(solid_mean))
+            liquid.step(self.dt, liquid_fraction_new=self.liquid_fraction(solid_volume))
         else:
             liquid.step(self.dt)
         fields = node_fields(liquid, u_before, self.dt)
