@@ -118,16 +118,62 @@ def cmd_run(args: argparse.Namespace) -> int:
 
 
 def cmd_plot(args: argparse.Namespace) -> int:
-    from solver.plot import plot_run
+    from pathlib import Path
+
+    from solver.plot import plot_run, plot_sweep
 
     try:
-        paths = plot_run(args.out)
+        sweep = (Path(args.out) / "sweep.zarr").is_dir()
+        paths = plot_sweep(args.out) if sweep else plot_run(args.out)
     except FileNotFoundError as exc:
         print(f"segsim: {exc}", file=sys.stderr)
         return 2
     for p in paths:
         print(p)
     return 0
+
+
+def cmd_sweep(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from solver.cases.schema import CaseError
+    from solver.sweep import load_sweep, run_sweep
+
+    try:
+        sweep = load_sweep(args.sweep)
+    except CaseError as exc:
+        print(exc, file=sys.stderr)
+        return 2
+    out = Path(args.out) if args.out else Path("runs") / sweep.name
+    client = None
+    if args.scheduler:
+        from distributed import Client
+
+        try:
+            client = Client(args.scheduler, timeout=args.connect_timeout)
+        except OSError as exc:
+            print(f"segsim sweep: --scheduler {args.scheduler}: cannot connect: {exc}",
+                  file=sys.stderr)
+            return 3
+    print(f"segsim sweep: {sweep.name}: {len(sweep.cases)} cases on "
+          f"{args.scheduler or 'a local cluster'} -> {out.absolute()}", file=sys.stderr)
+    try:
+        result = run_sweep(sweep, out, client)
+    except CaseError as exc:
+        print(exc, file=sys.stderr)
+        return 2
+    finally:
+        if client is not None:
+            client.close()
+    counts = ", ".join(f"{n} {s}" for s, n in result.counts.items())
+    print(f"segsim sweep: {counts} ({result.skipped} already finished, {result.bed_tasks} "
+          f"bed task(s)) in {result.wall_s:.1f} s; store {out.absolute() / 'sweep.zarr'}",
+          file=sys.stderr)
+    if result.interrupted:
+        print("segsim sweep: interrupted; run the same command again to continue",
+              file=sys.stderr)
+        return 130
+    return 0 if result.ok else 1
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -155,9 +201,21 @@ def build_parser() -> argparse.ArgumentParser:
                         "species[1].count=400 (repeatable; validated like the file)")
     r.set_defaults(func=cmd_run)
 
+    sw = sub.add_parser("sweep", help="run a parameter sweep (a Dask task graph)")
+    sw.add_argument("sweep", metavar="SWEEP.toml", help="the sweep file (docs/sweeps.md)")
+    sw.add_argument("--scheduler", default=None, metavar="tcp://HOST:8786",
+                    help="a running Dask scheduler (default: a local cluster sized to this "
+                         "machine)")
+    sw.add_argument("--out", default=None, help="output directory (default: "
+                    "runs/<sweep name>); a previous run of the same sweep there continues")
+    sw.add_argument("--connect-timeout", type=float, default=30.0, metavar="S",
+                    help="seconds to wait for the scheduler")
+    sw.set_defaults(func=cmd_sweep)
+
     pl = sub.add_parser("plot", help="figures of a run's segregation metrics (PNG)")
     pl.add_argument("out", metavar="OUT", help="the run's output directory (with "
-                    "metrics.zarr); the figures go into OUT/figures/")
+                    "metrics.zarr), or a sweep's (with sweep.zarr); the figures go into "
+                    "OUT/figures/")
     pl.set_defaults(func=cmd_plot)
     return p
 

@@ -265,3 +265,51 @@ def plot_run(out: str | os.PathLike[str]) -> list[Path]:
     paths += [figure_distribution_change(data, figdir), figure_segregation(data, figdir),
               figure_surface(data, figdir)]
     return paths
+
+
+# ---------------------------------------------------------------------- sweeps
+def figure_sweep_axis(ds: Any, dim: str, figdir: Path) -> Path:
+    """``sweep_<dim>.png``: the final segregation index (and its value at t = 0, dashed)
+    against one axis of a sweep, a line for each combination of the other axes."""
+    others = [d for d in ds["segregation_index"].dims if d != dim]
+    final = ds["segregation_index"].transpose(dim, *others).values
+    initial = ds["segregation_index_initial"].transpose(dim, *others).values
+    x = ds[dim].values
+    numeric = x.dtype.kind in "fi"
+    pos = x if numeric else np.arange(x.size)
+    final, initial = final.reshape(x.size, -1), initial.reshape(x.size, -1)
+    combos = list(np.ndindex(*(ds.sizes[d] for d in others))) or [()]
+    fig = Figure(figsize=(6.0, 4.0), layout="constrained")
+    ax = fig.subplots()
+    for j, combo in enumerate(combos):
+        label = ", ".join(f"{d} = {ds[d].values[i]:g}" if ds[d].dtype.kind in "fi"
+                          else f"{d} = {ds[d].values[i]}"
+                          for d, i in zip(others, combo, strict=True)) or "final"
+        colour = COLOURS[j % len(COLOURS)] if len(combos) <= len(COLOURS) else None
+        line = ax.plot(pos, final[:, j], "o-", color=colour, label=label)[0]
+        ax.plot(pos, initial[:, j], "--", color=line.get_color(), alpha=0.6, linewidth=0.8)
+    if not numeric:
+        ax.set_xticks(pos, [str(v) for v in x])
+    field = ds[dim].attrs.get("long_name", dim)
+    ax.set_xlabel(f"{dim} ({field})" if field != dim else dim)
+    ax.set_ylabel("segregation index (1)")
+    n_done = int((ds["state"].values == "finished").sum())
+    ax.set_title(f"at the end of each case (dashed: t = 0); {n_done} of "
+                 f"{ds['state'].size} cases finished", fontsize=9)
+    ax.grid(alpha=0.3)
+    if len(combos) > 1 or others:
+        ax.legend(fontsize=7, ncols=2 if len(combos) > 4 else 1)
+    return _save(fig, figdir / f"sweep_{dim}.png")
+
+
+def plot_sweep(out: str | os.PathLike[str]) -> list[Path]:
+    """Write a figure per axis of the sweep in ``out`` (its ``sweep.zarr``) into
+    ``out/figures/``; returns their paths. For a list of points, one figure against the
+    point number. Raises FileNotFoundError naming the path if there is no sweep store."""
+    from solver.sweep.store import STORE, open_sweep
+
+    out = Path(out)
+    ds = open_sweep(out / STORE).load()
+    figdir = out / FIGURES
+    figdir.mkdir(exist_ok=True)
+    return [figure_sweep_axis(ds, dim, figdir) for dim in ds["segregation_index"].dims]

@@ -137,3 +137,38 @@ def settled_bed(spec: CaseSpec, grid: PeriodicGrid, comm: Communicator | None = 
                                                           sort_keys=True)})
         os.replace(path.with_name(f"{path.stem}.{os.getpid()}.h5"), path)
     return state, False
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``python -m solver.cases.beds CASE.toml`` under mpiexec: make the case's settled bed
+    (into the cache, unless it is there already) and print ``{"key", "cached"}`` as JSON.
+
+    A sweep's bed task (:mod:`solver.sweep.tasks`) runs this once per distinct bed, so
+    that the cases starting from it find it in the cache. Exit 2 on an invalid case.
+    """
+    import argparse
+    import sys
+
+    from mpi4py import MPI
+
+    from solver.cases.schema import CaseError, load_case
+    from solver.cases.setup import build_grid
+
+    p = argparse.ArgumentParser(prog="python -m solver.cases.beds")
+    p.add_argument("case")
+    args = p.parse_args(argv)
+    comm = MPI.COMM_WORLD
+    try:
+        spec = load_case(args.case, ranks=comm.Get_size())
+        _, cached = settled_bed(spec, build_grid(spec), comm)
+    except (CaseError, ValueError) as exc:
+        if comm.Get_rank() == 0:
+            print(f"{args.case}: {exc}", file=sys.stderr, flush=True)
+        return 2
+    if comm.Get_rank() == 0:
+        print(json.dumps({"key": bed_key(spec), "cached": bool(cached)}), flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

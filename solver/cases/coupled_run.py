@@ -44,15 +44,22 @@ from solver.parallel.comm import Communicator
 PROGRESS_EVERY = 0.5
 #: Particles and the liquid's fields at the snapshot times, with ``snapshots.xmf``.
 FIELD_SNAPSHOTS = "snapshots.h5"
+#: How far the run is (t/T, steps per second, ETA), rewritten while it runs.
+PROGRESS = "progress.json"
+#: Seconds of wall time between rewrites of :data:`PROGRESS` (at least).
+PROGRESS_FILE_EVERY = 1.0
 
 
 class _Progress:
-    """tqdm bar on rank 0: t/T of the target, steps per second and the ETA."""
+    """tqdm bar on rank 0: t/T of the target, steps per second and the ETA; the same in
+    ``OUT/progress.json`` (:data:`PROGRESS`), for whoever follows the run from outside
+    (a sweep, the service)."""
 
-    def __init__(self, enabled: bool, target_periods: float, period: float):
+    def __init__(self, out_dir: Path | None, target_periods: float, period: float):
         self.bar = None
+        self.path = None if out_dir is None else out_dir / PROGRESS
         self.period = period
-        if enabled:
+        if out_dir is not None:
             from tqdm import tqdm
 
             self.bar = tqdm(total=target_periods, file=sys.stderr, unit="T",
@@ -61,15 +68,30 @@ class _Progress:
                                        "[{elapsed}<{remaining}{postfix}]")
         self._t0 = time.perf_counter()
         self._steps0: int | None = None
+        self._written = -math.inf
+        self._start = 0.0
 
     def update(self, t: float, steps: int) -> None:
         if self.bar is None:
             return
+        now = time.perf_counter()
         if self._steps0 is None:
-            self._steps0, self._t0 = steps, time.perf_counter()
-        rate = (steps - self._steps0) / max(time.perf_counter() - self._t0, 1e-9)
+            self._steps0, self._t0, self._start = steps, now, t / self.period
+        rate = (steps - self._steps0) / max(now - self._t0, 1e-9)
         self.bar.set_postfix_str(f"{rate:.1f} steps/s", refresh=False)
         self.bar.update(min(t / self.period, self.bar.total) - self.bar.n)
+        if now - self._written >= PROGRESS_FILE_EVERY:
+            self._written = now
+            # periods per second of wall time since this start (a resumed run counts
+            # from its checkpoint)
+            speed = (self.bar.n - self._start) / max(now - self._t0, 1e-9)
+            eta = (self.bar.total - self.bar.n) / speed if speed > 0 else None
+            from solver.io import snapshots as snap
+
+            snap.write_json_atomic(self.path, {
+                "time_s": t, "t_over_T": t / self.period, "target_t_over_T": self.bar.total,
+                "steps": steps, "steps_per_s": rate, "eta_s": eta,
+                "updated_unix": time.time()})
 
     def close(self) -> None:
         if self.bar is not None:
@@ -195,7 +217,8 @@ class CoupledRun(W.RunBase):
             self.sim.restore_loop(json.loads(self.meta["loop_state"]))
         self.last_snapshot = float(self.meta.get("last_snapshot", math.nan))
         self.last_metrics = float(self.meta.get("last_metrics", math.nan))
-        self.bar = _Progress(self.rank == 0, spec.target_time / self.period, self.period)
+        self.bar = _Progress(out_dir if self.rank == 0 else None,
+                             spec.target_time / self.period, self.period)
         self.output_time = 0.0   # s in metrics, snapshots, checkpoints and figures
 
     # -- callbacks (collective) ---------------------------------------------------------

@@ -36,6 +36,7 @@ import json
 import os
 import signal
 import sys
+import threading
 import time
 from importlib import resources
 from pathlib import Path
@@ -48,6 +49,9 @@ from solver.io import snapshots as snap
 
 EXIT_OK, EXIT_FAILED, EXIT_INVALID, EXIT_NO_MPI, EXIT_INTERRUPTED = 0, 1, 2, 3, 130
 EXIT_TERMINATED = 143   # 128 + SIGTERM
+#: The pid of the process that started this ``segsim run`` and that may die without
+#: stopping it (a Dask worker, killed): when it is gone, the run stops as on SIGTERM.
+PARENT_ENV = "SEGSIM_PARENT_PID"
 
 
 def resolve_case_path(path: str | os.PathLike[str]) -> Path:
@@ -189,7 +193,7 @@ def prepare_output_dir(out_dir: Path, case_path: str | os.PathLike[str]) -> None
     out_dir.mkdir(parents=True, exist_ok=True)
     for name in (snap.PARTICLES, snap.PARTICLES + snap.PARTIAL_SUFFIX, snap.SUMMARY,
                  ckpt.CHECKPOINT, ckpt.CHECKPOINT + ckpt.TMP_SUFFIX, "snapshots.h5",
-                 "snapshots.h5" + snap.PARTIAL_SUFFIX, "snapshots.xmf"):
+                 "snapshots.h5" + snap.PARTIAL_SUFFIX, "snapshots.xmf", "progress.json"):
         (out_dir / name).unlink(missing_ok=True)
     errors.remove_error(out_dir)
     target = out_dir / snap.CASE_COPY
@@ -256,6 +260,7 @@ def run_case_file(path: str | os.PathLike[str], ranks: int | None = None,
     print(f"segsim: case {spec.case.name!r} from {path} ({spec.n_particles} particles) on "
           f"{n} rank(s) -> {out_dir}", file=sys.stderr, flush=True)
     launched = time.time()
+    _stop_with_parent()
     effective = None
     if overrides:
         import tempfile
@@ -304,6 +309,21 @@ def run_case_file(path: str | os.PathLike[str], ranks: int | None = None,
     kept = f"; unfinished output kept as {partial}" if partial.exists() else ""
     print(f"segsim: the run failed (mpiexec exit {proc.returncode}){kept}", file=sys.stderr)
     return EXIT_FAILED
+
+
+def _stop_with_parent() -> None:
+    """With ``$SEGSIM_PARENT_PID`` set: a daemon thread that sends this process SIGTERM once
+    its parent is no longer that pid (orphans are re-parented), checked every second."""
+    parent = os.environ.get(PARENT_ENV, "")
+    if not parent.isdigit():
+        return
+
+    def watch() -> None:
+        while os.getppid() == int(parent):
+            time.sleep(1.0)
+        os.kill(os.getpid(), signal.SIGTERM)
+
+    threading.Thread(target=watch, daemon=True, name="segsim-parent-watch").start()
 
 
 def _fresh_error(out_dir: Path, since: float) -> dict[str, Any] | None:

@@ -88,7 +88,7 @@ COORDINATES: dict[str, tuple[str, str, str]] = {
 _CONSOLIDATED_WARNING = "Consolidated metadata is currently not part"
 
 
-def _consolidate(path: Path) -> None:
+def consolidate(path: Path) -> None:
     # Consolidated metadata is not (yet) in the zarr 3 spec; zarr warns on every call. We
     # rely on it as the atomic record of the arrays' lengths (module docstring).
     with warnings.catch_warnings():
@@ -96,7 +96,7 @@ def _consolidate(path: Path) -> None:
         zarr.consolidate_metadata(str(path))
 
 
-def _open_consolidated(path: Path, mode: str) -> zarr.Group:
+def open_consolidated(path: Path, mode: str) -> zarr.Group:
     try:
         return zarr.open_group(str(path), mode=mode, use_consolidated=True, zarr_format=3)
     except (FileNotFoundError, ValueError, KeyError) as exc:
@@ -184,7 +184,7 @@ class MetricsWriter:
                  "x": np.asarray(x, dtype=np.float64).ravel()}
         growing = ["time", *(["t_over_T"] if period is not None else []), *VARIABLES]
         _create(tmp, root_attrs, fixed, growing, self._sizes)
-        _consolidate(tmp)
+        consolidate(tmp)
         if self.path.exists():
             shutil.rmtree(self.path)
         os.replace(tmp, self.path)
@@ -206,7 +206,7 @@ class MetricsWriter:
         """
         self = cls.__new__(cls)
         self.path = Path(directory) / METRICS
-        g = _open_consolidated(self.path, "r+")
+        g = open_consolidated(self.path, "r+")
         have = int(g["time"].shape[0])
         if count > have:
             raise ValueError(f"{self.path}: holds {have} times, the checkpoint expects "
@@ -219,7 +219,7 @@ class MetricsWriter:
         self._arrays = {name: self._root[name] for name in growing}
         for a in self._arrays.values():
             a.resize((count, *a.shape[1:]))
-        _consolidate(self.path)
+        consolidate(self.path)
         self.count = count
         self._last = float(self._arrays["time"][count - 1]) if count else -np.inf
         return self
@@ -260,7 +260,7 @@ class MetricsWriter:
             a.resize((n + 1, *a.shape[1:]))
             a[n] = rows[name]
         # Last: the consolidated metadata is what readers take the length of time from.
-        _consolidate(self.path)
+        consolidate(self.path)
         self.count = n + 1
         self._last = float(time)
 
@@ -270,7 +270,7 @@ class MetricsWriter:
             self._root = None
             # Through the consolidated view, so that the root metadata is written once,
             # attributes and consolidated lengths together.
-            g = _open_consolidated(self.path, "r+")
+            g = open_consolidated(self.path, "r+")
             g.attrs["complete"] = bool(complete)
         return self.path
 
@@ -296,7 +296,7 @@ def read_metrics(path: str | os.PathLike[str]) -> dict[str, Any]:
         naming the path, if it is not a metrics store.
     """
     p = Path(path)
-    g = _open_consolidated(p, "r")
+    g = open_consolidated(p, "r")
     out: dict[str, Any] = {"attrs": dict(g.attrs)}
     for name in (*COORDINATES, *VARIABLES):
         if name in g:
@@ -317,5 +317,5 @@ def open_metrics(path: str | os.PathLike[str]) -> xarray.Dataset:
     import xarray
 
     p = Path(path)
-    _open_consolidated(p, "r")       # the clear error for a missing or foreign store
+    open_consolidated(p, "r")       # the clear error for a missing or foreign store
     return xarray.open_zarr(str(p), consolidated=True, zarr_format=3)

@@ -99,10 +99,21 @@ def mpiexec_path() -> str:
     return str(candidate)
 
 
+#: Numba threads per rank for every launch from this process and its children (a sweep
+#: task running beside others on one worker sets it to its own share of the cores).
+THREADS_ENV = "SEGSIM_THREADS_PER_RANK"
+
+
 def mpi_env(ranks: int, threads_per_rank: int | None = None) -> dict[str, str]:
-    """Environment for ``ranks`` MPI processes on this machine."""
+    """Environment for ``ranks`` MPI processes on this machine.
+
+    Numba threads per rank: ``threads_per_rank``, else ``$SEGSIM_THREADS_PER_RANK``, else
+    the cores divided among the ranks.
+    """
     env = {k: v for k, v in os.environ.items() if not k.startswith(_INHERITED_MPI_PREFIXES)}
     cores = os.cpu_count() or 1
+    if threads_per_rank is None and os.environ.get(THREADS_ENV, "").isdigit():
+        threads_per_rank = max(1, int(os.environ[THREADS_ENV]))
     if threads_per_rank is None:
         threads_per_rank = max(1, cores // ranks)
     env["NUMBA_NUM_THREADS"] = str(threads_per_rank)
@@ -146,7 +157,8 @@ def _stop(proc: subprocess.Popen) -> None:
 
 def run_mpi(module_args: list[str], ranks: int, *, timeout: float | None = None,
             threads_per_rank: int | None = None, check: bool = True,
-            capture: bool = True) -> subprocess.CompletedProcess:
+            capture: bool = True, env: dict[str, str] | None = None
+            ) -> subprocess.CompletedProcess:
     """Run ``python -m <module_args...>`` on ``ranks`` MPI ranks and wait for it.
 
     Parameters
@@ -155,6 +167,7 @@ def run_mpi(module_args: list[str], ranks: int, *, timeout: float | None = None,
         ``subprocess.TimeoutExpired`` is raised
     check : raise ``RuntimeError`` (with the output) on a non-zero exit
     capture : capture stdout and stderr (as text) instead of passing them through
+    env : variables to set in the ranks' environment, over this process's
 
     Raises
     ------
@@ -168,7 +181,8 @@ def run_mpi(module_args: list[str], ranks: int, *, timeout: float | None = None,
     pipe = subprocess.PIPE if capture else None
     # A session of its own: only we pass signals on, once (module docstring); no stdin,
     # which mpiexec would otherwise read from a terminal it no longer owns.
-    proc = subprocess.Popen(cmd, env=mpi_env(ranks, threads_per_rank), stdin=subprocess.DEVNULL,
+    proc = subprocess.Popen(cmd, env={**mpi_env(ranks, threads_per_rank), **(env or {})},
+                            stdin=subprocess.DEVNULL,
                             stdout=pipe, stderr=pipe, text=True, start_new_session=True)
     with proc, _termination_raises():
         try:

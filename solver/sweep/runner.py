@@ -1,0 +1,328 @@
+"""Run a sweep as a Dask task graph: beds, then the cases that start from them, then the
+consolidated store and its figures.
+
+The graph (docs/sweeps.md):
+
+- one **bed task** (:func:`tasks.settle_bed_task`, 1 slot) per distinct settled bed that
+  is not in the sweep's cache yet: the cases of one mix and density share it, whatever
+  their period or drive;
+- one **case task** (:func:`tasks.run_case_task`) per case not finished yet, depending on
+  its bed task and asking for ``ranks`` units of the worker resource ``MPI_SLOTS``, so it
+  is placed only on a worker that has that many slots free;
+- the consolidated store, written region by region by this process as each case ends
+  (zarr has no locks: one writer), and the figures once every case has ended.
+
+Task keys are derived from the content addresses (``segsim-case-<id>``), so the same case
+submitted twice to one scheduler is one task. A task that raises is retried
+(``sweep.retries``); a worker that dies is replaced and its tasks rescheduled by the
+scheduler (``distributed.scheduler.allowed-failures``); a retried case resumes from its
+checkpoint. Ctrl-C asks every running case to stop (each keeps its last checkpoint), and
+a second run of the sweep skips what finished and resumes the rest.
+
+The output directory::
+
+    DIR/sweep.toml   the sweep file          DIR/sweep.zarr   the consolidated store
+    DIR/sweep.json   the last run's summary  DIR/figures/     segregation index per axis
+    DIR/cache/beds/  the settled beds        DIR/cases/<id>/  each case (tasks module)
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+import sys
+import threading
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from solver.cases.schema import CaseError, dump_toml
+from solver.io import snapshots as snap
+from solver.sweep import store as S
+from solver.sweep import tasks as T
+from solver.sweep.spec import Sweep, SweepCase, load_sweep
+
+#: The Dask worker resource that counts MPI ranks (docs/deploy.md).
+SLOTS = "MPI_SLOTS"
+#: Seconds the sweep waits, after Ctrl-C, for the running cases to stop.
+STOP_WAIT = 120.0
+SWEEP_COPY, SUMMARY = "sweep.toml", "sweep.json"
+
+
+class SweepError(CaseError):
+    """A sweep that cannot start here (its output directory, the cluster's slots)."""
+
+
+@dataclass
+class SweepResult:
+    """What a run of a sweep did. ``states``: case id -> final state; ``bed_tasks`` and
+    ``case_tasks``: tasks submitted; ``skipped``: cases found finished (not submitted)."""
+
+    out_dir: Path
+    states: dict[str, str]
+    bed_tasks: int
+    case_tasks: int
+    skipped: int
+    wall_s: float
+    results: dict[str, dict[str, Any]] = field(default_factory=dict)
+    interrupted: bool = False
+
+    @property
+    def counts(self) -> dict[str, int]:
+        return {s: sum(v == s for v in self.states.values()) for s in S.STATES
+                if any(v == s for v in self.states.values())}
+
+    @property
+    def ok(self) -> bool:
+        return all(s == "finished" for s in self.states.values())
+
+
+def case_dir(out_dir: Path, case: SweepCase) -> Path:
+    return out_dir / "cases" / case.case_id
+
+
+def cache_root(out_dir: Path) -> Path:
+    """``SEGSIM_CACHE`` of the sweep's runs: its beds are in ``cache/beds``."""
+    return out_dir / "cache"
+
+
+def local_cluster(cores: int | None = None):
+    """A :class:`distributed.LocalCluster` sized to this machine: one worker process with
+    a thread and an MPI slot per core (no dashboard)."""
+    from distributed import LocalCluster
+
+    cores = cores or os.cpu_count() or 1
+    return LocalCluster(n_workers=1, threads_per_worker=cores, processes=True,
+                        resources={SLOTS: cores}, dashboard_address=None,
+                        silence_logs=logging.ERROR)
+
+
+def _slots(client) -> list[float]:
+    workers = client.scheduler_info(n_workers=-1)["workers"].values()
+    return [float(w.get("resources", {}).get(SLOTS, 0)) for w in workers]
+
+
+def _check_slots(client, sweep: Sweep, wait: float = 30.0) -> None:
+    deadline = time.monotonic() + wait
+    while not _slots(client) and time.monotonic() < deadline:
+        time.sleep(0.2)
+    slots = _slots(client)
+    if not slots:
+        raise SweepError(f"{sweep.source}: the scheduler has no workers (waited {wait:g} s)")
+    if max(slots) < sweep.ranks:
+        raise SweepError(f"{sweep.source}: sweep.ranks: cases need {sweep.ranks} MPI slots, "
+                         f"but no worker has that many ({SLOTS} per worker: "
+                         f"{sorted(slots)}); start workers with --resources "
+                         f"{SLOTS}={sweep.ranks} or more, or lower sweep.ranks")
+
+
+def prepare(sweep: Sweep, out_dir: Path) -> None:
+    """Check ``out_dir`` (empty, or a previous run of this same sweep), copy the sweep file
+    in and create the consolidated store if it is not there."""
+    have = S.store_sweep_id(out_dir)
+    if have is None and out_dir.is_dir() and any(out_dir.iterdir()) and not \
+            (out_dir / SWEEP_COPY).is_file():
+        raise SweepError(f"{sweep.source}: output: {out_dir} is not empty and holds no sweep; "
+                         "give another --out")
+    if have is not None and have != sweep.sweep_id:
+        raise SweepError(f"{sweep.source}: output: {out_dir} holds another sweep "
+                         f"({have}, this one is {sweep.sweep_id}); give another --out")
+    out_dir.mkdir(parents=True, exist_ok=True)
+    snap.write_text_atomic(out_dir / SWEEP_COPY, sweep.text)
+    if have is None:
+        S.create_store(out_dir, sweep)
+
+
+class _Follow:
+    """Progress on stderr: cases done of all, and t/T of each running case (from its
+    ``progress.json``), redrawn every ``every`` seconds by a daemon thread."""
+
+    def __init__(self, enabled: bool, total: int, running: dict[str, Path], every: float = 2.0):
+        self.running, self.every, self.bar = running, every, None
+        self._stop = threading.Event()
+        if enabled and total:
+            from tqdm import tqdm
+
+            self.bar = tqdm(total=total, file=sys.stderr, unit="case", dynamic_ncols=True,
+                            desc="sweep")
+            threading.Thread(target=self._loop, daemon=True, name="sweep-progress").start()
+
+    def _loop(self) -> None:
+        import json
+
+        while not self._stop.wait(self.every):
+            parts = []
+            for cid, d in list(self.running.items()):
+                try:
+                    p = json.loads((d / T.OUT / "progress.json").read_text(encoding="utf-8"))
+                    parts.append(f"{cid[:6]} {p['t_over_T']:.2f}/{p['target_t_over_T']:.2f}T")
+                except (OSError, ValueError, KeyError):
+                    continue
+            if self.bar is not None:
+                self.bar.set_postfix_str(" ".join(parts[:4]), refresh=True)
+
+    def done(self, line: str) -> None:
+        if self.bar is not None:
+            self.bar.write(line, file=sys.stderr)
+            self.bar.update(1)
+
+    def close(self) -> None:
+        self._stop.set()
+        if self.bar is not None:
+            self.bar.close()
+
+
+def _label(case: SweepCase) -> str:
+    return ", ".join(f"{k}={v!r}" for k, v in case.values.items())
+
+
+def run_sweep(sweep: Sweep | str | os.PathLike[str], out_dir: str | os.PathLike[str],
+              client=None, *, progress: bool = True) -> SweepResult:
+    """Run every case of ``sweep`` that has not finished in ``out_dir``; fill its store.
+
+    Parameters
+    ----------
+    sweep : a :class:`Sweep`, or the path of a sweep file
+    out_dir : the sweep's directory (module docstring); a previous run of the same sweep
+        there is continued
+    client : a ``distributed.Client``; None starts a :func:`local_cluster` for the run
+    progress : draw the progress bar on stderr
+
+    Raises
+    ------
+    CaseError
+        an invalid sweep file, or one that cannot run here (:class:`SweepError`); nothing
+        is written then.
+    KeyboardInterrupt
+        is not raised: a Ctrl-C stops the running cases (resumable) and the result says
+        ``interrupted``.
+
+    A local cluster is started only if some case is left to run.
+    """
+    t_start = time.perf_counter()
+    if not isinstance(sweep, Sweep):
+        sweep = load_sweep(sweep)
+    out = Path(out_dir).absolute()
+    prepare(sweep, out)
+    states: dict[str, str] = {}
+    results: dict[str, dict[str, Any]] = {}
+    todo: list[SweepCase] = []
+    for case in sweep.cases:
+        d = case_dir(out, case)
+        if T.case_state(d) == "finished" and T.same_case(d, dump_toml(case.data)):
+            result = {"host": "", **T.finished_result(d)}
+            S.write_case(out, case, result, d / T.OUT / "metrics.zarr")
+            states[case.case_id], results[case.case_id] = "finished", result
+        else:
+            todo.append(case)
+    own = None
+    if client is None and todo:
+        from distributed import Client
+
+        own = local_cluster()
+        client = Client(own)
+    try:
+        if todo:
+            _check_slots(client, sweep)
+        bed_tasks, interrupted = _run(sweep, out, client, todo, states, results, progress)
+    finally:
+        if own is not None:
+            client.close()
+            own.close()
+    figures: list[str] = []
+    if not interrupted:
+        try:
+            from solver.plot import plot_sweep
+
+            figures = [str(p) for p in plot_sweep(out)]
+        except Exception as exc:   # the store stands without its figures
+            print(f"segsim sweep: the figures failed ({exc}): run segsim plot {out}",
+                  file=sys.stderr)
+    result = SweepResult(out, states, bed_tasks, len(todo), len(sweep.cases) - len(todo),
+                         time.perf_counter() - t_start, results, interrupted)
+    snap.write_json_atomic(out / SUMMARY, {
+        "sweep": sweep.name, "sweep_id": sweep.sweep_id, "cases": len(sweep.cases),
+        "counts": result.counts, "bed_tasks": result.bed_tasks,
+        "case_tasks": result.case_tasks, "skipped": result.skipped,
+        "wall_s": result.wall_s, "interrupted": interrupted, "figures": figures,
+        "case_wall_s": {cid: r.get("run_wall_s") for cid, r in results.items()}})
+    return result
+
+
+def _run(sweep: Sweep, out: Path, client, todo: list[SweepCase], states: dict[str, str],
+         results: dict[str, dict[str, Any]], progress: bool) -> tuple[int, bool]:
+    """Submit the graph of the cases ``todo`` and collect them as they end; returns (bed
+    tasks submitted, interrupted)."""
+    from distributed import as_completed
+
+    cache = cache_root(out)
+    beds: dict[str, Any] = {}
+    for case in todo:
+        if case.bed_key in beds or (cache / "beds" / f"{case.bed_key}.h5").is_file():
+            continue
+        beds[case.bed_key] = client.submit(
+            T.settle_bed_task, dump_toml(case.data), str(cache), key=f"segsim-bed-"
+            f"{case.bed_key[:16]}", resources={SLOTS: 1}, retries=sweep.retries, pure=False)
+    futures = {}
+    for case in todo:
+        d = case_dir(out, case)
+        fut = client.submit(T.run_case_task, dump_toml(case.data), str(d), str(cache),
+                            sweep.ranks, beds.get(case.bed_key), key=f"segsim-case-"
+                            f"{case.case_id}", resources={SLOTS: sweep.ranks},
+                            retries=sweep.retries, pure=False)
+        futures[fut] = case
+    if not futures:
+        return len(beds), False
+    running = {c.case_id: case_dir(out, c) for c in todo}
+    follow = _Follow(progress, len(todo), running)
+    interrupted = False
+    try:
+        for fut in as_completed(list(futures)):
+            _collect(out, futures[fut], fut, states, results, running, follow)
+    except KeyboardInterrupt:
+        interrupted = True
+        left = [c for c in futures.values() if c.case_id not in states]
+        for case in left:
+            T.request_stop(case_dir(out, case), "stop")
+        follow.done(f"segsim sweep: interrupted; stopping {len(left)} case(s), each keeps "
+                    "its last checkpoint ...")
+        # The case directories, not the futures, say when the runs have stopped: the
+        # cluster may be going down under the same Ctrl-C.
+        deadline = time.monotonic() + STOP_WAIT
+        while any(T.is_running(case_dir(out, c)) for c in left) and \
+                time.monotonic() < deadline:
+            time.sleep(T.POLL)
+        for fut, case in futures.items():
+            if case.case_id in states:
+                continue
+            fut.cancel()
+            if T.case_state(case_dir(out, case)) == "finished":   # just before the stop
+                result = {"host": "", **T.finished_result(case_dir(out, case))}
+            else:
+                result = {"state": "interrupted", "reason": "the sweep was interrupted"}
+            S.write_case(out, case, result, case_dir(out, case) / T.OUT / "metrics.zarr")
+            states[case.case_id], results[case.case_id] = result["state"], result
+    finally:
+        follow.close()
+    return len(beds), interrupted
+
+
+def _collect(out: Path, case: SweepCase, fut, states: dict[str, str],
+             results: dict[str, dict[str, Any]], running: dict[str, Path],
+             follow: _Follow) -> None:
+    """Take one ended case task: its result (or the error it raised after its retries)
+    into the store."""
+    try:
+        result = fut.result()
+    except Exception as exc:
+        result = {"state": "failed", "reason": f"{type(exc).__name__}: {exc}"}
+    d = case_dir(out, case)
+    metrics = d / T.OUT / "metrics.zarr" if result.get("state") == "finished" else None
+    S.write_case(out, case, result, metrics)
+    states[case.case_id], results[case.case_id] = result["state"], result
+    running.pop(case.case_id, None)
+    why = f": {result.get('reason')}" if result.get("reason") else ""
+    wall = result.get("run_wall_s")
+    took = f" in {wall:.1f} s" if wall else ""
+    follow.done(f"case {case.case_id} ({_label(case)}) {result['state']}{took}{why}")
