@@ -19,8 +19,8 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[1] / "solver"
 PHYSICS = ("dem", "grid", "fluid", "coupling", "diagnostics")
-FORBIDDEN = ("mpi4py", "solver.validation", "solver.cases", "solver.cli", "service",
-             "matplotlib", "solver.plot")
+FORBIDDEN = ("mpi4py", "solver.validation", "solver.cases", "solver.cli", "solver.sweep",
+             "service", "matplotlib", "solver.plot")
 
 
 def _imports(path: Path) -> list[str]:

@@ -41,6 +41,16 @@ def test_threads_and_yield(monkeypatch):
     assert "MPIR_CVAR_ENABLE_HEAVY_YIELD" not in mpi_env(4)
 
 
+def test_threads_per_rank_from_the_environment(monkeypatch):
+    """A sweep task beside others on a worker gives its ranks its own share of cores."""
+    monkeypatch.setattr(os, "cpu_count", lambda: 8)
+    monkeypatch.delenv("SEGSIM_THREADS_PER_RANK", raising=False)
+    assert mpi_env(2)["NUMBA_NUM_THREADS"] == "4"
+    monkeypatch.setenv("SEGSIM_THREADS_PER_RANK", "1")
+    assert mpi_env(2)["NUMBA_NUM_THREADS"] == "1"
+    assert mpi_env(2, threads_per_rank=3)["NUMBA_NUM_THREADS"] == "3"   # explicit wins
+
+
 @pytest.mark.mpi
 def test_two_ranks_see_each_other():
     proc = run_mpi(["mpi4py.bench", "helloworld"], 2, timeout=60)

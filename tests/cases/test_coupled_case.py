@@ -125,6 +125,11 @@ def test_outputs_of_a_finished_run(work):
     assert ds.attrs["case"]["drive"]["u0"] == 0.15
     summary = json.loads((out / "summary.json").read_text())
     assert summary["n_particles"] == 90 and set(summary["phase_s"]) >= {"liquid", "dem"}
+    # progress.json: written at the first step and then at most once a second
+    progress = json.loads((out / "progress.json").read_text())
+    assert progress["target_t_over_T"] == pytest.approx(0.3)
+    assert 0.0 <= progress["t_over_T"] <= 0.3 + 1e-9
+    assert progress["time_s"] == pytest.approx(0.18 * progress["t_over_T"])
     pngs = sorted(p.name for p in (out / "figures").glob("*.png"))
     assert {"top_view.png", "segregation.png", "distribution_change.png"} <= set(pngs)
 
