@@ -158,7 +158,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     print(f"segsim sweep: {sweep.name}: {len(sweep.cases)} cases on "
           f"{args.scheduler or 'a local cluster'} -> {out.absolute()}", file=sys.stderr)
     try:
-        result = run_sweep(sweep, out, client)
+        result = run_sweep(sweep, out, client, worker_wait=args.worker_wait)
     except CaseError as exc:
         print(exc, file=sys.stderr)
         return 2
@@ -210,6 +210,8 @@ def build_parser() -> argparse.ArgumentParser:
                     "runs/<sweep name>); a previous run of the same sweep there continues")
     sw.add_argument("--connect-timeout", type=float, default=30.0, metavar="S",
                     help="seconds to wait for the scheduler")
+    sw.add_argument("--worker-wait", type=float, default=30.0, metavar="S",
+                    help="seconds to wait for a first worker to join the scheduler")
     sw.set_defaults(func=cmd_sweep)
 
     pl = sub.add_parser("plot", help="figures of a run's segregation metrics (PNG)")

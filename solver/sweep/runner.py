@@ -78,13 +78,45 @@ class SweepResult:
         return all(s == "finished" for s in self.states.values())
 
 
+@dataclass(frozen=True)
+class Places:
+    """Where a sweep's cases and settled beds live: by default inside its directory
+    (``DIR/cases``, ``DIR/cache``); a service shares one of each between all its sweeps
+    and single cases, so that a case is run once whoever asks for it."""
+
+    cases: Path
+    cache: Path
+
+    @classmethod
+    def inside(cls, out_dir: Path) -> Places:
+        return cls(out_dir / "cases", out_dir / "cache")
+
+    def case_dir(self, case_id: str) -> Path:
+        return self.cases / case_id
+
+    def bed_cached(self, key: str) -> bool:
+        return (self.cache / "beds" / f"{key}.h5").is_file()
+
+
 def case_dir(out_dir: Path, case: SweepCase) -> Path:
-    return out_dir / "cases" / case.case_id
+    """The directory of ``case`` in a sweep directory of the default layout."""
+    return Places.inside(out_dir).case_dir(case.case_id)
 
 
-def cache_root(out_dir: Path) -> Path:
-    """``SEGSIM_CACHE`` of the sweep's runs: its beds are in ``cache/beds``."""
-    return out_dir / "cache"
+def submit_case(client, case: SweepCase, places: Places, ranks: int, retries: int,
+                beds: dict[str, Any]):
+    """Submit ``case`` (and its bed task, unless cached or already in ``beds``, which is
+    updated): the case task's future, keyed ``segsim-case-<id>``."""
+    toml = dump_toml(case.data)
+    if case.bed_key not in beds and not places.bed_cached(case.bed_key):
+        beds[case.bed_key] = client.submit(
+            T.settle_bed_task, toml, str(places.cache),
+            key=f"segsim-bed-{case.bed_key[:16]}", resources={SLOTS: 1}, retries=retries,
+            pure=False)
+    return client.submit(T.run_case_task, toml, str(places.case_dir(case.case_id)),
+                         str(places.cache), ranks, beds.get(case.bed_key),
+                         key=f"segsim-case-{case.case_id}", resources={SLOTS: ranks},
+                         retries=retries, pure=False)
 
 
 def local_cluster(cores: int | None = None):
@@ -178,7 +210,8 @@ def _label(case: SweepCase) -> str:
 
 
 def run_sweep(sweep: Sweep | str | os.PathLike[str], out_dir: str | os.PathLike[str],
-              client=None, *, progress: bool = True) -> SweepResult:
+              client=None, *, progress: bool = True, worker_wait: float = 30.0,
+              places: Places | None = None) -> SweepResult:
     """Run every case of ``sweep`` that has not finished in ``out_dir``; fill its store.
 
     Parameters
@@ -188,6 +221,9 @@ def run_sweep(sweep: Sweep | str | os.PathLike[str], out_dir: str | os.PathLike[
         there is continued
     client : a ``distributed.Client``; None starts a :func:`local_cluster` for the run
     progress : draw the progress bar on stderr
+    worker_wait : seconds to wait for a first worker (on a batch system, the workers'
+        jobs may sit in the queue for a while)
+    places : where the cases and the beds live (default: inside ``out_dir``)
 
     Raises
     ------
@@ -204,12 +240,13 @@ def run_sweep(sweep: Sweep | str | os.PathLike[str], out_dir: str | os.PathLike[
     if not isinstance(sweep, Sweep):
         sweep = load_sweep(sweep)
     out = Path(out_dir).absolute()
+    places = places or Places.inside(out)
     prepare(sweep, out)
     states: dict[str, str] = {}
     results: dict[str, dict[str, Any]] = {}
     todo: list[SweepCase] = []
     for case in sweep.cases:
-        d = case_dir(out, case)
+        d = places.case_dir(case.case_id)
         if T.case_state(d) == "finished" and T.same_case(d, dump_toml(case.data)):
             result = {"host": "", **T.finished_result(d)}
             S.write_case(out, case, result, d / T.OUT / "metrics.zarr")
@@ -224,8 +261,9 @@ def run_sweep(sweep: Sweep | str | os.PathLike[str], out_dir: str | os.PathLike[
         client = Client(own)
     try:
         if todo:
-            _check_slots(client, sweep)
-        bed_tasks, interrupted = _run(sweep, out, client, todo, states, results, progress)
+            _check_slots(client, sweep, worker_wait)
+        bed_tasks, interrupted = _run(sweep, out, places, client, todo, states, results,
+                                      progress)
     finally:
         if own is not None:
             client.close()
@@ -250,65 +288,54 @@ def run_sweep(sweep: Sweep | str | os.PathLike[str], out_dir: str | os.PathLike[
     return result
 
 
-def _run(sweep: Sweep, out: Path, client, todo: list[SweepCase], states: dict[str, str],
-         results: dict[str, dict[str, Any]], progress: bool) -> tuple[int, bool]:
+def _run(sweep: Sweep, out: Path, places: Places, client, todo: list[SweepCase],
+         states: dict[str, str], results: dict[str, dict[str, Any]], progress: bool
+         ) -> tuple[int, bool]:
     """Submit the graph of the cases ``todo`` and collect them as they end; returns (bed
     tasks submitted, interrupted)."""
     from distributed import as_completed
 
-    cache = cache_root(out)
     beds: dict[str, Any] = {}
-    for case in todo:
-        if case.bed_key in beds or (cache / "beds" / f"{case.bed_key}.h5").is_file():
-            continue
-        beds[case.bed_key] = client.submit(
-            T.settle_bed_task, dump_toml(case.data), str(cache), key=f"segsim-bed-"
-            f"{case.bed_key[:16]}", resources={SLOTS: 1}, retries=sweep.retries, pure=False)
-    futures = {}
-    for case in todo:
-        d = case_dir(out, case)
-        fut = client.submit(T.run_case_task, dump_toml(case.data), str(d), str(cache),
-                            sweep.ranks, beds.get(case.bed_key), key=f"segsim-case-"
-                            f"{case.case_id}", resources={SLOTS: sweep.ranks},
-                            retries=sweep.retries, pure=False)
-        futures[fut] = case
+    futures = {submit_case(client, case, places, sweep.ranks, sweep.retries, beds): case
+               for case in todo}
     if not futures:
         return len(beds), False
-    running = {c.case_id: case_dir(out, c) for c in todo}
+    running = {c.case_id: places.case_dir(c.case_id) for c in todo}
     follow = _Follow(progress, len(todo), running)
     interrupted = False
     try:
         for fut in as_completed(list(futures)):
-            _collect(out, futures[fut], fut, states, results, running, follow)
+            _collect(out, places, futures[fut], fut, states, results, running, follow)
     except KeyboardInterrupt:
         interrupted = True
         left = [c for c in futures.values() if c.case_id not in states]
         for case in left:
-            T.request_stop(case_dir(out, case), "stop")
+            T.request_stop(places.case_dir(case.case_id), "stop")
         follow.done(f"segsim sweep: interrupted; stopping {len(left)} case(s), each keeps "
                     "its last checkpoint ...")
         # The case directories, not the futures, say when the runs have stopped: the
         # cluster may be going down under the same Ctrl-C.
         deadline = time.monotonic() + STOP_WAIT
-        while any(T.is_running(case_dir(out, c)) for c in left) and \
+        while any(T.is_running(places.case_dir(c.case_id)) for c in left) and \
                 time.monotonic() < deadline:
             time.sleep(T.POLL)
         for fut, case in futures.items():
             if case.case_id in states:
                 continue
             fut.cancel()
-            if T.case_state(case_dir(out, case)) == "finished":   # just before the stop
-                result = {"host": "", **T.finished_result(case_dir(out, case))}
+            d = places.case_dir(case.case_id)
+            if T.case_state(d) == "finished":   # just before the stop
+                result = {"host": "", **T.finished_result(d)}
             else:
                 result = {"state": "interrupted", "reason": "the sweep was interrupted"}
-            S.write_case(out, case, result, case_dir(out, case) / T.OUT / "metrics.zarr")
+            S.write_case(out, case, result, d / T.OUT / "metrics.zarr")
             states[case.case_id], results[case.case_id] = result["state"], result
     finally:
         follow.close()
     return len(beds), interrupted
 
 
-def _collect(out: Path, case: SweepCase, fut, states: dict[str, str],
+def _collect(out: Path, places: Places, case: SweepCase, fut, states: dict[str, str],
              results: dict[str, dict[str, Any]], running: dict[str, Path],
              follow: _Follow) -> None:
     """Take one ended case task: its result (or the error it raised after its retries)
@@ -317,7 +344,7 @@ def _collect(out: Path, case: SweepCase, fut, states: dict[str, str],
         result = fut.result()
     except Exception as exc:
         result = {"state": "failed", "reason": f"{type(exc).__name__}: {exc}"}
-    d = case_dir(out, case)
+    d = places.case_dir(case.case_id)
     metrics = d / T.OUT / "metrics.zarr" if result.get("state") == "finished" else None
     S.write_case(out, case, result, metrics)
     states[case.case_id], results[case.case_id] = result["state"], result
