@@ -214,6 +214,13 @@ def build_parser() -> argparse.ArgumentParser:
                     help="seconds to wait for a first worker to join the scheduler")
     sw.set_defaults(func=cmd_sweep)
 
+    # Further commands from other packages (``segsim serve`` from the service), by entry
+    # point: the solver does not import them.
+    from importlib.metadata import entry_points
+
+    for ep in entry_points(group="segsim.commands"):
+        ep.load()(sub)
+
     pl = sub.add_parser("plot", help="figures of a run's segregation metrics (PNG)")
     pl.add_argument("out", metavar="OUT", help="the run's output directory (with "
                     "metrics.zarr), or a sweep's (with sweep.zarr); the figures go into "

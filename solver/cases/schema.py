@@ -46,7 +46,15 @@ Name = Annotated[str, Field(min_length=1, max_length=64, pattern=r"^[A-Za-z0-9][
 
 
 class CaseError(ValueError):
-    """An invalid case file (or option); the message names the file and the field."""
+    """An invalid case file (or option); the message names the file and the field.
+
+    ``problems``: the same as (dotted field, message) pairs, where known (for callers that
+    report them one by one, such as the HTTP service).
+    """
+
+    def __init__(self, message: str, problems: list[tuple[str, str]] | None = None):
+        super().__init__(message)
+        self.problems = list(problems or [])
 
 
 class _Section(BaseModel):
@@ -456,12 +464,14 @@ def parse_case(data: dict[str, Any], source: str = "<case>", ranks: int | None =
     try:
         spec = CaseSpec.model_validate(data)
     except ValidationError as exc:
-        raise CaseError(format_errors(source, _problems(exc))) from None
+        problems = _problems(exc)
+        raise CaseError(format_errors(source, problems), problems) from None
     if ranks is not None and ranks < 1:
-        raise CaseError(f"{source}: --ranks: must be >= 1 (got {ranks})")
+        raise CaseError(f"{source}: --ranks: must be >= 1 (got {ranks})",
+                        [("--ranks", f"must be >= 1 (got {ranks})")])
     problems = check_case(spec, ranks)
     if problems:
-        raise CaseError(format_errors(source, problems))
+        raise CaseError(format_errors(source, problems), problems)
     return spec
 
 

@@ -108,6 +108,7 @@ def submit_case(client, case: SweepCase, places: Places, ranks: int, retries: in
     """Submit ``case`` (and its bed task, unless cached or already in ``beds``, which is
     updated): the case task's future, keyed ``segsim-case-<id>``."""
     toml = dump_toml(case.data)
+    (places.case_dir(case.case_id) / T.STOP).unlink(missing_ok=True)   # an old request
     if case.bed_key not in beds and not places.bed_cached(case.bed_key):
         beds[case.bed_key] = client.submit(
             T.settle_bed_task, toml, str(places.cache),

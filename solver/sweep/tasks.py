@@ -12,7 +12,8 @@ are the case's state, so a task is idempotent:
 - otherwise the case starts (replacing a failed start of the same case).
 
 Stopping: a file ``STOP`` in the case directory (:func:`request_stop`) makes the task send
-``segsim run`` SIGTERM; the ranks stop at their next check and the run stays resumable from
+``segsim run`` SIGTERM (or, there before the task starts, return at once; submitting the
+case again clears it); the ranks stop at their next check and the run stays resumable from
 its last checkpoint. If the worker itself dies, ``segsim run`` notices (its parent is gone,
 ``SEGSIM_PARENT_PID``) and stops the same way. A lock on ``.lock`` in the case directory,
 inherited by ``segsim run``, is held for as long as that process lives, so a retry of the
@@ -201,7 +202,11 @@ def run_case_task(case_toml: str, case_dir: str, cache_root: str, ranks: int,
               "skipped": False, "exit_code": None, "reason": None, "run_wall_s": None}
     fd = _lock(d)
     try:
-        (d / STOP).unlink(missing_ok=True)
+        if (d / STOP).is_file():   # asked to stop before it started (submit_case clears it)
+            asked = (d / STOP).read_text(encoding="utf-8").strip()
+            return {**result, "state": "cancelled" if asked == "cancel" else "interrupted",
+                    "reason": f"{asked} requested before the run started",
+                    "wall_s": time.perf_counter() - t0}
         if case_state(d) == "finished" and same_case(d, case_toml):
             return {**result, **finished_result(d), "skipped": True, "exit_code": EXIT_OK,
                     "wall_s": time.perf_counter() - t0}

@@ -1,0 +1,459 @@
+"""Jobs: cases and sweeps submitted over HTTP, their state on disk, and their Dask tasks.
+
+The service is a thin edge over the solver's public layers: a case is validated by the
+case schema (:func:`solver.cases.schema.parse_case`), named by its content address
+(:func:`solver.sweep.case_id`) and run by the sweep runner's case task
+(:func:`solver.sweep.runner.submit_case`); a sweep is run by
+:func:`solver.sweep.run_sweep`. Cases, settled beds and sweeps live in the data directory::
+
+    DATA/jobs/<id>.json       one record per submitted case or sweep (written atomically)
+    DATA/cases/<id>/          a case: case.toml, run.log, out/ (metrics.zarr, figures/, ...)
+    DATA/cache/beds/          the settled beds, shared by every case
+    DATA/sweeps/<id>/         a sweep: sweep.zarr, figures/, sweep.json
+    DATA/bases/<sha>.toml     the base cases given inline with a sweep
+
+A case is run once whoever asks for it: a case finished by a sweep is finished for
+``POST /cases`` too, and the other way round.
+
+Job states: ``queued`` (submitted, not started), ``running`` (with t/T and the ETA from the
+run's ``progress.json``), ``finished``, ``failed`` (with the reason), ``cancelled``, and
+``interrupted`` — a job that was queued or running when the service stopped, resumable
+from its last checkpoint (``POST /cases/{id}/resume``).
+"""
+
+from __future__ import annotations
+
+import datetime as _dt
+import hashlib
+import json
+import logging
+import re
+import shutil
+import threading
+from pathlib import Path
+from typing import Any
+
+from service.settings import Settings
+from solver.cases.schema import CaseError, dump_toml, parse_case
+from solver.io import snapshots as snap
+from solver.sweep import case_id, parse_sweep, run_sweep
+from solver.sweep import tasks as T
+from solver.sweep.runner import Places, submit_case
+from solver.sweep.spec import Sweep, SweepCase
+from solver.sweep.store import STORE
+
+log = logging.getLogger("segsim.service")
+
+ID = re.compile(r"^[0-9a-f]{16}$")
+ACTIVE = ("queued", "running")
+STATES = ("queued", "running", "finished", "failed", "cancelled", "interrupted")
+
+
+class Rejected(Exception):
+    """A request the service refuses: ``status`` 422 (invalid, ``problems`` as (field,
+    message) pairs), 404 (no such job), 409 (not in a state for it) or 429 (the queue is
+    full)."""
+
+    def __init__(self, status: int, message: str,
+                 problems: list[tuple[str, str]] | None = None):
+        super().__init__(message)
+        self.status, self.problems = status, list(problems or [])
+
+
+def _now() -> str:
+    return _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds")
+
+
+def valid_id(job_id: str) -> bool:
+    """True for a well-formed id (16 hex digits): nothing else ever reaches a path."""
+    return bool(ID.fullmatch(job_id))
+
+
+class JobStore:
+    """The job records in ``DATA/jobs``, one JSON file each, under one lock."""
+
+    def __init__(self, data: Path):
+        self.root = data / "jobs"
+        self.root.mkdir(parents=True, exist_ok=True)
+        self.lock = threading.RLock()
+
+    def get(self, job_id: str) -> dict[str, Any] | None:
+        if not valid_id(job_id):
+            return None
+        try:
+            return json.loads((self.root / f"{job_id}.json").read_text(encoding="utf-8"))
+        except (OSError, ValueError):
+            return None
+
+    def put(self, record: dict[str, Any]) -> dict[str, Any]:
+        with self.lock:
+            record["updated"] = _now()
+            snap.write_json_atomic(self.root / f"{record['id']}.json", record)
+        return record
+
+    def update(self, job_id: str, **fields: Any) -> dict[str, Any] | None:
+        with self.lock:
+            record = self.get(job_id)
+            if record is None:
+                return None
+            record.update(fields)
+            return self.put(record)
+
+    def all(self) -> list[dict[str, Any]]:
+        out = []
+        for p in sorted(self.root.glob("*.json")):
+            try:
+                out.append(json.loads(p.read_text(encoding="utf-8")))
+            except (OSError, ValueError):   # being replaced right now: skip it this time
+                continue
+        return sorted(out, key=lambda r: r.get("submitted", ""))
+
+
+class Service:
+    """The jobs and the Dask cluster behind the HTTP API (one per app)."""
+
+    def __init__(self, settings: Settings):
+        self.settings = settings
+        self.data = Path(settings.data).absolute()
+        self.data.mkdir(parents=True, exist_ok=True)
+        self.places = Places(self.data / "cases", self.data / "cache")
+        self.jobs = JobStore(self.data)
+        self.client = None
+        self._cluster = None
+        self._futures: dict[str, Any] = {}
+        self._beds: dict[str, Any] = {}
+        self._threads: dict[str, threading.Thread] = {}
+        self._lock = threading.RLock()
+        self._stopping = False
+
+    # -- lifecycle ------------------------------------------------------------------------
+    def start(self) -> None:
+        """Connect to the scheduler (or start a local cluster) and mark the jobs that were
+        active when the service last stopped as interrupted."""
+        from distributed import Client
+
+        from solver.sweep import local_cluster
+
+        if self.settings.scheduler:
+            self.client = Client(self.settings.scheduler, timeout=30)
+        else:
+            self._cluster = local_cluster()
+            self.client = Client(self._cluster)
+        for record in self.jobs.all():
+            if record.get("state") in ACTIVE:
+                if record["kind"] == "case" and \
+                        T.case_state(self.places.case_dir(record["id"])) == "finished":
+                    self.jobs.update(record["id"], state="finished", reason=None)
+                else:
+                    self.jobs.update(record["id"], state="interrupted",
+                                     reason="the service stopped while it was "
+                                            f"{record['state']}; resume it")
+
+    def stop(self) -> None:
+        """Disconnect. Jobs still active stay so on disk: the next start reports them
+        interrupted (with the service's own cluster, their runs stop now)."""
+        self._stopping = True   # the futures' ends from here on are not the jobs' ends
+        if self.client is not None:
+            self.client.close()
+        if self._cluster is not None:
+            self._cluster.close()
+
+    # -- limits ---------------------------------------------------------------------------
+    def _limits(self, spec) -> list[tuple[str, str]]:
+        s, problems = self.settings, []
+        if spec.case.kind != "oscillating-flow":
+            problems.append(("case.kind", "this service runs oscillating-flow cases (it "
+                                          "returns their segregation metrics)"))
+        if spec.n_particles > s.max_particles:
+            problems.append(("species", f"{spec.n_particles} particles; this service's "
+                                        f"limit is {s.max_particles}"))
+        g = spec.geometry
+        if g.n_cross**2 * g.n_axial > s.max_grid_cells:
+            problems.append(("geometry.n_axial", f"{g.n_cross}² x {g.n_axial} = "
+                                                 f"{g.n_cross**2 * g.n_axial} grid cells; "
+                                                 f"this service's limit is "
+                                                 f"{s.max_grid_cells}"))
+        if spec.coupled and spec.target_time > s.max_simulated_s:
+            field = "run.periods" if spec.run.periods is not None else "run.end_time"
+            problems.append((field, f"{spec.target_time:g} s of simulated time; this "
+                                    f"service's limit is {s.max_simulated_s:g} s"))
+        return problems
+
+    def _active(self) -> int:
+        n = 0
+        for r in self.jobs.all():
+            if r.get("state") in ACTIVE:
+                n += r.get("n_cases", 1)
+        return n
+
+    def _admit(self, n_new: int) -> None:
+        if self._active() + n_new > self.settings.max_queued:
+            raise Rejected(429, f"the queue is full ({self.settings.max_queued} cases "
+                                "queued or running); try again later")
+
+    # -- cases ----------------------------------------------------------------------------
+    def _case(self, data: dict[str, Any], source: str) -> tuple[SweepCase, int]:
+        try:
+            spec = parse_case(data, source)
+        except CaseError as exc:
+            raise Rejected(422, str(exc), exc.problems) from None
+        problems = self._limits(spec)
+        if problems:
+            raise Rejected(422, "; ".join(f"{f}: {m}" for f, m in problems), problems)
+        ranks = spec.run.ranks or self.settings.ranks
+        from solver.cases.beds import bed_key
+
+        cid = case_id(spec, ranks)
+        # the normalised spec (defaults filled in), as the case file the run gets
+        return SweepCase((0,), {}, spec.model_dump(mode="json", exclude_none=True), spec,
+                         cid, bed_key(spec)), ranks
+
+    def submit_case(self, data: dict[str, Any]) -> tuple[dict[str, Any], bool]:
+        """Validate and queue a case (TOML-shaped dict). Returns (its record, True if it
+        was queued now; False if the same case was submitted before)."""
+        case, ranks = self._case(data, "request")
+        with self._lock:
+            record = self.jobs.get(case.case_id)
+            if record is not None:
+                return record, False
+            if T.case_state(self.places.case_dir(case.case_id)) == "finished":
+                record = {"id": case.case_id, "kind": "case", "state": "finished",
+                          "name": case.spec.case.name, "ranks": ranks, "reason": None,
+                          "submitted": _now(), "spec": case.data}
+                return self.jobs.put(record), False
+            self._admit(1)
+            record = {"id": case.case_id, "kind": "case", "state": "queued",
+                      "name": case.spec.case.name, "ranks": ranks, "reason": None,
+                      "submitted": _now(), "spec": case.data}
+            self.jobs.put(record)
+            self._launch(case, ranks)
+            return record, True
+
+    def _launch(self, case: SweepCase, ranks: int) -> None:
+        fut = submit_case(self.client, case, self.places, ranks, self.settings.retries,
+                          self._beds)
+        self._futures[case.case_id] = fut
+        fut.add_done_callback(lambda f, cid=case.case_id: self._case_done(cid, f))
+
+    def _case_done(self, cid: str, fut) -> None:
+        self._futures.pop(cid, None)
+        if self._stopping:
+            return
+        try:
+            if fut.cancelled():
+                result = {"state": "cancelled", "reason": "cancelled before it started"}
+            else:
+                result = fut.result()
+        except Exception as exc:   # the task raised after its retries
+            result = {"state": "failed", "reason": f"{type(exc).__name__}: {exc}"}
+        self.jobs.update(cid, state=result.get("state", "failed"),
+                         reason=result.get("reason"), host=result.get("host"),
+                         wall_s=result.get("run_wall_s"))
+
+    def resume_case(self, cid: str) -> dict[str, Any]:
+        """Queue an interrupted, cancelled or failed case again: it continues from its last
+        checkpoint if it has one."""
+        with self._lock:
+            record = self.jobs.get(cid)
+            if record is None or record["kind"] != "case":
+                raise Rejected(404, f"no case {cid}")
+            if record["state"] in ACTIVE or record["state"] == "finished":
+                raise Rejected(409, f"case {cid} is {record['state']}")
+            self._admit(1)
+            case, ranks = self._case(record["spec"], f"case {cid}")
+            record = self.jobs.update(cid, state="queued", reason=None)
+            self._launch(case, ranks)
+            return record
+
+    def cancel_case(self, cid: str) -> dict[str, Any]:
+        """Cancel a queued or running case (its MPI processes stop at their next check)."""
+        record = self.jobs.get(cid)
+        if record is None or record["kind"] != "case":
+            raise Rejected(404, f"no case {cid}")
+        if record["state"] not in ACTIVE:
+            raise Rejected(409, f"case {cid} is {record['state']}")
+        T.request_stop(self.places.case_dir(cid), "cancel")
+        fut = self._futures.get(cid)
+        if fut is not None and fut.status == "pending" and not \
+                T.is_running(self.places.case_dir(cid)):
+            fut.cancel()   # not started: it never will
+        return self.jobs.update(cid, reason="cancel requested")
+
+    def case_view(self, cid: str) -> dict[str, Any]:
+        """A case's record with its live state: t/T, steps per second and ETA while it
+        runs, the links of its outputs."""
+        record = self.jobs.get(cid)
+        d = self.places.case_dir(cid) if valid_id(cid) else None
+        if record is None:
+            if d is None or not (d / T.CASE).is_file():
+                raise Rejected(404, f"no case {cid}")
+            record = {"id": cid, "kind": "case", "state": T.case_state(d),
+                      "reason": None, "submitted": None, "from_sweep": True}
+        view = {k: v for k, v in record.items() if k != "spec"}
+        if record["state"] in ACTIVE and T.is_running(d):
+            view["state"] = "running"
+        if view["state"] == "running":
+            try:
+                p = json.loads((d / T.OUT / "progress.json").read_text(encoding="utf-8"))
+                view["progress"] = {k: p.get(k) for k in ("t_over_T", "target_t_over_T",
+                                                          "steps_per_s", "eta_s")}
+            except (OSError, ValueError):
+                view["progress"] = None
+        out = d / T.OUT
+        view["links"] = {"self": f"/cases/{cid}"}
+        if (out / "metrics.zarr").is_dir():
+            view["links"]["metrics"] = f"/cases/{cid}/metrics"
+            view["links"]["metrics.zarr.zip"] = f"/cases/{cid}/metrics.zarr.zip"
+        figures = sorted(p.stem for p in (out / "figures").glob("*.png")) \
+            if (out / "figures").is_dir() else []
+        view["figures"] = {f: f"/cases/{cid}/figures/{f}.png" for f in figures}
+        return view
+
+    def case_out(self, cid: str) -> Path:
+        """The output directory of a known case (raises Rejected 404)."""
+        if not valid_id(cid) or not (self.places.case_dir(cid) / T.CASE).is_file():
+            raise Rejected(404, f"no case {cid}")
+        return self.places.case_dir(cid) / T.OUT
+
+    # -- sweeps ---------------------------------------------------------------------------
+    def _sweep(self, raw: dict[str, Any]) -> Sweep:
+        raw = dict(raw)
+        inline = raw.pop("base_case", None)
+        if inline is not None:
+            try:
+                parse_case(inline, "request: base_case")
+            except CaseError as exc:
+                raise Rejected(422, str(exc), [(f"base_case.{f}", m)
+                                               for f, m in exc.problems]) from None
+            text = dump_toml(inline)
+            path = self.data / "bases" / f"{hashlib.sha256(text.encode()).hexdigest()[:16]}.toml"
+            path.parent.mkdir(exist_ok=True)
+            snap.write_text_atomic(path, text)
+            raw["sweep"] = {**raw.get("sweep", {}), "base": str(path)}
+        try:
+            sweep = parse_sweep(raw, "request", text=json.dumps(raw, indent=1))
+        except CaseError as exc:
+            lines = str(exc).splitlines()
+            raise Rejected(422, str(exc), exc.problems or [
+                ("sweep", ln.removeprefix("request: ")) for ln in lines]) from None
+        for case in sweep.cases:
+            problems = self._limits(case.spec)
+            if problems:
+                label = ", ".join(f"{k} = {v!r}" for k, v in case.values.items())
+                raise Rejected(422, f"case {label}: " + "; ".join(
+                    f"{f}: {m}" for f, m in problems), problems)
+        return sweep
+
+    def submit_sweep(self, raw: dict[str, Any]) -> tuple[dict[str, Any], bool]:
+        """Validate and start a sweep (a dict shaped like a sweep file; ``base`` a shipped
+        case, or ``base_case`` the base inline)."""
+        sweep = self._sweep(raw)
+        with self._lock:
+            record = self.jobs.get(sweep.sweep_id)
+            if record is not None:
+                return record, False
+            self._admit(len(sweep.cases))
+            record = {"id": sweep.sweep_id, "kind": "sweep", "state": "queued",
+                      "name": sweep.name, "n_cases": len(sweep.cases), "reason": None,
+                      "submitted": _now(), "spec": raw, "dims": list(sweep.dims)}
+            self.jobs.put(record)
+            self._start_sweep(sweep)
+            return record, True
+
+    def _start_sweep(self, sweep: Sweep) -> None:
+        def work() -> None:
+            sid = sweep.sweep_id
+            self.jobs.update(sid, state="running")
+            try:
+                result = run_sweep(sweep, self.data / "sweeps" / sid, self.client,
+                                   progress=False, places=self.places)
+                if self._stopping:   # left active on disk: interrupted at the next start
+                    return
+                state = "finished" if result.ok else (
+                    "interrupted" if result.interrupted else "failed")
+                bad = {k: v for k, v in result.counts.items() if k != "finished"}
+                self.jobs.update(sid, state=state, wall_s=result.wall_s,
+                                 reason=None if result.ok else f"cases: {bad}")
+            except Exception as exc:   # the record says why; the service goes on
+                if self._stopping:
+                    return
+                log.exception("sweep %s", sid)
+                self.jobs.update(sid, state="failed", reason=f"{type(exc).__name__}: {exc}")
+
+        t = threading.Thread(target=work, daemon=True, name=f"sweep-{sweep.sweep_id}")
+        self._threads[sweep.sweep_id] = t
+        t.start()
+
+    def resume_sweep(self, sid: str) -> dict[str, Any]:
+        with self._lock:
+            record = self.jobs.get(sid)
+            if record is None or record["kind"] != "sweep":
+                raise Rejected(404, f"no sweep {sid}")
+            if record["state"] in ACTIVE or record["state"] == "finished":
+                raise Rejected(409, f"sweep {sid} is {record['state']}")
+            sweep = self._sweep(record["spec"])
+            record = self.jobs.update(sid, state="queued", reason=None)
+            self._start_sweep(sweep)
+            return record
+
+    def sweep_dir(self, sid: str) -> Path:
+        record = self.jobs.get(sid)
+        if record is None or record["kind"] != "sweep":
+            raise Rejected(404, f"no sweep {sid}")
+        return self.data / "sweeps" / sid
+
+    def sweep_view(self, sid: str) -> dict[str, Any]:
+        """A sweep's record, its cases' states and the consolidated table (one row per
+        case: its axis values, state and final segregation index)."""
+        record = self.jobs.get(sid)
+        d = self.sweep_dir(sid)
+        view = {k: v for k, v in record.items() if k != "spec"}
+        view["cases"] = []
+        if (d / STORE).is_dir():
+            from solver.sweep.store import open_sweep
+
+            ds = open_sweep(d).load()
+            dims = list(ds["state"].dims)
+            import numpy as np
+
+            for idx in np.ndindex(*ds["state"].shape):
+                at = dict(zip(dims, idx, strict=True))
+                row = ds.isel(at)
+                cid = str(row["case_id"].values)
+                state = str(row["state"].values)
+                if state == "pending" and T.is_running(self.places.case_dir(cid)):
+                    state = "running"
+                values = {}
+                for name in ds["case_id"].coords:
+                    if name in dims or ds[name].dims == tuple(dims):
+                        v = row[name].values
+                        values[name] = v.item() if hasattr(v, "item") else str(v)
+                si = float(row["segregation_index"].values)
+                view["cases"].append({"case_id": cid, "state": state, "values": values,
+                                      "segregation_index": None if si != si else si,
+                                      "links": {"self": f"/cases/{cid}"}})
+        figures = sorted(p.stem for p in (d / "figures").glob("*.png")) \
+            if (d / "figures").is_dir() else []
+        view["figures"] = {f: f"/sweeps/{sid}/figures/{f}.png" for f in figures}
+        view["links"] = {"self": f"/sweeps/{sid}", "metrics": f"/sweeps/{sid}/metrics"}
+        return view
+
+    # -- health ---------------------------------------------------------------------------
+    def health(self) -> dict[str, Any]:
+        info, reachable = {}, False
+        try:
+            reachable = self.client is not None and self.client.status == "running"
+            info = self.client.scheduler_info() if reachable else {}
+        except Exception:   # unreachable: report it, do not fail
+            reachable = False
+        workers = info.get("workers", {})
+        slots = sum(float(w.get("resources", {}).get("MPI_SLOTS", 0))
+                    for w in workers.values())
+        usage = shutil.disk_usage(self.data)
+        counts: dict[str, int] = {}
+        for r in self.jobs.all():
+            counts[r.get("state", "?")] = counts.get(r.get("state", "?"), 0) + 1
+        return {"status": "ok" if reachable and workers else "degraded",
+                "scheduler": info.get("address") or self.settings.scheduler or "local",
+                "scheduler_reachable": reachable, "workers": len(workers),
+                "mpi_slots": slots, "free_disk_bytes": usage.free, "jobs": counts}
