@@ -201,6 +201,9 @@ def write_case(out_dir: str | os.PathLike[str], case: SweepCase, result: dict[st
 def open_sweep(out_dir: str | os.PathLike[str]) -> xarray.Dataset:
     """The consolidated store of the sweep in ``out_dir`` as an :class:`xarray.Dataset`.
 
+    Read lazily by xarray itself, not through dask (``chunks=None``): the store is small,
+    and in a process holding a ``distributed.Client`` a dask computation would be sent to
+    the cluster, whose workers are busy with the sweep's own cases.
     Raises FileNotFoundError naming the path if there is none.
     """
     import xarray
@@ -208,4 +211,4 @@ def open_sweep(out_dir: str | os.PathLike[str]) -> xarray.Dataset:
     path = Path(out_dir)
     path = path if path.name == STORE else path / STORE
     M.open_consolidated(path, "r")
-    return xarray.open_zarr(str(path), consolidated=True, zarr_format=3)
+    return xarray.open_zarr(str(path), consolidated=True, zarr_format=3, chunks=None)

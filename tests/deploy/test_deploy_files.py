@@ -15,7 +15,7 @@ import pytest
 DEPLOY = Path(__file__).resolve().parents[2] / "deploy"
 SCRIPTS = sorted([*DEPLOY.rglob("*.sh"), *DEPLOY.rglob("*.sbatch")])
 PYTHON = sorted(DEPLOY.rglob("*.py"))
-MANIFESTS = sorted([*DEPLOY.rglob("*.yaml"), *DEPLOY.rglob("*.yml")])
+MANIFESTS = sorted((DEPLOY / "kubernetes").glob("*.yaml"))
 
 
 def _ids(paths):
@@ -168,3 +168,23 @@ def test_slurm_driver_env_is_not_passed_on():
     assert env == {"SLURM_CONF": "/etc/slurm.conf", "SBATCH_ACCOUNT": "a", "PATH": "/bin"}
     outside = {"PATH": "/bin", "SLURM_CONF": "x"}
     assert c.clean_slurm_env(outside) == [] and outside == {"PATH": "/bin", "SLURM_CONF": "x"}
+
+
+def test_compose_services_share_the_data_volume_and_need_a_token():
+    (compose,) = _load_yaml(DEPLOY / "compose" / "compose.yaml")
+    services = compose["services"]
+    assert set(services) == {"scheduler", "worker", "api"}
+    assert "data" in compose["volumes"]
+    for name, svc in services.items():
+        assert "data:/data" in svc["volumes"], name
+        assert svc["build"]["dockerfile"] == "deploy/kubernetes/Dockerfile", name
+    api = services["api"]
+    assert api["command"][:2] == ["segsim", "serve"]
+    assert _args_value(api["command"], "--data") == "/data"
+    assert _args_value(api["command"], "--scheduler") == "tcp://scheduler:8786"
+    assert _args_value(api["command"], "--host") == "0.0.0.0"
+    assert "SEGSIM_API_TOKEN" in api["environment"]     # off loopback: a token is required
+    worker = " ".join(services["worker"]["command"])
+    assert "--resources MPI_SLOTS=${SEGSIM_WORKER_SLOTS:-2}" in worker
+    assert "--nthreads ${SEGSIM_WORKER_SLOTS:-2}" in worker
+    assert (DEPLOY / "kubernetes" / "Dockerfile").is_file()

@@ -8,11 +8,8 @@ from __future__ import annotations
 import json
 import os
 import signal
-import subprocess
-import sys
 import threading
 import time
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -20,56 +17,10 @@ import pytest
 from solver.io.metrics import VARIABLES, read_metrics
 from solver.sweep import load_sweep, run_sweep
 from solver.sweep.runner import case_dir
+from tests.dask_processes import Cluster
 from tests.sweep.conftest import write_sweep
 
 pytestmark = pytest.mark.mpi
-
-DASK = [sys.executable, "-m", "distributed.cli"]
-
-
-def _start(args: list[str], log: Path) -> subprocess.Popen:
-    return subprocess.Popen(args, stdout=log.open("w"), stderr=subprocess.STDOUT,
-                            start_new_session=True)
-
-
-class Cluster:
-    """A scheduler and named workers, each a process group of its own."""
-
-    def __init__(self, d: Path):
-        self.d, self.procs = d, []
-        self.file = d / "scheduler.json"
-        self.procs.append(_start([sys.executable, "-m", "distributed.cli.dask_scheduler",
-                                  "--scheduler-file", str(self.file), "--host", "127.0.0.1",
-                                  "--port", "0", "--dashboard-address", ":0"],
-                                 d / "scheduler.log"))
-        deadline = time.monotonic() + 60
-        while not self.file.is_file():
-            assert time.monotonic() < deadline, (d / "scheduler.log").read_text()
-            time.sleep(0.2)
-
-    def worker(self, name: str, slots: int) -> None:
-        self.procs.append(_start([sys.executable, "-m", "distributed.cli.dask_worker",
-                                  "--scheduler-file", str(self.file), "--name", name,
-                                  "--nthreads", str(slots), "--resources",
-                                  f"MPI_SLOTS={slots}", "--host", "127.0.0.1",
-                                  "--no-dashboard"], self.d / f"worker-{name}.log"))
-
-    def client(self, n_workers: int):
-        from distributed import Client
-
-        c = Client(scheduler_file=str(self.file), timeout=60)
-        c.wait_for_workers(n_workers, timeout=60)
-        return c
-
-    def close(self) -> None:
-        for p in reversed(self.procs):
-            if p.poll() is None:
-                os.killpg(p.pid, signal.SIGTERM)
-        for p in self.procs:
-            try:
-                p.wait(timeout=20)
-            except subprocess.TimeoutExpired:
-                os.killpg(p.pid, signal.SIGKILL)
 
 
 @pytest.fixture
