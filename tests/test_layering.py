@@ -52,3 +52,20 @@ def test_importing_the_physics_loads_no_mpi_and_no_validation():
     assert "solver.diagnostics.segregation" in loaded
     bad = [m for m in loaded if m.startswith(FORBIDDEN)]
     assert not bad, bad
+
+
+def test_the_solver_never_imports_the_service():
+    """``segsim serve`` is plugged in by the ``segsim.commands`` entry point instead."""
+    bad = [f"{p.relative_to(ROOT.parent)}: {name}" for p in sorted(ROOT.rglob("*.py"))
+           for name in _imports(p) if name == "service" or name.startswith("service.")]
+    assert not bad, bad
+
+
+def test_the_service_goes_through_the_public_layers():
+    """The service uses the case schema, the sweep layer and the stores, never the
+    physics packages."""
+    service = ROOT.parent / "service"
+    physics = tuple(f"solver.{p}" for p in PHYSICS)
+    bad = [f"{p.relative_to(ROOT.parent)}: {name}" for p in sorted(service.rglob("*.py"))
+           for name in _imports(p) if name.startswith(physics)]
+    assert not bad, bad
