@@ -35,5 +35,13 @@ def http_error(exc: Rejected) -> HTTPException:
     return HTTPException(exc.status, str(exc))
 
 
+def answer(call, *args):
+    """``call(*args)``, a :class:`Rejected` raised as its HTTP error."""
+    try:
+        return call(*args)
+    except Rejected as exc:
+        raise http_error(exc) from None
+
+
 ServiceDep = Annotated[Service, Depends(get_service)]
 Authorized = Depends(require_token)

@@ -250,15 +250,21 @@ class Service:
                          reason=result.get("reason"), host=result.get("host"),
                          wall_s=result.get("run_wall_s"))
 
+    def _resumable(self, job_id: str, kind: str) -> dict[str, Any]:
+        """The record of a job of ``kind`` that has ended without finishing (else 404 or
+        409)."""
+        record = self.jobs.get(job_id)
+        if record is None or record["kind"] != kind:
+            raise Rejected(404, f"no {kind} {job_id}")
+        if record["state"] in ACTIVE or record["state"] == "finished":
+            raise Rejected(409, f"{kind} {job_id} is {record['state']}")
+        return record
+
     def resume_case(self, cid: str) -> dict[str, Any]:
         """Queue an interrupted, cancelled or failed case again: it continues from its last
         checkpoint if it has one."""
         with self._lock:
-            record = self.jobs.get(cid)
-            if record is None or record["kind"] != "case":
-                raise Rejected(404, f"no case {cid}")
-            if record["state"] in ACTIVE or record["state"] == "finished":
-                raise Rejected(409, f"case {cid} is {record['state']}")
+            record = self._resumable(cid, "case")
             self._admit(1)
             case, ranks = self._case(record["spec"], f"case {cid}")
             record = self.jobs.update(cid, state="queued", reason=None)
@@ -386,11 +392,7 @@ class Service:
 
     def resume_sweep(self, sid: str) -> dict[str, Any]:
         with self._lock:
-            record = self.jobs.get(sid)
-            if record is None or record["kind"] != "sweep":
-                raise Rejected(404, f"no sweep {sid}")
-            if record["state"] in ACTIVE or record["state"] == "finished":
-                raise Rejected(409, f"sweep {sid} is {record['state']}")
+            record = self._resumable(sid, "sweep")
             sweep = self._sweep(record["spec"])
             record = self.jobs.update(sid, state="queued", reason=None)
             self._start_sweep(sweep)

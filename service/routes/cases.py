@@ -13,9 +13,8 @@ from fastapi import APIRouter, Body, HTTPException, Query, Response
 from fastapi.responses import FileResponse
 from starlette.background import BackgroundTask
 
-from service.deps import Authorized, ServiceDep, http_error
+from service.deps import Authorized, ServiceDep, answer
 from service.examples import reference_case
-from service.jobs import Rejected
 
 router = APIRouter(prefix="/cases", tags=["cases"])
 FIGURE = re.compile(r"^[A-Za-z0-9_]{1,64}$")
@@ -40,10 +39,7 @@ def submit_case(service: ServiceDep, response: Response,
     202 with its id and links; the same case submitted again gives the same id, 200, and
     no second run. 422 names every invalid field; 429 when the queue is full.
     """
-    try:
-        record, created = service.submit_case(case)
-    except Rejected as exc:
-        raise http_error(exc) from None
+    record, created = answer(service.submit_case, case)
     if not created:
         response.status_code = 200
     return service.case_view(record["id"])
@@ -56,31 +52,22 @@ def list_cases(service: ServiceDep) -> list[dict[str, Any]]:
 
 @router.get("/{case_id}", summary="A case's state (t/T and ETA while it runs) and links")
 def get_case(case_id: str, service: ServiceDep) -> dict[str, Any]:
-    try:
-        return service.case_view(case_id)
-    except Rejected as exc:
-        raise http_error(exc) from None
+    return answer(service.case_view, case_id)
 
 
 @router.delete("/{case_id}", status_code=202, dependencies=[Authorized],
                summary="Cancel a queued or running case (its MPI processes too)")
 def cancel_case(case_id: str, service: ServiceDep) -> dict[str, Any]:
-    try:
-        service.cancel_case(case_id)
-        return service.case_view(case_id)
-    except Rejected as exc:
-        raise http_error(exc) from None
+    answer(service.cancel_case, case_id)
+    return answer(service.case_view, case_id)
 
 
 @router.post("/{case_id}/resume", status_code=202, dependencies=[Authorized],
              summary="Queue an interrupted, cancelled or failed case again (it continues "
                      "from its last checkpoint)")
 def resume_case(case_id: str, service: ServiceDep) -> dict[str, Any]:
-    try:
-        service.resume_case(case_id)
-        return service.case_view(case_id)
-    except Rejected as exc:
-        raise http_error(exc) from None
+    answer(service.resume_case, case_id)
+    return answer(service.case_view, case_id)
 
 
 def _json(a: Any) -> Any:
@@ -133,10 +120,7 @@ def get_metrics(case_id: str, service: ServiceDep,
                 t_min: Annotated[float | None, Query(description="from this time (s)")] = None,
                 t_max: Annotated[float | None, Query(description="to this time (s)")] = None
                 ) -> dict[str, Any]:
-    try:
-        store = service.case_out(case_id) / "metrics.zarr"
-    except Rejected as exc:
-        raise http_error(exc) from None
+    store = answer(service.case_out, case_id) / "metrics.zarr"
     if not store.is_dir():
         raise HTTPException(404, f"case {case_id} has no metrics yet")
     return metrics_json(store, variables, t_min, t_max)
@@ -145,10 +129,7 @@ def get_metrics(case_id: str, service: ServiceDep,
 @router.get("/{case_id}/metrics.zarr.zip", summary="The case's metrics.zarr, zipped",
             response_class=FileResponse)
 def get_metrics_zip(case_id: str, service: ServiceDep) -> FileResponse:
-    try:
-        store = service.case_out(case_id) / "metrics.zarr"
-    except Rejected as exc:
-        raise http_error(exc) from None
+    store = answer(service.case_out, case_id) / "metrics.zarr"
     if not store.is_dir():
         raise HTTPException(404, f"case {case_id} has no metrics yet")
     tmp = Path(tempfile.mkdtemp(prefix="segsim-zip-"))
@@ -165,10 +146,7 @@ def get_metrics_zip(case_id: str, service: ServiceDep) -> FileResponse:
 def get_figure(case_id: str, name: str, service: ServiceDep) -> FileResponse:
     if not FIGURE.fullmatch(name):
         raise HTTPException(404, f"no figure {name!r}")
-    try:
-        path = service.case_out(case_id) / "figures" / f"{name}.png"
-    except Rejected as exc:
-        raise http_error(exc) from None
+    path = answer(service.case_out, case_id) / "figures" / f"{name}.png"
     if not path.is_file():
         raise HTTPException(404, f"case {case_id} has no figure {name!r}")
     return FileResponse(path, media_type="image/png")

@@ -7,9 +7,8 @@ from typing import Annotated, Any
 from fastapi import APIRouter, Body, HTTPException, Query, Response
 from fastapi.responses import FileResponse
 
-from service.deps import Authorized, ServiceDep, http_error
+from service.deps import Authorized, ServiceDep, answer
 from service.examples import reference_sweep
-from service.jobs import Rejected
 from service.routes.cases import FIGURE, _json
 
 router = APIRouter(prefix="/sweeps", tags=["sweeps"])
@@ -26,10 +25,7 @@ def submit_sweep(service: ServiceDep, response: Response,
     given inline as ``base_case``) and start it. 202 with its id; the same sweep again:
     200, the same id, nothing new run. 422 names the field; 429 when its cases do not fit
     in the queue."""
-    try:
-        record, created = service.submit_sweep(sweep)
-    except Rejected as exc:
-        raise http_error(exc) from None
+    record, created = answer(service.submit_sweep, sweep)
     if not created:
         response.status_code = 200
     return service.sweep_view(record["id"])
@@ -42,20 +38,14 @@ def list_sweeps(service: ServiceDep) -> list[dict[str, Any]]:
 
 @router.get("/{sweep_id}", summary="A sweep: its state, each case's state, the table")
 def get_sweep(sweep_id: str, service: ServiceDep) -> dict[str, Any]:
-    try:
-        return service.sweep_view(sweep_id)
-    except Rejected as exc:
-        raise http_error(exc) from None
+    return answer(service.sweep_view, sweep_id)
 
 
 @router.post("/{sweep_id}/resume", status_code=202, dependencies=[Authorized],
              summary="Run an interrupted or failed sweep again (finished cases are kept)")
 def resume_sweep(sweep_id: str, service: ServiceDep) -> dict[str, Any]:
-    try:
-        service.resume_sweep(sweep_id)
-        return service.sweep_view(sweep_id)
-    except Rejected as exc:
-        raise http_error(exc) from None
+    answer(service.resume_sweep, sweep_id)
+    return answer(service.sweep_view, sweep_id)
 
 
 @router.get("/{sweep_id}/metrics", summary="The consolidated sweep.zarr as JSON")
@@ -65,10 +55,7 @@ def get_sweep_metrics(sweep_id: str, service: ServiceDep,
                       ) -> dict[str, Any]:
     from solver.sweep.store import STORE, open_sweep
 
-    try:
-        d = service.sweep_dir(sweep_id)
-    except Rejected as exc:
-        raise http_error(exc) from None
+    d = answer(service.sweep_dir, sweep_id)
     if not (d / STORE).is_dir():
         raise HTTPException(404, f"sweep {sweep_id} has no store yet")
     ds = open_sweep(d).load()
@@ -90,10 +77,7 @@ def get_sweep_metrics(sweep_id: str, service: ServiceDep,
 def get_sweep_figure(sweep_id: str, name: str, service: ServiceDep) -> FileResponse:
     if not FIGURE.fullmatch(name):
         raise HTTPException(404, f"no figure {name!r}")
-    try:
-        path = service.sweep_dir(sweep_id) / "figures" / f"{name}.png"
-    except Rejected as exc:
-        raise http_error(exc) from None
+    path = answer(service.sweep_dir, sweep_id) / "figures" / f"{name}.png"
     if not path.is_file():
         raise HTTPException(404, f"sweep {sweep_id} has no figure {name!r}")
     return FileResponse(path, media_type="image/png")

@@ -568,19 +568,29 @@ def _table_list(v: Any) -> bool:
     return isinstance(v, list) and bool(v) and all(isinstance(x, dict) for x in v)
 
 
-def read_case_data(path: str | os.PathLike[str]) -> dict[str, Any]:
-    """The case file parsed as TOML (not yet validated). Raises CaseError naming it."""
+def read_toml(path: str | os.PathLike[str], what: str = "case file"
+              ) -> tuple[dict[str, Any], str]:
+    """A TOML file (a case file, a sweep file) parsed, and its text.
+
+    Raises CaseError naming the file: missing, unreadable, or invalid TOML (with the line
+    and column).
+    """
     p = Path(path)
     try:
         text = p.read_text(encoding="utf-8")
     except FileNotFoundError:
-        raise CaseError(f"{p}: no such case file") from None
+        raise CaseError(f"{p}: no such {what}") from None
     except (OSError, UnicodeDecodeError) as exc:
-        raise CaseError(f"{p}: cannot read the case file: {exc}") from None
+        raise CaseError(f"{p}: cannot read the {what}: {exc}") from None
     try:
-        return tomllib.loads(text)
+        return tomllib.loads(text), text
     except tomllib.TOMLDecodeError as exc:
         raise CaseError(f"{p}: invalid TOML: {exc}") from None
+
+
+def read_case_data(path: str | os.PathLike[str]) -> dict[str, Any]:
+    """The case file parsed as TOML (not yet validated). Raises CaseError naming it."""
+    return read_toml(path)[0]
 
 
 def load_case(path: str | os.PathLike[str], ranks: int | None = None) -> CaseSpec:

@@ -48,7 +48,6 @@ import itertools
 import json
 import math
 import re
-import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Annotated, Any
@@ -66,6 +65,7 @@ from solver.cases.schema import (
     format_errors,
     parse_case,
     read_case_data,
+    read_toml,
 )
 from solver.cases.schema import _describe as describe_error
 
@@ -245,16 +245,7 @@ def load_sweep(path: str | Path) -> Sweep:
         ``axis[0] drive.perod = 0.18: drive.perod: unknown field ...``); nothing is run.
     """
     p = Path(path)
-    try:
-        text = p.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise CaseError(f"{p}: no such sweep file") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise CaseError(f"{p}: cannot read the sweep file: {exc}") from None
-    try:
-        raw = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise CaseError(f"{p}: invalid TOML: {exc}") from None
+    raw, text = read_toml(p, "sweep file")
     return parse_sweep(raw, str(p), base_dir=p.parent, text=text)
 
 
