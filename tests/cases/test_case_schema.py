@@ -307,9 +307,10 @@ def test_overrides_by_dotted_name_and_toml_round_trip():
 
     data = read_case_data(resources.files("solver.cases") / "oscillating_pipe.toml")
     assert tomllib.loads(dump_toml(data)) == data           # every shipped field survives
+    u0 = data["drive"]["u0"]
     new = apply_overrides(data, {"drive.u0": 0.25, "species[1].count": 100,
                                  "coupling.forces.saffman": False, "run.periods": 1.0})
-    assert data["drive"]["u0"] == 0.15                       # the original is untouched
+    assert data["drive"]["u0"] == u0 != 0.25                 # the original is untouched
     spec = parse_case(tomllib.loads(dump_toml(new)))
     assert spec.drive.u0 == 0.25 and spec.species[1].count == 100
     assert spec.coupling.forces.saffman is False and spec.target_time == pytest.approx(0.18)
