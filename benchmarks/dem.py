@@ -1,10 +1,16 @@
-"""DEM throughput on the shared benchmark beds (../shared/bench/BENCH_DEM.md).
+"""DEM throughput on the shared benchmark beds (../shared/bench/BENCH_DEM.md) and the pipe.
 
     python benchmarks/dem.py --bed small --ranks 1
 
 prints one JSON object: ``us_per_particle_step`` (median of --repeats runs; wall time of
 the timed steps / (steps x particles), everything a step needs included) and the
 parameters. With --ranks N > 1 the script relaunches itself under mpiexec.
+
+Beds: ``small`` and ``large`` are the shared beds in a box periodic along x (floor and side
+walls as quad faces, ``--wall-face`` long); ``pipe`` is the reference case's settled mix
+(``solver/cases/oscillating_pipe.toml``: its grid's own wall faces, its contact law and
+DEM step, buoyancy as an external force, the bed from the settled-bed cache or settled
+now), stepped DEM only with the small bed's step counts.
 """
 
 from __future__ import annotations
@@ -25,7 +31,9 @@ BENCH_DIR = Path(__file__).resolve().parents[1].parent / "shared" / "bench"
 BEDS = {  # box (m) and step counts from BENCH_DEM.md
     "small": {"lx": 0.090, "ly": 0.050, "warmup": 2000, "timed": 20000},
     "large": {"lx": 0.417743, "ly": 0.232079, "warmup": 200, "timed": 500},
+    "pipe": {"warmup": 2000, "timed": 20000},
 }
+PIPE_CASE = Path(__file__).resolve().parents[1] / "solver" / "cases" / "oscillating_pipe.toml"
 
 
 def load_bed(name: str, bench_dir: Path) -> dict[str, np.ndarray]:
@@ -38,7 +46,10 @@ def load_bed(name: str, bench_dir: Path) -> dict[str, np.ndarray]:
     return {header[k]: data[:, c] for c, k in enumerate(numeric)}
 
 
-def run_once(bed: str, bench_dir: Path, comm, wall_face: float) -> dict:
+def build_system(bed: str, bench_dir: Path, comm, wall_face: float):
+    """The bed's DemSystem with its particles (collective over ``comm``)."""
+    if bed == "pipe":
+        return _pipe_system(comm)
     from solver.dem.contact import ContactModel, Species
     from solver.dem.particles import ParticleBox
     from solver.dem.system import DemSystem
@@ -57,6 +68,42 @@ def run_once(bed: str, bench_dir: Path, comm, wall_face: float) -> dict:
                        gravity=(0.0, 0.0, -9.81), dt=1e-5, skin=0.0005, comm=comm)
     pos = np.stack([data["x_m"], data["y_m"], data["z_m"]], axis=1)
     system.add_particles(pos, sp, gid=data["id"].astype(np.int64))
+    return system
+
+
+def _pipe_system(comm):
+    """The reference case's settled bed in its pipe, the grid's wall faces as walls."""
+    from solver.cases.beds import settled_bed
+    from solver.cases.schema import LiquidSection, load_case, to_contact, to_species
+    from solver.cases.setup import build_grid
+    from solver.dem.particles import ParticleBox
+    from solver.dem.system import DemSystem
+    from solver.dem.walls import WallMesh
+    from solver.grid.walls import periodic_extent, wall_quads
+    from solver.reference import GRAVITY
+
+    spec = load_case(PIPE_CASE)
+    grid = build_grid(spec)
+    state, _ = settled_bed(spec, grid, comm)
+    if comm is not None:
+        state = comm.bcast(state, root=0)
+    x0, length = periodic_extent(grid)
+    species = to_species(spec)
+    system = DemSystem(species, to_contact(spec), ParticleBox(x0, length, periodic=True),
+                       walls=WallMesh(*wall_quads(grid)), gravity=(0.0, 0.0, -GRAVITY),
+                       dt=spec.run.dt, comm=comm)
+    system.restore(state)
+    p = system.p
+    n = p.n_own
+    rho_f = (spec.liquid or LiquidSection()).density
+    volume = np.array([np.pi / 6.0 * s.diameter**3 for s in species])
+    p.ext_force[:n, 2] = rho_f * volume[p.species[:n]] * GRAVITY     # buoyancy, as settled
+    return system
+
+
+def run_once(bed: str, bench_dir: Path, comm, wall_face: float) -> dict:
+    cfg = BEDS[bed]
+    system = build_system(bed, bench_dir, comm, wall_face)
     system.run(cfg["warmup"])
     if comm is not None:
         comm.Barrier()
@@ -69,7 +116,8 @@ def run_once(bed: str, bench_dir: Path, comm, wall_face: float) -> dict:
     wall = time.perf_counter() - t0
     n = system.n_particles
     return {"wall_s": wall, "particles": n, "steps": cfg["timed"],
-            "rebuilds": system.rebuilds - rebuilds0,
+            "rebuilds": system.rebuilds - rebuilds0, "dt_s": system.dt, "skin_m": system.skin,
+            "wall_triangles": system.walls.count,
             "profile_s": dict(system.timers),
             "wall_pass_us_per_particle_step": _wall_pass_cost(system),
             "us_per_particle_step": wall / (cfg["timed"] * n) * 1e6}
@@ -101,12 +149,12 @@ def main() -> None:
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--bench-dir", type=Path, default=BENCH_DIR)
     ap.add_argument("--wall-face", type=float, default=None,
-                    help="wall quad size (m); default: half the box length, since the "
-                         "bench walls are flat planes")
+                    help="wall quad size (m) of the box beds; default: half the box length, "
+                         "since the bench walls are flat planes (the pipe uses its grid's)")
     ap.add_argument("--_worker", action="store_true", help=argparse.SUPPRESS)
     a = ap.parse_args()
     if a.wall_face is None:
-        a.wall_face = 0.5 * BEDS[a.bed]["lx"]
+        a.wall_face = 0.5 * BEDS[a.bed].get("lx", 0.0)
     if a.ranks > 1 and not a._worker:
         from solver.parallel.launch import mpi_env, mpiexec_path
 
@@ -128,8 +176,10 @@ def main() -> None:
             "benchmark": "dem", "bed": a.bed, "ranks": a.ranks,
             "us_per_particle_step": statistics.median(per), "runs_us_per_particle_step": per,
             "particles": runs[0]["particles"], "timed_steps": runs[0]["steps"],
-            "rebuilds_per_run": [r["rebuilds"] for r in runs], "dt_s": 1e-5, "skin_m": 5e-4,
-            "k_n": 5000.0, "gamma_n": 6000.0, "mu": 0.5, "wall_face_m": a.wall_face,
+            "rebuilds_per_run": [r["rebuilds"] for r in runs], "dt_s": runs[0]["dt_s"],
+            "skin_m": runs[0]["skin_m"], "wall_triangles": runs[0]["wall_triangles"],
+            **({"case": str(PIPE_CASE)} if a.bed == "pipe" else
+               {"k_n": 5000.0, "gamma_n": 6000.0, "mu": 0.5, "wall_face_m": a.wall_face}),
             "profile_s_rank0": runs[0]["profile_s"],
             "wall_pass_us_per_particle_step_rank0": runs[0]["wall_pass_us_per_particle_step"],
         }))
