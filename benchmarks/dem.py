@@ -129,7 +129,8 @@ def _wall_pass_cost(system) -> float:
 
     p, w, t = system.p, system.walls, system.tables
     args = (p.n_own, p.pos, p.vel_c, p.omega_c, p.radius, p.species, p.force, p.torque,
-            system.wall_start, system.wall_tri, w.points, w.normals, w.corner_vertex,
+            system.wall_plane_start, system.wall_plane, system.wall_start, system.wall_tri,
+            w.points, w.normals, w.corner_vertex,
             w.edge_neighbour_dir, w.vertex_start, w.vertex_dir, p.slot_n.copy(),
             p.slot_hist.copy(), t.k_n, t.k_t, t.eta_n, t.eta_t, t.friction, system.dt,
             system._scratch_f, system._scratch_i)

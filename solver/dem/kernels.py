@@ -309,174 +309,410 @@ def spring_dashpot(nx, ny, nz, overlap, vcx, vcy, vcz, hx, hy, hz, kn, kt, etan,
 
 
 # --------------------------------------------------------------------------- walls
+PLANE_WIDTH = 8   # a plane entry: (n, n·a, m, m·b - tol): contact test n·p - n·a, clip m·p - ...
+CLIP_TOL = 1e-9   # a clip line is passed at m·p >= m·b - CLIP_TOL r (ties of coplanar faces)
+CLASS_DROP, CLASS_FACE, CLASS_GENERAL = 0, 1, 2
+
+
+@njit(cache=True, fastmath=True, error_model="numpy", inline="always")
+def _segment_distance2(px, py, pz, ax, ay, az, bx, by, bz):
+    abx, aby, abz = bx - ax, by - ay, bz - az
+    l2 = abx * abx + aby * aby + abz * abz
+    t = ((px - ax) * abx + (py - ay) * aby + (pz - az) * abz) / l2 if l2 > 0.0 else 0.0
+    t = min(max(t, 0.0), 1.0)
+    dx = px - (ax + t * abx)
+    dy = py - (ay + t * aby)
+    dz = pz - (az + t * abz)
+    return dx * dx + dy * dy + dz * dz
+
+
+@njit(cache=True)
+def classify_wall_entries(n_own, pos, radius, skin, cand_start, cand_tri, tri_pts, tri_nrm,
+                          tri_off, edge_inward, edge_kind, edge_lift, tri_vert, vert_start,
+                          vert_dir, vertex_flat, patch):
+    """Split each particle's wall triangles into plane entries and general entries.
+
+    Between two rebuilds a particle stays within rho = skin/2 of where it is now, so the
+    closest point of a triangle stays within rho of today's q0 (the projection onto a
+    convex set does not expand distances), and the projection onto the plane within rho
+    of today's. A triangle is
+    - dropped if its interior cannot become the closest point (the projection is more
+      than rho from the triangle) and no edge or vertex that can counts;
+    - a face if its interior can, but no edge or vertex that can counts;
+    - general (the full closest-point test each step) otherwise.
+    An edge within rho never counts when it is flat (the face across continues the plane:
+    its points are never the closest of the surface) or concave (the face across rises
+    toward the domain, by at most 90 degrees) with the particle in front of the plane by
+    more than rho: (p - q)·u = a cos + sd sin > 0, the test of wall_pass. A vertex within
+    rho never counts when every edge at it is flat, or when the particle projects onto the
+    inside of one of its edges by more than rho.
+    The faces of one flat patch (joined by flat edges) become one plane entry when none
+    of them is general and the patch's non-flat edges within rho of the projection all
+    lie on one line L, with no non-flat vertex within rho: the patch then covers exactly
+    the side of L the faces lie on, within rho (a coplanar face not in the list cannot be
+    touched before the next rebuild), so the contact is n·p - n·a < r_c on that side of
+    L, the face contact of wall_pass. Otherwise the patch's faces stay general.
+    Returns (plane_start, plane (m, PLANE_WIDTH), gen_start, gen_tri).
+    """
+    ntot = cand_tri.shape[0]
+    plane_start = np.zeros(n_own + 1, dtype=np.int64)
+    plane = np.zeros((ntot, PLANE_WIDTH))
+    gen_start = np.zeros(n_own + 1, dtype=np.int64)
+    gen_tri = np.empty(ntot, dtype=np.int64)
+    cls = np.zeros(ntot, dtype=np.int64)
+    depth = np.zeros(ntot)       # how far inside the face the projection is (m)
+    done = np.zeros(ntot, dtype=np.bool_)
+    n_plane = 0
+    n_gen = 0
+    rho = 0.5 * skin * (1.0 + 1e-9) + 1e-15
+    rho2 = rho * rho
+    for i in range(n_own):
+        px, py, pz = pos[i, 0], pos[i, 1], pos[i, 2]
+        margin = 1e-6 * (radius[i] + skin)
+        c0, c1 = cand_start[i], cand_start[i + 1]
+        for k in range(c0, c1):
+            t = cand_tri[k]
+            done[k] = False
+            nx, ny, nz = tri_nrm[t, 0], tri_nrm[t, 1], tri_nrm[t, 2]
+            sd = px * nx + py * ny + pz * nz - tri_off[t]
+            smin = 1e300
+            for e in range(3):
+                se = ((px - tri_pts[t, e, 0]) * edge_inward[t, e, 0]
+                      + (py - tri_pts[t, e, 1]) * edge_inward[t, e, 1]
+                      + (pz - tri_pts[t, e, 2]) * edge_inward[t, e, 2])
+                smin = min(smin, se)
+            depth[k] = smin
+            qx, qy, qz, _ = closest_point_triangle(
+                px, py, pz, tri_pts[t, 0, 0], tri_pts[t, 0, 1], tri_pts[t, 0, 2],
+                tri_pts[t, 1, 0], tri_pts[t, 1, 1], tri_pts[t, 1, 2],
+                tri_pts[t, 2, 0], tri_pts[t, 2, 1], tri_pts[t, 2, 2])
+            countable = False
+            for e in range(3):
+                kind = edge_kind[t, e]
+                if kind == 0:
+                    continue
+                f = (e + 1) % 3
+                if _segment_distance2(qx, qy, qz, tri_pts[t, e, 0], tri_pts[t, e, 1],
+                                      tri_pts[t, e, 2], tri_pts[t, f, 0], tri_pts[t, f, 1],
+                                      tri_pts[t, f, 2]) > rho2:
+                    continue
+                if kind == 1 and (sd - rho) * edge_lift[t, e] > margin:
+                    continue
+                countable = True
+            for c in range(3):
+                v = tri_vert[t, c]
+                if vertex_flat[v] == 1:
+                    continue
+                dx = px - tri_pts[t, c, 0]
+                dy = py - tri_pts[t, c, 1]
+                dz = pz - tri_pts[t, c, 2]
+                if ((qx - tri_pts[t, c, 0]) ** 2 + (qy - tri_pts[t, c, 1]) ** 2
+                        + (qz - tri_pts[t, c, 2]) ** 2) > rho2:
+                    continue
+                inside_edge = False
+                for qq in range(vert_start[v], vert_start[v + 1]):
+                    if (dx * vert_dir[qq, 0] + dy * vert_dir[qq, 1]
+                            + dz * vert_dir[qq, 2]) > rho + margin:
+                        inside_edge = True
+                        break
+                if not inside_edge:
+                    countable = True
+            # the interior is reachable if the projection is within rho of the triangle
+            reach2 = (px - qx) ** 2 + (py - qy) ** 2 + (pz - qz) ** 2 - sd * sd
+            if countable:
+                cls[k] = CLASS_GENERAL
+            elif reach2 <= rho2:
+                cls[k] = CLASS_FACE
+            else:
+                cls[k] = CLASS_DROP
+        # Group by flat patch.
+        for k in range(c0, c1):
+            if done[k]:
+                continue
+            pk = patch[cand_tri[k]]
+            any_general = False
+            any_face = False
+            best = -1
+            for k2 in range(k, c1):
+                if done[k2] or patch[cand_tri[k2]] != pk:
+                    continue
+                if cls[k2] == CLASS_GENERAL:
+                    any_general = True
+                elif cls[k2] == CLASS_FACE:
+                    any_face = True
+                    if best < 0 or depth[k2] > depth[best]:
+                        best = k2
+            merge = any_face and not any_general
+            lmx = lmy = lmz = 0.0
+            lc = -1.0
+            has_line = False
+            if merge:
+                tb = cand_tri[best]
+                nx, ny, nz = tri_nrm[tb, 0], tri_nrm[tb, 1], tri_nrm[tb, 2]
+                sd = px * nx + py * ny + pz * nz - tri_off[tb]
+                jx, jy, jz = px - sd * nx, py - sd * ny, pz - sd * nz   # projection
+                for k2 in range(k, c1):
+                    if not merge:
+                        break
+                    if done[k2] or patch[cand_tri[k2]] != pk:
+                        continue
+                    t = cand_tri[k2]
+                    for c in range(3):
+                        if vertex_flat[tri_vert[t, c]] == 0 and (
+                                (jx - tri_pts[t, c, 0]) ** 2 + (jy - tri_pts[t, c, 1]) ** 2
+                                + (jz - tri_pts[t, c, 2]) ** 2) <= rho2:
+                            merge = False
+                    for e in range(3):
+                        kind = edge_kind[t, e]
+                        if kind == 0 or not merge:
+                            continue
+                        f = (e + 1) % 3
+                        if _segment_distance2(jx, jy, jz, tri_pts[t, e, 0], tri_pts[t, e, 1],
+                                              tri_pts[t, e, 2], tri_pts[t, f, 0],
+                                              tri_pts[t, f, 1], tri_pts[t, f, 2]) > rho2:
+                            continue
+                        if kind != 1 or (sd - rho) * edge_lift[t, e] <= margin:
+                            merge = False
+                            continue
+                        mx = edge_inward[t, e, 0]
+                        my = edge_inward[t, e, 1]
+                        mz = edge_inward[t, e, 2]
+                        mc = (mx * tri_pts[t, e, 0] + my * tri_pts[t, e, 1]
+                              + mz * tri_pts[t, e, 2])
+                        if not has_line:
+                            has_line = True
+                            lmx, lmy, lmz, lc = mx, my, mz, mc
+                        elif (abs(mx - lmx) + abs(my - lmy) + abs(mz - lmz) > 1e-7
+                              or abs(mc - lc) > margin):
+                            merge = False
+            if merge:
+                tb = cand_tri[best]
+                plane[n_plane, 0] = tri_nrm[tb, 0]
+                plane[n_plane, 1] = tri_nrm[tb, 1]
+                plane[n_plane, 2] = tri_nrm[tb, 2]
+                plane[n_plane, 3] = tri_off[tb]
+                plane[n_plane, 4] = lmx
+                plane[n_plane, 5] = lmy
+                plane[n_plane, 6] = lmz
+                plane[n_plane, 7] = lc - CLIP_TOL * radius[i] if has_line else -1.0
+                n_plane += 1
+            for k2 in range(k, c1):
+                if done[k2] or patch[cand_tri[k2]] != pk:
+                    continue
+                done[k2] = True
+                if not merge and cls[k2] != CLASS_DROP:
+                    gen_tri[n_gen] = cand_tri[k2]
+                    n_gen += 1
+        plane_start[i + 1] = n_plane
+        gen_start[i + 1] = n_gen
+    return plane_start, plane[:n_plane].copy(), gen_start, gen_tri[:n_gen].copy()
+
+
+@njit(cache=True, fastmath=True, error_model="numpy", inline="always")
+def wall_contacts_of(i, pos, vel_c, omega_c, radius, species, plane_start, plane,
+                     wall_start, wall_tri, tri_pts, tri_nrm, tri_vert, edge_nbr_dir,
+                     vert_start, vert_dir, slot_n, slot_hist, k_n, k_t, eta_n, eta_t, mu, dt,
+                     scratch_f, scratch_i):
+    """Wall force, torque and elastic energy of owned particle i (inlined into the step).
+
+    Candidates come from the particle's plane entries (a flat patch: one dot product for
+    the distance, one for the clip line) and its general entries (any triangle: closest
+    point and feature each step). A face contact (closest point inside a triangle)
+    always counts. An edge or vertex contact counts only if its point q is the closest
+    point of the surface around it and no contact already counted has the same closest
+    point. An edge point is, unless the face across that edge leans toward p: with u the
+    unit in-plane direction from the edge into the neighbour face, (p - q)·u must be <= 0.
+    A vertex V is, unless p projects onto the inside of one of its edges: (p - V)·(W - V)
+    <= 0 for every edge V-W. Without this, the edge of a face two rings away from the true
+    contact would touch a large sphere too and count twice.
+    Returns (fx, fy, fz, tx, ty, tz, energy). (At most 30 arguments: a call with more
+    is compiled as f(*args), which numba cannot inline.)
+    """
+    ns = k_n.shape[0] - 1
+    energy = 0.0
+    px, py, pz = pos[i, 0], pos[i, 1], pos[i, 2]
+    ri = radius[i]
+    s = species[i]
+    vx, vy, vz = vel_c[i, 0], vel_c[i, 1], vel_c[i, 2]
+    wx, wy, wz = omega_c[i, 0], omega_c[i, 1], omega_c[i, 2]
+    # A contact is evaluated while its gap is below half a step's approach, which is
+    # at most |v| Δt / 2 (the wall is at rest; see spring_dashpot).
+    rc = ri + 0.5 * dt * np.sqrt(vx * vx + vy * vy + vz * vz)
+    ncand = 0
+    # scratch_f[c] = (n, overlap, q), scratch_i[c] = (is_face, accepted)
+    # Plane entries: a flat patch whose only possible closest feature is its interior,
+    # clipped by at most one concave edge line (classify_wall_entries).
+    for q in range(plane_start[i], plane_start[i + 1]):
+        sd = px * plane[q, 0] + py * plane[q, 1] + pz * plane[q, 2] - plane[q, 3]
+        ins = px * plane[q, 4] + py * plane[q, 5] + pz * plane[q, 6] - plane[q, 7]
+        if sd < rc and sd > -ri and ins >= 0.0:
+            if ncand < scratch_f.shape[0]:
+                scratch_f[ncand, 0] = plane[q, 0]
+                scratch_f[ncand, 1] = plane[q, 1]
+                scratch_f[ncand, 2] = plane[q, 2]
+                scratch_f[ncand, 3] = ri - sd
+                scratch_f[ncand, 4] = px - sd * plane[q, 0]
+                scratch_f[ncand, 5] = py - sd * plane[q, 1]
+                scratch_f[ncand, 6] = pz - sd * plane[q, 2]
+                scratch_i[ncand, 0] = 1
+                scratch_i[ncand, 1] = 0
+                ncand += 1
+    # General entries: any triangle, closest point and feature found each step.
+    for q in range(wall_start[i], wall_start[i + 1]):
+        t = wall_tri[q]
+        # The distance to a triangle is at least the distance to its plane: most
+        # candidates are rejected here without the closest-point search.
+        sd = ((px - tri_pts[t, 0, 0]) * tri_nrm[t, 0] + (py - tri_pts[t, 0, 1]) * tri_nrm[t, 1]
+              + (pz - tri_pts[t, 0, 2]) * tri_nrm[t, 2])
+        if sd >= rc or sd <= -ri:
+            continue
+        qx, qy, qz, feat = closest_point_triangle(
+            px, py, pz, tri_pts[t, 0, 0], tri_pts[t, 0, 1], tri_pts[t, 0, 2],
+            tri_pts[t, 1, 0], tri_pts[t, 1, 1], tri_pts[t, 1, 2],
+            tri_pts[t, 2, 0], tri_pts[t, 2, 1], tri_pts[t, 2, 2])
+        dx, dy, dz = px - qx, py - qy, pz - qz
+        if feat == 0:
+            # Face interior: signed distance along the inward normal, so a centre that has
+            # crossed the face is still pushed back into the domain.
+            nx, ny, nz, ov = tri_nrm[t, 0], tri_nrm[t, 1], tri_nrm[t, 2], ri - sd
+        else:
+            d2 = dx * dx + dy * dy + dz * dz
+            if d2 >= rc * rc or d2 == 0.0:
+                continue
+            # Is q the closest point of the surface around it? (see the docstring;
+            # written out here because a call passing arrays costs more than the test)
+            tol = 1e-9 * np.sqrt(d2)
+            local_min = True
+            if feat <= 3:
+                e = feat - 1
+                local_min = (dx * edge_nbr_dir[t, e, 0] + dy * edge_nbr_dir[t, e, 1]
+                             + dz * edge_nbr_dir[t, e, 2]) <= tol
+            else:
+                v = tri_vert[t, feat - 4]
+                for qq in range(vert_start[v], vert_start[v + 1]):
+                    if (dx * vert_dir[qq, 0] + dy * vert_dir[qq, 1]
+                            + dz * vert_dir[qq, 2]) > tol:
+                        local_min = False
+                        break
+            if not local_min:
+                continue
+            d = np.sqrt(d2)
+            nx, ny, nz, ov = dx / d, dy / d, dz / d, ri - d
+        if ncand < scratch_f.shape[0]:
+            scratch_f[ncand, 0] = nx
+            scratch_f[ncand, 1] = ny
+            scratch_f[ncand, 2] = nz
+            scratch_f[ncand, 3] = ov
+            scratch_f[ncand, 4] = qx
+            scratch_f[ncand, 5] = qy
+            scratch_f[ncand, 6] = qz
+            scratch_i[ncand, 0] = 1 if feat == 0 else 0
+            scratch_i[ncand, 1] = 0
+            ncand += 1
+    # Accept faces first, then the rest; a closest point already taken counts once.
+    same = (1e-7 * ri) ** 2
+    if ncand == 1:
+        scratch_i[0, 1] = 1
+    for sweep in range(2 if ncand > 1 else 0):
+        for c in range(ncand):
+            if scratch_i[c, 0] != 1 - sweep:
+                continue
+            keep = 1
+            for o in range(ncand):
+                if scratch_i[o, 1] == 1:
+                    ddx = scratch_f[o, 4] - scratch_f[c, 4]
+                    ddy = scratch_f[o, 5] - scratch_f[c, 5]
+                    ddz = scratch_f[o, 6] - scratch_f[c, 6]
+                    if ddx * ddx + ddy * ddy + ddz * ddz <= same:
+                        keep = 0
+                        break
+            scratch_i[c, 1] = keep
+    # Forces, with the tangential spring kept in per-particle slots matched by normal.
+    fx = fy = fz = tx = ty = tz = 0.0
+    used = 0
+    for c in range(ncand):
+        if scratch_i[c, 1] == 0:
+            continue
+        nx, ny, nz, ov = scratch_f[c, 0], scratch_f[c, 1], scratch_f[c, 2], scratch_f[c, 3]
+        # The slot whose normal is closest (cos > SLOT_MATCH_COS); an empty slot (zero
+        # normal, cos 0) never matches. None: the first empty slot, its spring zeroed.
+        best = -1
+        best_cos = SLOT_MATCH_COS
+        for m in range(MAX_WALL_SLOTS):
+            cs = slot_n[i, m, 0] * nx + slot_n[i, m, 1] * ny + slot_n[i, m, 2] * nz
+            if cs > best_cos and not (used >> m) & 1:
+                best_cos = cs
+                best = m
+        if best < 0:
+            for m in range(MAX_WALL_SLOTS):
+                if (not (used >> m) & 1 and slot_n[i, m, 0] == 0.0 and slot_n[i, m, 1] == 0.0
+                        and slot_n[i, m, 2] == 0.0):
+                    best = m
+                    slot_hist[i, m, 0] = 0.0
+                    slot_hist[i, m, 1] = 0.0
+                    slot_hist[i, m, 2] = 0.0
+                    break
+        # contact-point velocity of the particle: v - r ω x n (the wall is at rest)
+        vcx = vx - ri * (wy * nz - wz * ny)
+        vcy = vy - ri * (wz * nx - wx * nz)
+        vcz = vz - ri * (wx * ny - wy * nx)
+        hx = hy = hz = 0.0     # beyond MAX_WALL_SLOTS contacts: no spring memory
+        if best >= 0:
+            used |= 1 << best
+            slot_n[i, best, 0] = nx
+            slot_n[i, best, 1] = ny
+            slot_n[i, best, 2] = nz
+            hx, hy, hz = slot_hist[i, best, 0], slot_hist[i, best, 1], slot_hist[i, best, 2]
+        cfx, cfy, cfz, ftx, fty, ftz, hx, hy, hz, e = spring_dashpot(
+            nx, ny, nz, ov, vcx, vcy, vcz, hx, hy, hz, k_n[s, ns], k_t[s, ns],
+            eta_n[s, ns], eta_t[s, ns], mu[s, ns], dt)
+        if best >= 0:
+            slot_hist[i, best, 0] = hx
+            slot_hist[i, best, 1] = hy
+            slot_hist[i, best, 2] = hz
+        fx += cfx
+        fy += cfy
+        fz += cfz
+        # torque (-r n) x F_t
+        tx -= ri * (ny * ftz - nz * fty)
+        ty -= ri * (nz * ftx - nx * ftz)
+        tz -= ri * (nx * fty - ny * ftx)
+        energy += e
+    # Slots not touched this step: the contact has ended, forget its spring.
+    for m in range(MAX_WALL_SLOTS):
+        if not (used >> m) & 1:
+            slot_n[i, m, 0] = 0.0
+            slot_n[i, m, 1] = 0.0
+            slot_n[i, m, 2] = 0.0
+    return fx, fy, fz, tx, ty, tz, energy
+
+
 @njit(cache=True, fastmath=True, error_model="numpy")
-def wall_pass(n_own, pos, vel_c, omega_c, radius, species, force, torque,
+def wall_pass(n_own, pos, vel_c, omega_c, radius, species, force, torque, plane_start, plane,
               wall_start, wall_tri, tri_pts, tri_nrm, tri_vert, edge_nbr_dir,
               vert_start, vert_dir, slot_n, slot_hist, k_n, k_t, eta_n, eta_t, mu, dt,
               scratch_f, scratch_i):
     """Wall contact forces and torques of all owned particles, added to force/torque.
 
-    A face contact (closest point inside a triangle) always counts. An edge or vertex
-    contact counts only if its point q is the closest point of the surface around it and
-    no contact already counted has the same closest point. An edge point is, unless the
-    face across that edge leans toward p: with u the unit in-plane direction from the
-    edge into the neighbour face, (p - q)·u must be <= 0. A vertex V is, unless p projects
-    onto the inside of one of its edges: (p - V)·(W - V) <= 0 for every edge V-W. Without
-    this, the edge of a face two rings away from the true contact would touch a large
-    sphere too and count twice.
-    One loop over the particles that have wall faces within reach (the lists say which),
-    so the step pays nothing for the bulk of a bed. Returns the elastic energy (J).
+    The step does this particle by particle inside its own loop; this separate pass
+    (the same code) is for measuring the wall part alone. Returns the elastic energy (J).
     """
-    ns = k_n.shape[0] - 1
     energy = 0.0
     for i in range(n_own):
-        if wall_start[i + 1] == wall_start[i]:
+        if (wall_start[i + 1] == wall_start[i]
+                and plane_start[i + 1] == plane_start[i]):
             continue
-        px, py, pz = pos[i, 0], pos[i, 1], pos[i, 2]
-        ri = radius[i]
-        s = species[i]
-        vx, vy, vz = vel_c[i, 0], vel_c[i, 1], vel_c[i, 2]
-        wx, wy, wz = omega_c[i, 0], omega_c[i, 1], omega_c[i, 2]
-        # A contact is evaluated while its gap is below half a step's approach, which is
-        # at most |v| Δt / 2 (the wall is at rest; see spring_dashpot).
-        rc = ri + 0.5 * dt * np.sqrt(vx * vx + vy * vy + vz * vz)
-        ncand = 0
-        # scratch_f[c] = (n, overlap, q), scratch_i[c] = (is_face, accepted)
-        for q in range(wall_start[i], wall_start[i + 1]):
-            t = wall_tri[q]
-            # The distance to a triangle is at least the distance to its plane: most
-            # candidates are rejected here without the closest-point search.
-            sd = ((px - tri_pts[t, 0, 0]) * tri_nrm[t, 0] + (py - tri_pts[t, 0, 1]) * tri_nrm[t, 1]
-                  + (pz - tri_pts[t, 0, 2]) * tri_nrm[t, 2])
-            if sd >= rc or sd <= -ri:
-                continue
-            qx, qy, qz, feat = closest_point_triangle(
-                px, py, pz, tri_pts[t, 0, 0], tri_pts[t, 0, 1], tri_pts[t, 0, 2],
-                tri_pts[t, 1, 0], tri_pts[t, 1, 1], tri_pts[t, 1, 2],
-                tri_pts[t, 2, 0], tri_pts[t, 2, 1], tri_pts[t, 2, 2])
-            dx, dy, dz = px - qx, py - qy, pz - qz
-            if feat == 0:
-                # Face interior: signed distance along the inward normal, so a centre that has
-                # crossed the face is still pushed back into the domain.
-                nx, ny, nz, ov = tri_nrm[t, 0], tri_nrm[t, 1], tri_nrm[t, 2], ri - sd
-            else:
-                d2 = dx * dx + dy * dy + dz * dz
-                if d2 >= rc * rc or d2 == 0.0:
-                    continue
-                # Is q the closest point of the surface around it? (see the docstring;
-                # written out here because a call passing arrays costs more than the test)
-                tol = 1e-9 * np.sqrt(d2)
-                local_min = True
-                if feat <= 3:
-                    e = feat - 1
-                    local_min = (dx * edge_nbr_dir[t, e, 0] + dy * edge_nbr_dir[t, e, 1]
-                                 + dz * edge_nbr_dir[t, e, 2]) <= tol
-                else:
-                    v = tri_vert[t, feat - 4]
-                    for qq in range(vert_start[v], vert_start[v + 1]):
-                        if (dx * vert_dir[qq, 0] + dy * vert_dir[qq, 1]
-                                + dz * vert_dir[qq, 2]) > tol:
-                            local_min = False
-                            break
-                if not local_min:
-                    continue
-                d = np.sqrt(d2)
-                nx, ny, nz, ov = dx / d, dy / d, dz / d, ri - d
-            if ncand < scratch_f.shape[0]:
-                scratch_f[ncand, 0] = nx
-                scratch_f[ncand, 1] = ny
-                scratch_f[ncand, 2] = nz
-                scratch_f[ncand, 3] = ov
-                scratch_f[ncand, 4] = qx
-                scratch_f[ncand, 5] = qy
-                scratch_f[ncand, 6] = qz
-                scratch_i[ncand, 0] = 1 if feat == 0 else 0
-                scratch_i[ncand, 1] = 0
-                ncand += 1
-        # Accept faces first, then the rest; a closest point already taken counts once.
-        same = (1e-7 * ri) ** 2
-        if ncand == 1:
-            scratch_i[0, 1] = 1
-        for sweep in range(2 if ncand > 1 else 0):
-            for c in range(ncand):
-                if scratch_i[c, 0] != 1 - sweep:
-                    continue
-                keep = 1
-                for o in range(ncand):
-                    if scratch_i[o, 1] == 1:
-                        ddx = scratch_f[o, 4] - scratch_f[c, 4]
-                        ddy = scratch_f[o, 5] - scratch_f[c, 5]
-                        ddz = scratch_f[o, 6] - scratch_f[c, 6]
-                        if ddx * ddx + ddy * ddy + ddz * ddz <= same:
-                            keep = 0
-                            break
-                scratch_i[c, 1] = keep
-        # Forces, with the tangential spring kept in per-particle slots matched by normal.
-        fx = fy = fz = tx = ty = tz = 0.0
-        used = 0
-        for c in range(ncand):
-            if scratch_i[c, 1] == 0:
-                continue
-            nx, ny, nz, ov = scratch_f[c, 0], scratch_f[c, 1], scratch_f[c, 2], scratch_f[c, 3]
-            best = -1
-            best_cos = SLOT_MATCH_COS
-            free = -1
-            for m in range(MAX_WALL_SLOTS):
-                if (used >> m) & 1:
-                    continue
-                sn2 = slot_n[i, m, 0] ** 2 + slot_n[i, m, 1] ** 2 + slot_n[i, m, 2] ** 2
-                if sn2 == 0.0:
-                    if free < 0:
-                        free = m
-                    continue
-                cs = slot_n[i, m, 0] * nx + slot_n[i, m, 1] * ny + slot_n[i, m, 2] * nz
-                if cs > best_cos:
-                    best_cos = cs
-                    best = m
-            if best < 0:
-                best = free
-                if best >= 0:
-                    slot_hist[i, best, 0] = 0.0
-                    slot_hist[i, best, 1] = 0.0
-                    slot_hist[i, best, 2] = 0.0
-            # contact-point velocity of the particle: v - r ω x n (the wall is at rest)
-            vcx = vx - ri * (wy * nz - wz * ny)
-            vcy = vy - ri * (wz * nx - wx * nz)
-            vcz = vz - ri * (wx * ny - wy * nx)
-            hx = hy = hz = 0.0     # beyond MAX_WALL_SLOTS contacts: no spring memory
-            if best >= 0:
-                used |= 1 << best
-                slot_n[i, best, 0] = nx
-                slot_n[i, best, 1] = ny
-                slot_n[i, best, 2] = nz
-                hx, hy, hz = slot_hist[i, best, 0], slot_hist[i, best, 1], slot_hist[i, best, 2]
-            cfx, cfy, cfz, ftx, fty, ftz, hx, hy, hz, e = spring_dashpot(
-                nx, ny, nz, ov, vcx, vcy, vcz, hx, hy, hz, k_n[s, ns], k_t[s, ns],
-                eta_n[s, ns], eta_t[s, ns], mu[s, ns], dt)
-            if best >= 0:
-                slot_hist[i, best, 0] = hx
-                slot_hist[i, best, 1] = hy
-                slot_hist[i, best, 2] = hz
-            fx += cfx
-            fy += cfy
-            fz += cfz
-            # torque (-r n) x F_t
-            tx -= ri * (ny * ftz - nz * fty)
-            ty -= ri * (nz * ftx - nx * ftz)
-            tz -= ri * (nx * fty - ny * ftx)
-            energy += e
-        # Slots not touched this step: the contact has ended, forget its spring.
-        for m in range(MAX_WALL_SLOTS):
-            if not (used >> m) & 1:
-                slot_n[i, m, 0] = 0.0
-                slot_n[i, m, 1] = 0.0
-                slot_n[i, m, 2] = 0.0
+        fx, fy, fz, tx, ty, tz, e = wall_contacts_of(
+            i, pos, vel_c, omega_c, radius, species, plane_start, plane, wall_start, wall_tri,
+            tri_pts, tri_nrm, tri_vert, edge_nbr_dir, vert_start, vert_dir, slot_n, slot_hist,
+            k_n, k_t, eta_n, eta_t, mu, dt, scratch_f, scratch_i)
         force[i, 0] += fx
         force[i, 1] += fy
         force[i, 2] += fz
         torque[i, 0] += tx
         torque[i, 1] += ty
         torque[i, 2] += tz
+        energy += e
     return energy
 
 
@@ -485,14 +721,15 @@ def wall_pass(n_own, pos, vel_c, omega_c, radius, species, force, torque,
 def step(n_own, n_ghost, pos, vel, vel_c, omega, omega_c, force, torque, force_out, ext_force,
          ext_torque, radius, species, mass_s, inv_mass_s, inv_inertia_s,
          k_n, k_t, eta_n, eta_t, mu, gravity, dt,
-         nbr_start, nbr_j, nbr_hist, wall_start, wall_tri, tri_pts, tri_nrm, tri_vert,
-         edge_nbr_dir, vert_start, vert_dir, slot_n, slot_hist, pos_ref, energy,
-         scratch_f, scratch_i):
-    """One leapfrog step of all owned particles: walls, then pairs fused with integration.
+         nbr_start, nbr_j, nbr_hist, plane_start, plane, wall_start, wall_tri, tri_pts,
+         tri_nrm, tri_vert, edge_nbr_dir, vert_start, vert_dir, slot_n, slot_hist, pos_ref,
+         energy, scratch_f, scratch_i):
+    """One leapfrog step of all owned particles: pairs and walls fused with integration.
 
     Owned particle i is integrated as soon as its force is complete: every pair (j, i)
-    with j < i was added while j was processed, and pairs (i, j) are added now, so no
-    particle is read after it moved. Ghosts are never moved here.
+    with j < i was added while j was processed, and pairs (i, j) and i's wall contacts
+    (wall_contacts_of, inlined) are added now, so no particle is read after it moved and
+    each particle's data is touched once per step. Ghosts are never moved here.
 
     Discrete scheme (per particle):
         F_n = F_contact(x_n, v_c) + m g + F_ext
@@ -507,10 +744,7 @@ def step(n_own, n_ghost, pos, vel, vel_c, omega, omega_c, force, torque, force_o
     ke_t = 0.0
     ke_r = 0.0
     pe_g = 0.0
-    pe_e = wall_pass(n_own, pos, vel_c, omega_c, radius, species, force, torque,
-                     wall_start, wall_tri, tri_pts, tri_nrm, tri_vert, edge_nbr_dir,
-                     vert_start, vert_dir, slot_n, slot_hist, k_n, k_t, eta_n, eta_t, mu, dt,
-                     scratch_f, scratch_i)
+    pe_e = 0.0
     disp2 = 0.0
     half_dt = 0.5 * dt
     quarter_dt2 = 0.25 * dt * dt
@@ -592,6 +826,19 @@ def step(n_own, n_ghost, pos, vel, vel_c, omega, omega_c, force, torque, force_o
                 pe_e += e
             else:
                 pe_e += 0.5 * e   # the ghost's owner counts the other half
+        if wall_start[i + 1] > wall_start[i] or plane_start[i + 1] > plane_start[i]:
+            wfx, wfy, wfz, wtx, wty, wtz, e = wall_contacts_of(
+                i, pos, vel_c, omega_c, radius, species, plane_start, plane,
+                wall_start, wall_tri, tri_pts, tri_nrm, tri_vert, edge_nbr_dir, vert_start,
+                vert_dir, slot_n, slot_hist, k_n, k_t, eta_n, eta_t, mu, dt, scratch_f,
+                scratch_i)
+            fx += wfx
+            fy += wfy
+            fz += wfz
+            tx += wtx
+            ty += wty
+            tz += wtz
+            pe_e += e
         m = mass_s[si]
         inv_m = inv_mass_s[si]
         inv_i = inv_inertia_s[si]
@@ -744,9 +991,9 @@ def run_serial(n_steps, half_skin2, ghost_src, ghost_shift,
                n_own, n_ghost, pos, vel, vel_c, omega, omega_c, force, torque, force_out,
                ext_force, ext_torque, radius, species, mass_s, inv_mass_s, inv_inertia_s,
                k_n, k_t, eta_n, eta_t, mu, gravity, dt,
-               nbr_start, nbr_j, nbr_hist, wall_start, wall_tri, tri_pts, tri_nrm, tri_vert,
-               edge_nbr_dir, vert_start, vert_dir, slot_n, slot_hist, pos_ref, energy,
-               scratch_f, scratch_i):
+               nbr_start, nbr_j, nbr_hist, plane_start, plane, wall_start, wall_tri, tri_pts,
+               tri_nrm, tri_vert, edge_nbr_dir, vert_start, vert_dir, slot_n, slot_hist,
+               pos_ref, energy, scratch_f, scratch_i):
     """Up to n_steps steps on one rank without leaving compiled code.
 
     Ghosts are periodic images of own particles, refreshed in place before each step.
@@ -758,9 +1005,9 @@ def run_serial(n_steps, half_skin2, ghost_src, ghost_shift,
         disp2 = step(n_own, n_ghost, pos, vel, vel_c, omega, omega_c, force, torque, force_out,
                      ext_force, ext_torque, radius, species, mass_s, inv_mass_s, inv_inertia_s,
                      k_n, k_t, eta_n, eta_t, mu, gravity, dt, nbr_start, nbr_j, nbr_hist,
-                     wall_start, wall_tri, tri_pts, tri_nrm, tri_vert, edge_nbr_dir,
-                     vert_start, vert_dir, slot_n, slot_hist, pos_ref, energy, scratch_f,
-                     scratch_i)
+                     plane_start, plane, wall_start, wall_tri, tri_pts, tri_nrm, tri_vert,
+                     edge_nbr_dir, vert_start, vert_dir, slot_n, slot_hist, pos_ref, energy,
+                     scratch_f, scratch_i)
         if disp2 > half_skin2:
             return s + 1
     return n_steps

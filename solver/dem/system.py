@@ -102,6 +102,8 @@ class DemSystem(GhostsAndMigration):
         self.nbr_hist = np.zeros((0, 3))
         self.wall_start = np.zeros(1, dtype=np.int64)
         self.wall_tri = np.zeros(0, dtype=np.int64)
+        self.wall_plane_start = np.zeros(1, dtype=np.int64)
+        self.wall_plane = np.zeros((0, K.PLANE_WIDTH))
         self._built = False
         # True after restore()/state(): the next rebuild keeps the partner tables as they
         # are (they hold the springs) instead of refolding lists that no longer match.
@@ -247,11 +249,19 @@ class DemSystem(GhostsAndMigration):
         self.nbr_start, self.nbr_j, self.nbr_hist = K.build_neighbour_list(
             p.n_own, n_tot, p.pos, p.radius, p.gid, self.skin, origin, inv_h, dims,
             p.partner_n, p.partner_gid, p.partner_hist)
-        self.wall_start, self.wall_tri = K.build_wall_list(
-            p.n_own, p.pos, p.radius, self.skin, self.walls.points, origin, inv_h, dims)
-        # A particle with no wall face within reach cannot touch one before the next
-        # rebuild: its wall springs end here (the step only visits particles near walls).
-        far = np.nonzero(np.diff(self.wall_start) == 0)[0]
+        w = self.walls
+        cand_start, cand_tri = K.build_wall_list(
+            p.n_own, p.pos, p.radius, self.skin, w.points, origin, inv_h, dims)
+        # Each particle's faces as plane entries (flat patches) and general triangles.
+        self.wall_plane_start, self.wall_plane, self.wall_start, self.wall_tri = (
+            K.classify_wall_entries(p.n_own, p.pos, p.radius, self.skin, cand_start, cand_tri,
+                                    w.points, w.normals, w.offset, w.edge_inward, w.edge_kind,
+                                    w.edge_lift, w.corner_vertex, w.vertex_start,
+                                    w.vertex_dir, w.vertex_flat, w.patch))
+        # A particle with no wall entry cannot touch a wall before the next rebuild: its
+        # wall springs end here (the step only visits particles near walls).
+        far = np.nonzero((np.diff(self.wall_start) == 0)
+                         & (np.diff(self.wall_plane_start) == 0))[0]
         p.slot_n[far] = 0.0
         p.pos_ref[: p.n_own] = p.pos[: p.n_own]
         self._built = True
@@ -276,8 +286,9 @@ class DemSystem(GhostsAndMigration):
                 p.force_out, p.ext_force, p.ext_torque, p.radius, p.species, self.mass_s,
                 self.inv_mass_s, self.inv_inertia_s, t.k_n, t.k_t, t.eta_n, t.eta_t,
                 t.friction, self.gravity, self.dt, self.nbr_start, self.nbr_j, self.nbr_hist,
-                self.wall_start, self.wall_tri, w.points, w.normals, w.corner_vertex,
-                w.edge_neighbour_dir, w.vertex_start, w.vertex_dir, p.slot_n, p.slot_hist,
+                self.wall_plane_start, self.wall_plane, self.wall_start, self.wall_tri,
+                w.points, w.normals, w.corner_vertex, w.edge_neighbour_dir, w.vertex_start,
+                w.vertex_dir, p.slot_n, p.slot_hist,
                 p.pos_ref, self.energy_local, self._scratch_f, self._scratch_i)
 
     def run(self, n_steps: int) -> None:

@@ -9,7 +9,7 @@ the triangle is less than its radius.
 Edge and vertex contacts are deduplicated by *feature*: a contact whose closest point lies on
 an edge (or a vertex) shared with another face is counted once, and not at all if a face that
 contains that edge (vertex) already gives a face-interior contact (see
-:func:`solver.dem.kernels.wall_contacts`).
+:func:`solver.dem.kernels.wall_contacts_of`).
 """
 
 from __future__ import annotations
@@ -190,6 +190,13 @@ def closest_point_triangle(px, py, pz, ax, ay, az, bx, by, bz, cx, cy, cz):
     return (ax + abx * v + acx * w, ay + aby * v + acy * w, az + abz * v + acz * w, 0)
 
 
+# Edge kinds (WallTriangles.edge_kind), as seen from the domain side of a face.
+EDGE_FLAT = 0        # the face across is coplanar (within FLAT_SIN): never a closest point
+EDGE_CONCAVE = 1     # the face across bends toward the domain by at most 90 degrees
+EDGE_OTHER = 2       # convex, sharper than 90 degrees concave, or open (no face across)
+FLAT_SIN = 1e-7      # |sin| of the angle between coplanar neighbours' planes at most this
+
+
 @dataclass(frozen=True)
 class WallTriangles:
     """Kernel-ready wall geometry: triangles with the adjacency the contact test needs.
@@ -203,6 +210,16 @@ class WallTriangles:
         direction from the edge into the face across it; zero on an open boundary edge
     vertex_start : (nv + 1,) int64 and vertex_dir : (m, 3) float64, CSR list of the unit
         directions from each vertex along its edges
+    offset : (nt,) float64, n·a of each face's plane (m)
+    edge_inward : (nt, 3, 3) float64, for edge e the unit in-plane normal pointing into
+        the face (a point x projects inside the face's half-plane of e iff
+        (x - corner e)·edge_inward >= 0)
+    edge_kind : (nt, 3) int64, EDGE_FLAT / EDGE_CONCAVE / EDGE_OTHER
+    edge_lift : (nt, 3) float64, edge_neighbour_dir · normal: how fast the face across
+        rises toward the domain (> 0 concave)
+    patch : (nt,) int64, flat patch id: faces connected through flat edges share it
+    vertex_flat : (nv,) int64, 1 if every edge at the vertex is flat (a vertex inside a
+        flat patch, never a closest point of the surface)
     """
 
     points: np.ndarray
@@ -211,6 +228,19 @@ class WallTriangles:
     edge_neighbour_dir: np.ndarray
     vertex_start: np.ndarray
     vertex_dir: np.ndarray
+    offset: np.ndarray | None = None
+    edge_inward: np.ndarray | None = None
+    edge_kind: np.ndarray | None = None
+    edge_lift: np.ndarray | None = None
+    patch: np.ndarray | None = None
+    vertex_flat: np.ndarray | None = None
+
+    def __post_init__(self) -> None:
+        if self.offset is None:     # built from the first six fields alone
+            extra = _edge_classes(self.points, self.normals, self.corner_vertex,
+                                  self.edge_neighbour_dir, len(self.vertex_start) - 1)
+            for name, value in extra.items():
+                object.__setattr__(self, name, value)
 
     @property
     def count(self) -> int:
@@ -220,6 +250,61 @@ class WallTriangles:
 def _unit(v: np.ndarray) -> np.ndarray:
     n = np.linalg.norm(v, axis=-1, keepdims=True)
     return np.divide(v, n, out=np.zeros_like(v), where=n > 0)
+
+
+def _edge_classes(pts, normals, corner, edge_nbr, nv, base=None) -> dict[str, np.ndarray]:
+    """Plane offsets, in-plane edge normals, edge kinds, flat patches and flat vertices.
+
+    ``base``: how many of the faces are the mesh's own (the rest are periodic images,
+    which take the patch of the face they copy, in order); None: all.
+    """
+    nt = len(pts)
+    nb = nt if base is None else base
+    offset = np.einsum("ij,ij->i", normals, pts[:, 0]) if nt else np.zeros(0)
+    inward = np.zeros((nt, 3, 3))
+    for e in range(3):
+        a, b = pts[:, e], pts[:, (e + 1) % 3]
+        inward[:, e] = _unit(np.cross(normals, b - a))
+    lift = np.einsum("tej,tj->te", edge_nbr, normals) if nt else np.zeros((0, 3))
+    has_nbr = np.linalg.norm(edge_nbr, axis=-1) > 0.5
+    # coplanar: the face across continues the plane, its inward direction opposite to ours
+    cont = np.einsum("tej,tej->te", edge_nbr, inward) if nt else np.zeros((0, 3))
+    flat = has_nbr & (np.abs(lift) <= FLAT_SIN) & (cont < -1.0 + FLAT_SIN)
+    concave = has_nbr & ~flat & (lift > 0.0) & (cont <= 0.0)
+    kind = np.full((nt, 3), EDGE_OTHER, dtype=np.int64)
+    kind[concave] = EDGE_CONCAVE
+    kind[flat] = EDGE_FLAT
+    # flat patches: union-find over the mesh's own faces joined by flat edges (by vertex ids)
+    parent = np.arange(nb)
+
+    def find(x: int) -> int:
+        while parent[x] != x:
+            parent[x] = parent[parent[x]]
+            x = parent[x]
+        return x
+
+    owner: dict[tuple[int, int], int] = {}
+    for t in range(nb):
+        for e in range(3):
+            if not flat[t, e]:
+                continue
+            key = (min(corner[t, e], corner[t, (e + 1) % 3]),
+                   max(corner[t, e], corner[t, (e + 1) % 3]))
+            o = owner.setdefault(key, t)
+            if o != t:
+                parent[find(t)] = find(o)
+    patch = np.array([find(t) for t in range(nb)], dtype=np.int64)
+    if nt > nb:
+        patch = np.concatenate([patch, np.zeros(nt - nb, dtype=np.int64)])
+    vflat = np.ones(max(nv, 0), dtype=np.int64)
+    for e in range(3):
+        bad = kind[:, e] != EDGE_FLAT
+        vflat[corner[bad, e]] = 0
+        vflat[corner[bad, (e + 1) % 3]] = 0
+    return {"offset": np.ascontiguousarray(offset),
+            "edge_inward": np.ascontiguousarray(inward),
+            "edge_kind": np.ascontiguousarray(kind), "edge_lift": np.ascontiguousarray(lift),
+            "patch": patch, "vertex_flat": vflat}
 
 
 def prepare_triangles(mesh: WallMesh, *, x0: float = 0.0, length: float | None = None,
@@ -272,6 +357,8 @@ def prepare_triangles(mesh: WallMesh, *, x0: float = 0.0, length: float | None =
     vstart[1:] = np.cumsum([len(d) for d in dirs])
     vdir = _unit(np.array([d for ds in dirs for d in ds]).reshape(-1, 3))
 
+    nb = nt
+    sel = np.zeros(0, dtype=np.int64)
     if length is not None:
         xmin = pts[:, :, 0].min(axis=1)
         xmax = pts[:, :, 0].max(axis=1)
@@ -287,9 +374,11 @@ def prepare_triangles(mesh: WallMesh, *, x0: float = 0.0, length: float | None =
         normals = np.concatenate([normals, normals[sel]])
         corner = np.concatenate([corner, corner[sel]])
         edge_nbr = np.concatenate([edge_nbr, edge_nbr[sel]])
+    extra = _edge_classes(pts, normals, corner, edge_nbr, nv, base=nb)
+    extra["patch"][nb:] = extra["patch"][sel]      # an image continues its face's patch
     return WallTriangles(np.ascontiguousarray(pts), np.ascontiguousarray(normals),
                          np.ascontiguousarray(corner), np.ascontiguousarray(edge_nbr),
-                         vstart, np.ascontiguousarray(vdir))
+                         vstart, np.ascontiguousarray(vdir), **extra)
 
 
 def no_walls() -> WallTriangles:
