@@ -513,7 +513,7 @@ def wall_contacts_of(i, pos, vel_c, omega_c, radius, species, plane_start, plane
                      wall_start, wall_tri, tri_pts, tri_nrm, tri_vert, edge_nbr_dir,
                      vert_start, vert_dir, slot_n, slot_hist, k_n, k_t, eta_n, eta_t, mu, dt,
                      scratch_f, scratch_i):
-    """Wall force, torque and elastic energy of owned particle i (inlined into the step).
+    """Wall force, torque and elastic energy of owned particle i (inlined into wall_pass).
 
     Candidates come from the particle's plane entries (a flat patch: one dot product for
     the distance, one for the clip line) and its general entries (any triangle: closest
@@ -694,8 +694,8 @@ def wall_pass(n_own, pos, vel_c, omega_c, radius, species, force, torque, plane_
               scratch_f, scratch_i):
     """Wall contact forces and torques of all owned particles, added to force/torque.
 
-    The step does this particle by particle inside its own loop; this separate pass
-    (the same code) is for measuring the wall part alone. Returns the elastic energy (J).
+    One loop over the particles that have wall entries (the lists say which), so the step
+    pays nothing for the bulk of a bed. Returns the elastic energy (J).
     """
     energy = 0.0
     for i in range(n_own):
@@ -724,12 +724,14 @@ def step(n_own, n_ghost, pos, vel, vel_c, omega, omega_c, force, torque, force_o
          nbr_start, nbr_j, nbr_hist, plane_start, plane, wall_start, wall_tri, tri_pts,
          tri_nrm, tri_vert, edge_nbr_dir, vert_start, vert_dir, slot_n, slot_hist, pos_ref,
          energy, scratch_f, scratch_i):
-    """One leapfrog step of all owned particles: pairs and walls fused with integration.
+    """One leapfrog step of all owned particles: walls, then pairs fused with integration.
 
     Owned particle i is integrated as soon as its force is complete: every pair (j, i)
-    with j < i was added while j was processed, and pairs (i, j) and i's wall contacts
-    (wall_contacts_of, inlined) are added now, so no particle is read after it moved and
-    each particle's data is touched once per step. Ghosts are never moved here.
+    with j < i was added while j was processed, and pairs (i, j) are added now, so no
+    particle is read after it moved. Ghosts are never moved here. The wall contacts come
+    first, from one pass over the particles that have wall entries (wall_pass): the same
+    code inlined into this loop, per particle, ran 3-6% slower on the wall-heavy beds
+    (docs/dem.md, "The wall pass").
 
     Discrete scheme (per particle):
         F_n = F_contact(x_n, v_c) + m g + F_ext
@@ -744,7 +746,10 @@ def step(n_own, n_ghost, pos, vel, vel_c, omega, omega_c, force, torque, force_o
     ke_t = 0.0
     ke_r = 0.0
     pe_g = 0.0
-    pe_e = 0.0
+    pe_e = wall_pass(n_own, pos, vel_c, omega_c, radius, species, force, torque, plane_start,
+                     plane, wall_start, wall_tri, tri_pts, tri_nrm, tri_vert, edge_nbr_dir,
+                     vert_start, vert_dir, slot_n, slot_hist, k_n, k_t, eta_n, eta_t, mu, dt,
+                     scratch_f, scratch_i)
     disp2 = 0.0
     half_dt = 0.5 * dt
     quarter_dt2 = 0.25 * dt * dt
@@ -826,19 +831,6 @@ def step(n_own, n_ghost, pos, vel, vel_c, omega, omega_c, force, torque, force_o
                 pe_e += e
             else:
                 pe_e += 0.5 * e   # the ghost's owner counts the other half
-        if wall_start[i + 1] > wall_start[i] or plane_start[i + 1] > plane_start[i]:
-            wfx, wfy, wfz, wtx, wty, wtz, e = wall_contacts_of(
-                i, pos, vel_c, omega_c, radius, species, plane_start, plane,
-                wall_start, wall_tri, tri_pts, tri_nrm, tri_vert, edge_nbr_dir, vert_start,
-                vert_dir, slot_n, slot_hist, k_n, k_t, eta_n, eta_t, mu, dt, scratch_f,
-                scratch_i)
-            fx += wfx
-            fy += wfy
-            fz += wfz
-            tx += wtx
-            ty += wty
-            tz += wtz
-            pe_e += e
         m = mass_s[si]
         inv_m = inv_mass_s[si]
         inv_i = inv_inertia_s[si]
