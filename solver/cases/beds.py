@@ -4,7 +4,8 @@ A bed is the case's random, seeded, non-overlapping insertion (:func:`setup.init
 settled under gravity and buoyancy, DEM only (no liquid motion), until at rest
 (``[bed]``). It depends on the mix, the densities, the geometry and grid (the walls are
 the grid's faces), the contact law, the seed, the DEM step, the settling criteria, the
-liquid's density and the solver version — and on nothing else, so cases that differ
+liquid's density, the solver version and the source of the code that settles it
+(:mod:`solver.provenance`) — and on nothing else, so cases that differ
 only in the drive, the coupling or the output share one bed. The key is the sha256 of
 those fields as canonical JSON; the bed is stored as ``<key>.h5`` (the checkpoint
 format, :mod:`solver.io.checkpoint`) in the cache directory: ``$SEGSIM_CACHE/beds``, by
@@ -24,6 +25,7 @@ import numpy as np
 
 import solver
 from solver.cases.schema import BedSection, CaseSpec, LiquidSection, to_contact, to_species
+from solver.provenance import BED_SOURCE, source_digest
 
 if TYPE_CHECKING:
     from solver.dem.particles import DemState
@@ -47,6 +49,7 @@ def bed_identity(spec: CaseSpec) -> dict[str, Any]:
         "bed": (spec.bed or BedSection()).model_dump(mode="json"),
         "liquid_density": (spec.liquid or LiquidSection()).density,
         "segsim_version": solver.__version__,
+        "source": source_digest(*BED_SOURCE),
     }
 
 

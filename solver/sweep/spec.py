@@ -68,6 +68,7 @@ from solver.cases.schema import (
     read_toml,
 )
 from solver.cases.schema import _describe as describe_error
+from solver.provenance import CASE_SOURCE, source_digest
 
 #: At most this many cases in one sweep (a typo in an axis should not queue a million).
 MAX_CASES = 4096
@@ -181,9 +182,12 @@ def _digest(data: Any, length: int = 16) -> str:
 def case_id(spec: CaseSpec, ranks: int) -> str:
     """Content address of a case run: sha256 of its physics (every field but the output
     directory, the description and ``run.ranks``), the rank count (results agree across
-    rank counts only to round-off) and the solver version; 16 hex digits."""
+    rank counts only to round-off), the solver version and a digest of the solver's
+    source (:mod:`solver.provenance`: the version alone does not change with the code);
+    16 hex digits."""
     return _digest({"case": spec.physics(), "ranks": ranks,
-                    "segsim_version": solver.__version__})
+                    "segsim_version": solver.__version__,
+                    "source": source_digest(*CASE_SOURCE)})
 
 
 def _large_fraction(spec: CaseSpec, value: Any, where: str) -> dict[str, Any]:
