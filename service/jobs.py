@@ -33,14 +33,16 @@ import threading
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from service.settings import Settings
 from solver.cases.schema import CaseError, dump_toml, parse_case
 from solver.io import snapshots as snap
-from solver.sweep import case_id, parse_sweep, run_sweep
+from solver.sweep import parse_sweep, run_sweep
 from solver.sweep import tasks as T
 from solver.sweep.runner import Places, submit_case
 from solver.sweep.spec import Sweep, SweepCase
-from solver.sweep.store import STORE
+from solver.sweep.store import STORE, open_sweep
 
 log = logging.getLogger("segsim.service")
 
@@ -201,12 +203,9 @@ class Service:
         if problems:
             raise Rejected(422, "; ".join(f"{f}: {m}" for f, m in problems), problems)
         ranks = spec.run.ranks or self.settings.ranks
-        from solver.cases.beds import bed_key
-
-        cid = case_id(spec, ranks)
         # the normalised spec (defaults filled in), as the case file the run gets
-        return SweepCase((0,), {}, spec.model_dump(mode="json", exclude_none=True), spec,
-                         cid, bed_key(spec)), ranks
+        return SweepCase.of(spec, spec.model_dump(mode="json", exclude_none=True),
+                            ranks), ranks
 
     def submit_case(self, data: dict[str, Any]) -> tuple[dict[str, Any], bool]:
         """Validate and queue a case (TOML-shaped dict). Returns (its record, True if it
@@ -412,12 +411,8 @@ class Service:
         view = {k: v for k, v in record.items() if k != "spec"}
         view["cases"] = []
         if (d / STORE).is_dir():
-            from solver.sweep.store import open_sweep
-
             ds = open_sweep(d).load()
             dims = list(ds["state"].dims)
-            import numpy as np
-
             for idx in np.ndindex(*ds["state"].shape):
                 at = dict(zip(dims, idx, strict=True))
                 row = ds.isel(at)

@@ -139,6 +139,15 @@ class SweepCase:
     case_id: str
     bed_key: str
 
+    @classmethod
+    def of(cls, spec: CaseSpec, data: dict[str, Any], ranks: int,
+           index: tuple[int, ...] = (0,), values: dict[str, Any] | None = None
+           ) -> SweepCase:
+        """The case ``spec`` (TOML data ``data``) run on ``ranks`` ranks, with its content
+        addresses."""
+        return cls(index, dict(values or {}), data, spec, case_id(spec, ranks),
+                   bed_key(spec))
+
 
 @dataclass(frozen=True)
 class Sweep:
@@ -307,8 +316,7 @@ def parse_sweep(raw: dict[str, Any], source: str = "<sweep>", base_dir: Path | N
         label = ", ".join(f"{f} = {v!r}" for f, v in values.items())
         data, spec = _build_case(base_data, base_spec, values, source, ranks,
                                  f"{source}: case {label}")
-        cases.append(SweepCase(index, values, data, spec, case_id(spec, ranks),
-                               bed_key(spec)))
+        cases.append(SweepCase.of(spec, data, ranks, index, values))
     sweep = Sweep(sf.sweep.name, source, base_path, ranks, sf.sweep.retries, dims,
                   tuple(len(coords[d]) if d in coords else len(combos) for d in dims),
                   fields, coords, cases, text)

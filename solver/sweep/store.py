@@ -114,11 +114,10 @@ def create_store(out_dir: str | os.PathLike[str], sweep: Sweep) -> Path:
                               attributes={"long_name": sweep.fields[name]})
         a[:] = data
     for name, data in fixed.items():
-        dim_units = {"species": "1", "band": "m", "x": "m"}[name]
+        _, units, long_name = M.COORDINATES[name]
         a = root.create_array(name, shape=data.shape, dtype=str if name == "species"
                               else np.float64, dimension_names=(name,),
-                              attributes={"units": dim_units,
-                                          "long_name": M.COORDINATES[name][2]})
+                              attributes={"units": units, "long_name": long_name})
         a[:] = data
     extra = [n for n in sweep.coords if n not in dims]   # a list of points' fields
     coords_attr = {"coordinates": " ".join(extra)} if extra else {}
