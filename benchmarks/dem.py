@@ -132,7 +132,7 @@ def _wall_pass_cost(system) -> float:
             system.wall_plane_start, system.wall_plane, system.wall_start, system.wall_tri,
             w.points, w.normals, w.corner_vertex,
             w.edge_neighbour_dir, w.vertex_start, w.vertex_dir, p.slot_n.copy(),
-            p.slot_hist.copy(), t.k_n, t.k_t, t.eta_n, t.eta_t, t.friction, system.dt,
+            p.slot_hist.copy(), t.law, system.dt,
             system._scratch_f, system._scratch_i)
     force, torque = p.force.copy(), p.torque.copy()
     t0 = time.perf_counter()

@@ -12,7 +12,7 @@ All tables are (ns + 1, ns + 1) float64 so a kernel looks a pair up in O(1).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -85,9 +85,17 @@ def damping_ratio(e: float) -> float:
     return -ln_e / math.sqrt(math.pi**2 + ln_e**2)
 
 
+# Columns of PairTables.law, the contact law's constants of one pair side by side.
+LAW_K_N, LAW_K_T, LAW_ETA_N, LAW_ETA_T, LAW_FRICTION = range(5)
+
+
 @dataclass(frozen=True)
 class PairTables:
-    """Per species-pair constants, (ns + 1, ns + 1) float64; the last index is the wall."""
+    """Per species-pair constants, (ns + 1, ns + 1) float64; the last index is the wall.
+
+    ``law`` (ns + 1, ns + 1, 5) holds k_n, k_t, η_n, η_t, μ of each pair in one row
+    (columns ``LAW_*``): the step reads a pair's constants from one cache line.
+    """
 
     k_n: np.ndarray
     k_t: np.ndarray
@@ -96,6 +104,11 @@ class PairTables:
     friction: np.ndarray
     m_eff: np.ndarray
     contact_time: np.ndarray   # t_c = π / ω_d of each pair (s)
+    law: np.ndarray = field(init=False, repr=False)
+
+    def __post_init__(self) -> None:
+        law = np.stack([self.k_n, self.k_t, self.eta_n, self.eta_t, self.friction], axis=-1)
+        object.__setattr__(self, "law", np.ascontiguousarray(law, dtype=np.float64))
 
 
 def pair_tables(species: list[Species], model: ContactModel) -> PairTables:

@@ -11,12 +11,14 @@ Conventions
 - Half Verlet list in CSR form: ``nbr_start[i] .. nbr_start[i+1]`` are the partners j of
   owned i with j > i (owned) or j a ghost. ``nbr_hist[k]`` is the tangential spring
   ξ (m) of entry k, in i's frame (force on i is -k_t ξ).
-- Pair constants come from (ns+1, ns+1) tables indexed by species; index ns is the wall.
+- Pair constants come from the (ns+1, ns+1, 5) table ``law`` (contact.PairTables.law)
+  indexed by species; index ns is the wall.
 """
 
 import numpy as np
 from numba import njit
 
+from solver.dem.contact import LAW_ETA_N, LAW_ETA_T, LAW_FRICTION, LAW_K_N, LAW_K_T
 from solver.dem.walls import closest_point_triangle
 
 MAX_WALL_SLOTS = 4          # simultaneous wall contacts with tangential history
@@ -511,8 +513,7 @@ def classify_wall_entries(n_own, pos, radius, skin, cand_start, cand_tri, tri_pt
 @njit(cache=True, fastmath=True, error_model="numpy", inline="always")
 def wall_contacts_of(i, pos, vel_c, omega_c, radius, species, plane_start, plane,
                      wall_start, wall_tri, tri_pts, tri_nrm, tri_vert, edge_nbr_dir,
-                     vert_start, vert_dir, slot_n, slot_hist, k_n, k_t, eta_n, eta_t, mu, dt,
-                     scratch_f, scratch_i):
+                     vert_start, vert_dir, slot_n, slot_hist, law, dt, scratch_f, scratch_i):
     """Wall force, torque and elastic energy of owned particle i (inlined into wall_pass).
 
     Candidates come from the particle's plane entries (a flat patch: one dot product for
@@ -528,11 +529,12 @@ def wall_contacts_of(i, pos, vel_c, omega_c, radius, species, plane_start, plane
     Returns (fx, fy, fz, tx, ty, tz, energy). (At most 30 arguments: a call with more
     is compiled as f(*args), which numba cannot inline.)
     """
-    ns = k_n.shape[0] - 1
+    # unsigned indices: no negative-index wrap-around code (see step)
+    ns = np.uint64(law.shape[0] - 1)
     energy = 0.0
     px, py, pz = pos[i, 0], pos[i, 1], pos[i, 2]
     ri = radius[i]
-    s = species[i]
+    s = np.uint64(species[i])
     vx, vy, vz = vel_c[i, 0], vel_c[i, 1], vel_c[i, 2]
     wx, wy, wz = omega_c[i, 0], omega_c[i, 1], omega_c[i, 2]
     # A contact is evaluated while its gap is below half a step's approach, which is
@@ -542,7 +544,7 @@ def wall_contacts_of(i, pos, vel_c, omega_c, radius, species, plane_start, plane
     # scratch_f[c] = (n, overlap, q), scratch_i[c] = (is_face, accepted)
     # Plane entries: a flat patch whose only possible closest feature is its interior,
     # clipped by at most one concave edge line (classify_wall_entries).
-    for q in range(plane_start[i], plane_start[i + 1]):
+    for q in range(np.uint64(plane_start[i]), np.uint64(plane_start[i + 1])):
         sd = px * plane[q, 0] + py * plane[q, 1] + pz * plane[q, 2] - plane[q, 3]
         ins = px * plane[q, 4] + py * plane[q, 5] + pz * plane[q, 6] - plane[q, 7]
         if sd < rc and sd > -ri and ins >= 0.0:
@@ -558,8 +560,8 @@ def wall_contacts_of(i, pos, vel_c, omega_c, radius, species, plane_start, plane
                 scratch_i[ncand, 1] = 0
                 ncand += 1
     # General entries: any triangle, closest point and feature found each step.
-    for q in range(wall_start[i], wall_start[i + 1]):
-        t = wall_tri[q]
+    for q in range(np.uint64(wall_start[i]), np.uint64(wall_start[i + 1])):
+        t = np.uint64(wall_tri[q])
         # The distance to a triangle is at least the distance to its plane: most
         # candidates are rejected here without the closest-point search.
         sd = ((px - tri_pts[t, 0, 0]) * tri_nrm[t, 0] + (py - tri_pts[t, 0, 1]) * tri_nrm[t, 1]
@@ -588,8 +590,8 @@ def wall_contacts_of(i, pos, vel_c, omega_c, radius, species, plane_start, plane
                 local_min = (dx * edge_nbr_dir[t, e, 0] + dy * edge_nbr_dir[t, e, 1]
                              + dz * edge_nbr_dir[t, e, 2]) <= tol
             else:
-                v = tri_vert[t, feat - 4]
-                for qq in range(vert_start[v], vert_start[v + 1]):
+                v = np.uint64(tri_vert[t, feat - 4])
+                for qq in range(np.uint64(vert_start[v]), np.uint64(vert_start[v + 1])):
                     if (dx * vert_dir[qq, 0] + dy * vert_dir[qq, 1]
                             + dz * vert_dir[qq, 2]) > tol:
                         local_min = False
@@ -664,8 +666,8 @@ def wall_contacts_of(i, pos, vel_c, omega_c, radius, species, plane_start, plane
             slot_n[i, best, 2] = nz
             hx, hy, hz = slot_hist[i, best, 0], slot_hist[i, best, 1], slot_hist[i, best, 2]
         cfx, cfy, cfz, ftx, fty, ftz, hx, hy, hz, e = spring_dashpot(
-            nx, ny, nz, ov, vcx, vcy, vcz, hx, hy, hz, k_n[s, ns], k_t[s, ns],
-            eta_n[s, ns], eta_t[s, ns], mu[s, ns], dt)
+            nx, ny, nz, ov, vcx, vcy, vcz, hx, hy, hz, law[s, ns, LAW_K_N], law[s, ns, LAW_K_T],
+            law[s, ns, LAW_ETA_N], law[s, ns, LAW_ETA_T], law[s, ns, LAW_FRICTION], dt)
         if best >= 0:
             slot_hist[i, best, 0] = hx
             slot_hist[i, best, 1] = hy
@@ -690,8 +692,7 @@ def wall_contacts_of(i, pos, vel_c, omega_c, radius, species, plane_start, plane
 @njit(cache=True, fastmath=True, error_model="numpy")
 def wall_pass(n_own, pos, vel_c, omega_c, radius, species, force, torque, plane_start, plane,
               wall_start, wall_tri, tri_pts, tri_nrm, tri_vert, edge_nbr_dir,
-              vert_start, vert_dir, slot_n, slot_hist, k_n, k_t, eta_n, eta_t, mu, dt,
-              scratch_f, scratch_i):
+              vert_start, vert_dir, slot_n, slot_hist, law, dt, scratch_f, scratch_i):
     """Wall contact forces and torques of all owned particles, added to force/torque.
 
     One loop over the particles that have wall entries (the lists say which), so the step
@@ -705,7 +706,7 @@ def wall_pass(n_own, pos, vel_c, omega_c, radius, species, force, torque, plane_
         fx, fy, fz, tx, ty, tz, e = wall_contacts_of(
             i, pos, vel_c, omega_c, radius, species, plane_start, plane, wall_start, wall_tri,
             tri_pts, tri_nrm, tri_vert, edge_nbr_dir, vert_start, vert_dir, slot_n, slot_hist,
-            k_n, k_t, eta_n, eta_t, mu, dt, scratch_f, scratch_i)
+            law, dt, scratch_f, scratch_i)
         force[i, 0] += fx
         force[i, 1] += fy
         force[i, 2] += fz
@@ -719,8 +720,7 @@ def wall_pass(n_own, pos, vel_c, omega_c, radius, species, force, torque, plane_
 # --------------------------------------------------------------------------- the step
 @njit(cache=True, fastmath=True, error_model="numpy")
 def step(n_own, n_ghost, pos, vel, vel_c, omega, omega_c, force, torque, force_out, ext_force,
-         ext_torque, radius, species, mass_s, inv_mass_s, inv_inertia_s,
-         k_n, k_t, eta_n, eta_t, mu, gravity, dt,
+         ext_torque, radius, species, mass_s, inv_mass_s, inv_inertia_s, law, gravity, dt,
          nbr_start, nbr_j, nbr_hist, plane_start, plane, wall_start, wall_tri, tri_pts,
          tri_nrm, tri_vert, edge_nbr_dir, vert_start, vert_dir, slot_n, slot_hist, pos_ref,
          energy, scratch_f, scratch_i):
@@ -748,8 +748,7 @@ def step(n_own, n_ghost, pos, vel, vel_c, omega, omega_c, force, torque, force_o
     pe_g = 0.0
     pe_e = wall_pass(n_own, pos, vel_c, omega_c, radius, species, force, torque, plane_start,
                      plane, wall_start, wall_tri, tri_pts, tri_nrm, tri_vert, edge_nbr_dir,
-                     vert_start, vert_dir, slot_n, slot_hist, k_n, k_t, eta_n, eta_t, mu, dt,
-                     scratch_f, scratch_i)
+                     vert_start, vert_dir, slot_n, slot_hist, law, dt, scratch_f, scratch_i)
     disp2 = 0.0
     half_dt = 0.5 * dt
     quarter_dt2 = 0.25 * dt * dt
@@ -758,15 +757,19 @@ def step(n_own, n_ghost, pos, vel, vel_c, omega, omega_c, force, torque, force_o
     for r in range(n_own + n_ghost):
         vmax2 = max(vmax2, vel_c[r, 0] ** 2 + vel_c[r, 1] ** 2 + vel_c[r, 2] ** 2)
     h_any = dt * np.sqrt(vmax2)
+    # Unsigned indices in the pair loop: numba adds no negative-index wrap-around for them
+    # (a sign test and an add per array access, about a tenth of the loop's instructions).
+    n_own_u = np.uint64(n_own)
+    gx, gy, gz = gravity[0], gravity[1], gravity[2]   # read once: stores could alias it
     for i in range(n_own):
         px, py, pz = pos[i, 0], pos[i, 1], pos[i, 2]
         ri = radius[i]
-        si = species[i]
+        si = np.uint64(species[i])
         vix, viy, viz = vel_c[i, 0], vel_c[i, 1], vel_c[i, 2]
         wix, wiy, wiz = omega_c[i, 0], omega_c[i, 1], omega_c[i, 2]
         fx = fy = fz = tx = ty = tz = 0.0
-        for k in range(nbr_start[i], nbr_start[i + 1]):
-            j = nbr_j[k]
+        for k in range(np.uint64(nbr_start[i]), np.uint64(nbr_start[i + 1])):
+            j = np.uint64(nbr_j[k])
             dx = px - pos[j, 0]
             dy = py - pos[j, 1]
             dz = pz - pos[j, 2]
@@ -796,7 +799,7 @@ def step(n_own, n_ghost, pos, vel, vel_c, omega, omega_c, force, torque, force_o
             d = np.sqrt(d2)
             inv_d = 1.0 / d
             nx, ny, nz = dx * inv_d, dy * inv_d, dz * inv_d
-            sj = species[j]
+            sj = np.uint64(species[j])
             # contact-point velocity of i relative to j: v_i - v_j - (r_i ω_i + r_j ω_j) x n
             sx = ri * wix + rj * omega_c[j, 0]
             sy = ri * wiy + rj * omega_c[j, 1]
@@ -806,8 +809,8 @@ def step(n_own, n_ghost, pos, vel, vel_c, omega, omega_c, force, torque, force_o
             vcz = viz - vel_c[j, 2] - (sx * ny - sy * nx)
             cfx, cfy, cfz, ftx, fty, ftz, hx, hy, hz, e = spring_dashpot(
                 nx, ny, nz, rsum - d, vcx, vcy, vcz, nbr_hist[k, 0], nbr_hist[k, 1],
-                nbr_hist[k, 2], k_n[si, sj], k_t[si, sj], eta_n[si, sj], eta_t[si, sj],
-                mu[si, sj], dt)
+                nbr_hist[k, 2], law[si, sj, LAW_K_N], law[si, sj, LAW_K_T],
+                law[si, sj, LAW_ETA_N], law[si, sj, LAW_ETA_T], law[si, sj, LAW_FRICTION], dt)
             nbr_hist[k, 0] = hx
             nbr_hist[k, 1] = hy
             nbr_hist[k, 2] = hz
@@ -821,7 +824,7 @@ def step(n_own, n_ghost, pos, vel, vel_c, omega, omega_c, force, torque, force_o
             tx -= ri * cx
             ty -= ri * cy
             tz -= ri * cz
-            if j < n_own:
+            if j < n_own_u:
                 force[j, 0] -= cfx
                 force[j, 1] -= cfy
                 force[j, 2] -= cfz
@@ -834,9 +837,9 @@ def step(n_own, n_ghost, pos, vel, vel_c, omega, omega_c, force, torque, force_o
         m = mass_s[si]
         inv_m = inv_mass_s[si]
         inv_i = inv_inertia_s[si]
-        fx += force[i, 0] + m * gravity[0] + ext_force[i, 0]
-        fy += force[i, 1] + m * gravity[1] + ext_force[i, 1]
-        fz += force[i, 2] + m * gravity[2] + ext_force[i, 2]
+        fx += force[i, 0] + m * gx + ext_force[i, 0]
+        fy += force[i, 1] + m * gy + ext_force[i, 1]
+        fz += force[i, 2] + m * gz + ext_force[i, 2]
         tx += torque[i, 0] + ext_torque[i, 0]
         ty += torque[i, 1] + ext_torque[i, 1]
         tz += torque[i, 2] + ext_torque[i, 2]
@@ -851,7 +854,7 @@ def step(n_own, n_ghost, pos, vel, vel_c, omega, omega_c, force, torque, force_o
         force_out[i, 2] = fz
         ax, ay, az = fx * inv_m, fy * inv_m, fz * inv_m
         bx, by, bz = tx * inv_i, ty * inv_i, tz * inv_i
-        pe_g -= m * (gravity[0] * px + gravity[1] * py + gravity[2] * pz)
+        pe_g -= m * (gx * px + gy * py + gz * pz)
         # Kinetic energy at level n as m v_{n-1/2}·v_{n+1/2} / 2: for linear contact forces
         # this makes the total the exactly conserved invariant of leapfrog, so the energy
         # check measures drift, not the O(Δt²) wobble of v_n within a contact.
@@ -982,7 +985,7 @@ def count_points_in_spheres(xs, ys, zs, pos, radius, cell_start, cell_items, ori
 def run_serial(n_steps, half_skin2, ghost_src, ghost_shift,
                n_own, n_ghost, pos, vel, vel_c, omega, omega_c, force, torque, force_out,
                ext_force, ext_torque, radius, species, mass_s, inv_mass_s, inv_inertia_s,
-               k_n, k_t, eta_n, eta_t, mu, gravity, dt,
+               law, gravity, dt,
                nbr_start, nbr_j, nbr_hist, plane_start, plane, wall_start, wall_tri, tri_pts,
                tri_nrm, tri_vert, edge_nbr_dir, vert_start, vert_dir, slot_n, slot_hist,
                pos_ref, energy, scratch_f, scratch_i):
@@ -996,7 +999,7 @@ def run_serial(n_steps, half_skin2, ghost_src, ghost_shift,
         copy_local_ghosts(n_own, ghost_src, ghost_shift, pos, vel_c, omega_c)
         disp2 = step(n_own, n_ghost, pos, vel, vel_c, omega, omega_c, force, torque, force_out,
                      ext_force, ext_torque, radius, species, mass_s, inv_mass_s, inv_inertia_s,
-                     k_n, k_t, eta_n, eta_t, mu, gravity, dt, nbr_start, nbr_j, nbr_hist,
+                     law, gravity, dt, nbr_start, nbr_j, nbr_hist,
                      plane_start, plane, wall_start, wall_tri, tri_pts, tri_nrm, tri_vert,
                      edge_nbr_dir, vert_start, vert_dir, slot_n, slot_hist, pos_ref, energy,
                      scratch_f, scratch_i)

@@ -93,8 +93,8 @@ def test_plane_entries_match_the_full_test(name):
             e = K.wall_pass(m, x, p.vel_c, p.omega_c, p.radius, p.species, force, torque,
                             *entries, w.points, w.normals, w.corner_vertex,
                             w.edge_neighbour_dir, w.vertex_start, w.vertex_dir, slot_n,
-                            slot_hist, t.k_n, t.k_t, t.eta_n, t.eta_t, t.friction,
-                            system.dt, system._scratch_f, system._scratch_i)
+                            slot_hist, t.law, system.dt, system._scratch_f,
+                            system._scratch_i)
             # slots in a canonical order: which slot a contact takes depends on the order
             # its candidates come in, and a contact finds its slot by normal each step
             slots = np.concatenate([slot_n, slot_hist], axis=2)
