@@ -128,6 +128,7 @@ def build_neighbour_list(n_own, n_tot, pos, radius, gid, skin, origin, inv_h, di
             cy = (c // nx) % ny
             cz = c // (nx * ny)
             k = counts[i] if sweep == 1 else 0
+            k_back = counts[i + 1] - 1 if sweep == 1 else 0
             for dz in range(-1, 2):
                 jz = cz + dz
                 if jz < 0 or jz >= nz:
@@ -149,19 +150,28 @@ def build_neighbour_list(n_own, n_tot, pos, radius, gid, skin, origin, inv_h, di
                             ddy = yi - pos[j, 1]
                             ddz = zi - pos[j, 2]
                             reach = ri + radius[j] + skin
-                            if ddx * ddx + ddy * ddy + ddz * ddz < reach * reach:
+                            d2 = ddx * ddx + ddy * ddy + ddz * ddz
+                            if d2 < reach * reach:
                                 if sweep == 0:
                                     k += 1
-                                else:
-                                    nbr_j[k] = j
-                                    gj = gid[j]
-                                    for m in range(min(partner_n[i], partner_gid.shape[1])):
-                                        if partner_gid[i, m] == gj:
-                                            nbr_hist[k, 0] = partner_hist[i, m, 0]
-                                            nbr_hist[k, 1] = partner_hist[i, m, 1]
-                                            nbr_hist[k, 2] = partner_hist[i, m, 2]
-                                            break
+                                    continue
+                                # Touching pairs first, the rest from the end: the step's
+                                # contact test then mostly goes one way per particle.
+                                rsum = ri + radius[j]
+                                if d2 < rsum * rsum:
+                                    e = k
                                     k += 1
+                                else:
+                                    e = k_back
+                                    k_back -= 1
+                                nbr_j[e] = j
+                                gj = gid[j]
+                                for m in range(min(partner_n[i], partner_gid.shape[1])):
+                                    if partner_gid[i, m] == gj:
+                                        nbr_hist[e, 0] = partner_hist[i, m, 0]
+                                        nbr_hist[e, 1] = partner_hist[i, m, 1]
+                                        nbr_hist[e, 2] = partner_hist[i, m, 2]
+                                        break
             if sweep == 0:
                 counts[i + 1] = k
     return counts, nbr_j, nbr_hist
@@ -234,6 +244,7 @@ def build_wall_list(n_own, pos, radius, skin, tri_pts, origin, inv_h, dims):
 
 
 # --------------------------------------------------------------------------- contact law
+ROTATION_SERIES = 1e-6   # ε below which the spring's rescaling uses its series (5ε³/16 < 4e-19)
 @njit(cache=True, fastmath=True, error_model="numpy", inline="always")
 def spring_dashpot(nx, ny, nz, overlap, vcx, vcy, vcz, hx, hy, hz, kn, kt, etan, etat, mu, dt):
     """Force on the particle, and its new tangential spring, of one contact.
@@ -279,15 +290,26 @@ def spring_dashpot(nx, ny, nz, overlap, vcx, vcy, vcz, hx, hy, hz, kn, kt, etan,
     h2 = hx * hx + hy * hy + hz * hz
     if h2 > 0.0:
         hn = hx * nx + hy * ny + hz * nz
+        hn2 = hn * hn
         hx -= hn * nx
         hy -= hn * ny
         hz -= hn * nz
-        p2 = hx * hx + hy * hy + hz * hz
-        if p2 > 0.0:
-            scale = np.sqrt(h2 / p2)
+        if hn2 < ROTATION_SERIES * h2:
+            # |ξ| / |ξ - (ξ·n) n| = (1 - ε)^(-1/2) = 1 + ε/2 + 3ε²/8 + O(ε³), ε = (ξ·n)²/|ξ|²
+            # (n turns little in a step): the cut term is below round-off, and there is
+            # no square root on the contact's critical path
+            eps = hn2 / h2
+            scale = 1.0 + eps * (0.5 + 0.375 * eps)
             hx *= scale
             hy *= scale
             hz *= scale
+        else:
+            p2 = hx * hx + hy * hy + hz * hz
+            if p2 > 0.0:
+                scale = np.sqrt(h2 / p2)
+                hx *= scale
+                hy *= scale
+                hz *= scale
     hx += vtx * fdt
     hy += vty * fdt
     hz += vtz * fdt
@@ -538,8 +560,11 @@ def wall_contacts_of(i, pos, vel_c, omega_c, radius, species, plane_start, plane
     vx, vy, vz = vel_c[i, 0], vel_c[i, 1], vel_c[i, 2]
     wx, wy, wz = omega_c[i, 0], omega_c[i, 1], omega_c[i, 2]
     # A contact is evaluated while its gap is below half a step's approach, which is
-    # at most |v| Δt / 2 (the wall is at rest; see spring_dashpot).
-    rc = ri + 0.5 * dt * np.sqrt(vx * vx + vy * vy + vz * vz)
+    # at most |v| Δt / 2 (the wall is at rest; see spring_dashpot): gap < rc - r. The
+    # plane entries compare it squared, so that no square root precedes their test.
+    v2 = vx * vx + vy * vy + vz * vz
+    reach2 = 0.25 * dt * dt * v2
+    rc = ri + 0.5 * dt * np.sqrt(v2) if wall_start[i + 1] > wall_start[i] else ri
     ncand = 0
     # scratch_f[c] = (n, overlap, q), scratch_i[c] = (is_face, accepted)
     # Plane entries: a flat patch whose only possible closest feature is its interior,
@@ -547,7 +572,8 @@ def wall_contacts_of(i, pos, vel_c, omega_c, radius, species, plane_start, plane
     for q in range(np.uint64(plane_start[i]), np.uint64(plane_start[i + 1])):
         sd = px * plane[q, 0] + py * plane[q, 1] + pz * plane[q, 2] - plane[q, 3]
         ins = px * plane[q, 4] + py * plane[q, 5] + pz * plane[q, 6] - plane[q, 7]
-        if sd < rc and sd > -ri and ins >= 0.0:
+        gap = sd - ri
+        if (gap < 0.0 or gap * gap < reach2) and sd > -ri and ins >= 0.0:
             if ncand < scratch_f.shape[0]:
                 scratch_f[ncand, 0] = plane[q, 0]
                 scratch_f[ncand, 1] = plane[q, 1]

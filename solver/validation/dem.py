@@ -375,23 +375,29 @@ def packing(particles: int) -> list[Measurement]:
 def state_difference(a: dict, b: dict, length: float) -> float:
     """Largest per-particle relative difference between two gathered runs of the same bed.
 
-    Each particle is measured against its own scale, field by field: its position error
-    (minimum image along the periodic x of ``length`` m) against its own displacement
-    over the run (``pos0`` the start), its velocity error against its own speed, its spin
-    error against its own spin; a field that is exactly zero in ``b`` must be exactly zero
-    in ``a``. Why per particle: a norm over the whole bed (or the largest value of each
-    field) lets the slow grains, the ones that carry the contacts, differ by far more
-    than the stated figure; why against the displacement: a position's size depends on
-    the origin, what the run computes is how far the particle moved.
+    Each particle is measured against its own scale: its position error (minimum image
+    along the periodic x of ``length`` m) against its own displacement over the run
+    (``pos0`` the start); its velocity error |Δv| and its surface-speed error r|Δω|
+    against its own speed of motion u = max(|v|, r|ω|) in ``b``. A particle with a zero
+    scale must have exactly zero error. Why per particle: a norm over the whole bed (or
+    the largest value of each field) lets the slow grains, the ones that carry the
+    contacts, differ by far more than the stated figure; why against the displacement: a
+    position's size depends on the origin, what the run computes is how far the particle
+    moved; why the spin against u and not against |ω| alone: a grain whose spin passes
+    through zero while it moves would make any absolute error arbitrarily large (one
+    spinning at 0.6 rad/s, against a median of 57, gave 1.7e-9 for an error 2e-11 of the
+    bed's spin).
     """
     dx = a["pos"] - b["pos"]
     dx[:, 0] -= length * np.round(dx[:, 0] / length)
     moved = b["pos"] - b["pos0"]
     moved[:, 0] -= length * np.round(moved[:, 0] / length)
+    radius = b["radius"]
+    speed = np.maximum(np.linalg.norm(b["vel"], axis=1),
+                       radius * np.linalg.norm(b["omega"], axis=1))
     pairs = ((np.linalg.norm(dx, axis=1), np.linalg.norm(moved, axis=1)),
-             (np.linalg.norm(a["vel"] - b["vel"], axis=1), np.linalg.norm(b["vel"], axis=1)),
-             (np.linalg.norm(a["omega"] - b["omega"], axis=1),
-              np.linalg.norm(b["omega"], axis=1)))
+             (np.linalg.norm(a["vel"] - b["vel"], axis=1), speed),
+             (radius * np.linalg.norm(a["omega"] - b["omega"], axis=1), speed))
     worst = 0.0
     for diff, scale in pairs:
         zero = scale == 0.0

@@ -5,8 +5,20 @@ import math
 import numpy as np
 import pytest
 
-from solver.dem.contact import ContactModel, Species, damping_ratio, default_time_step, pair_tables
+from solver.dem.contact import (
+    LAW_ETA_N,
+    LAW_ETA_T,
+    LAW_FRICTION,
+    LAW_K_N,
+    LAW_K_T,
+    ContactModel,
+    Species,
+    damping_ratio,
+    default_time_step,
+    pair_tables,
+)
 from solver.dem.insertion import pipe_bed
+from solver.dem.kernels import spring_dashpot
 
 
 def test_damping_ratio_gives_restitution():
@@ -101,3 +113,34 @@ def test_overlap_check_sees_the_seam():
     r = np.array([0.001, 0.001])
     assert periodic_overlaps(pos, r, 0.09) == pytest.approx([0.0015])
     assert periodic_overlaps(pos, r, 1.0).size == 0
+
+
+def test_pair_law_table_rows():
+    t = pair_tables([Species(0.002, 2000.0), Species(0.003, 2000.0)],
+                    ContactModel(k_n=5000.0, restitution=0.6, friction_wall=0.3))
+    assert t.law.shape == (3, 3, 5) and t.law.flags.c_contiguous
+    for col, table in zip((LAW_K_N, LAW_K_T, LAW_ETA_N, LAW_ETA_T, LAW_FRICTION),
+                          (t.k_n, t.k_t, t.eta_n, t.eta_t, t.friction), strict=True):
+        assert np.array_equal(t.law[:, :, col], table)
+
+
+@pytest.mark.parametrize("tilt", [1e-9, 1e-6, 3e-4, 2e-3, 0.1, 0.7])
+def test_spring_rotation_keeps_its_length(tilt):
+    # The stored spring is projected into the new tangent plane and rescaled to its old
+    # length: by the series 1 + ε/2 + 3ε²/8 for ε = (ξ·n)²/|ξ|² below 1e-6 (tilt below
+    # 1e-3 rad), by the square root above. With no relative motion and no sliding the
+    # new spring must be perpendicular to n and as long as the old one, to round-off
+    # (a few ulps: 1e-15 relative); dropping the series' ε² term would show at tilt 3e-4
+    # as 3e-15, the series above 1e-6 as 1e-12 and more.
+    rng = np.random.default_rng(int(tilt * 1e9) % 1000)
+    for _ in range(50):
+        n = rng.normal(size=3)
+        n /= np.linalg.norm(n)
+        u = np.cross(n, rng.normal(size=3))
+        u /= np.linalg.norm(u)
+        xi = 1e-6 * (np.cos(tilt) * u + np.sin(tilt) * n)     # tilted out of the plane
+        out = spring_dashpot(*n, 1e-5, 0.0, 0.0, 0.0, *xi, 5000.0, 1400.0, 0.1, 0.05,
+                             1e6, 1e-5)
+        h = np.array(out[6:9])
+        assert abs(h @ n) <= 1e-15 * np.linalg.norm(xi)
+        assert np.linalg.norm(h) == pytest.approx(np.linalg.norm(xi), rel=1e-15)
