@@ -135,6 +135,7 @@ def _wall_pass_cost(system) -> float:
             p.slot_hist.copy(), t.law, system.dt,
             system._scratch_f, system._scratch_i)
     force, torque = p.force.copy(), p.torque.copy()
+    K.wall_pass(*args)   # the first call from Python loads the compiled code: not timed
     t0 = time.perf_counter()
     for _ in range(200):
         K.wall_pass(*args)
