@@ -110,7 +110,8 @@ def build_neighbour_list(n_own, n_tot, pos, radius, gid, skin, origin, inv_h, di
                          partner_n, partner_gid, partner_hist):
     """Half Verlet list (CSR) of pairs closer than r_i + r_j + skin, histories restored.
 
-    Returns (nbr_start (n_own+1,), nbr_j (m,), nbr_hist (m, 3)).
+    Each particle's entries hold the pairs touching now (d < r_i + r_j) first, then the
+    rest. Returns (nbr_start (n_own+1,), nbr_j (m,), nbr_hist (m, 3)).
     """
     cell_start, cell_items = bin_particles(pos, n_tot, origin, inv_h, dims)
     nx, ny, nz = dims[0], dims[1], dims[2]
@@ -245,6 +246,8 @@ def build_wall_list(n_own, pos, radius, skin, tri_pts, origin, inv_h, dims):
 
 # --------------------------------------------------------------------------- contact law
 ROTATION_SERIES = 1e-6   # ε below which the spring's rescaling uses its series (5ε³/16 < 4e-19)
+
+
 @njit(cache=True, fastmath=True, error_model="numpy", inline="always")
 def spring_dashpot(nx, ny, nz, overlap, vcx, vcy, vcz, hx, hy, hz, kn, kt, etan, etat, mu, dt):
     """Force on the particle, and its new tangential spring, of one contact.
@@ -784,7 +787,7 @@ def step(n_own, n_ghost, pos, vel, vel_c, omega, omega_c, force, torque, force_o
         vmax2 = max(vmax2, vel_c[r, 0] ** 2 + vel_c[r, 1] ** 2 + vel_c[r, 2] ** 2)
     h_any = dt * np.sqrt(vmax2)
     # Unsigned indices in the pair loop: numba adds no negative-index wrap-around for them
-    # (a sign test and an add per array access, about a tenth of the loop's instructions).
+    # (a sign test and an add per array access: a sixth of the loop's instructions).
     n_own_u = np.uint64(n_own)
     gx, gy, gz = gravity[0], gravity[1], gravity[2]   # read once: stores could alias it
     for i in range(n_own):

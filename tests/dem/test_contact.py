@@ -131,7 +131,7 @@ def test_spring_rotation_keeps_its_length(tilt):
     # 1e-3 rad), by the square root above. With no relative motion and no sliding the
     # new spring must be perpendicular to n and as long as the old one, to round-off
     # (a few ulps: 1e-15 relative); dropping the series' ε² term would show at tilt 3e-4
-    # as 3e-15, the series above 1e-6 as 1e-12 and more.
+    # as 3e-15, the series used at tilt 0.1 (ε = 0.01) as 3e-7.
     rng = np.random.default_rng(int(tilt * 1e9) % 1000)
     for _ in range(50):
         n = rng.normal(size=3)
