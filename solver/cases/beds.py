@@ -5,8 +5,9 @@ settled under gravity and buoyancy, DEM only (no liquid motion), until at rest
 (``[bed]``). It depends on the mix, the densities, the geometry and grid (the walls are
 the grid's faces), the contact law, the seed, the DEM step, the settling criteria, the
 liquid's density, the solver version and the source of the code that settles it
-(:mod:`solver.provenance`) — and on nothing else, so cases that differ
-only in the drive, the coupling or the output share one bed. The key is the sha256 of
+(:mod:`solver.provenance`) — and on nothing else (it is settled on one rank, whatever
+the case's rank count), so cases that differ only in the drive, the coupling or the
+output share one bed. The key is the sha256 of
 those fields as canonical JSON; the bed is stored as ``<key>.h5`` (the checkpoint
 format, :mod:`solver.io.checkpoint`) in the cache directory: ``$SEGSIM_CACHE/beds``, by
 default ``~/.cache/segsim/beds``. Written atomically, so concurrent runs that settle the
@@ -117,7 +118,9 @@ def settled_bed(spec: CaseSpec, grid: PeriodicGrid, comm: Communicator | None = 
                 progress=None) -> tuple[DemState | None, bool]:
     """The case's settled bed from the cache, or settled now and cached (collective).
 
-    Returns (state on rank 0, None elsewhere; True if it came from the cache).
+    A bed is always settled on rank 0 alone (the others wait), so that it is the same
+    whichever rank count first needed it. Returns (state on rank 0, None elsewhere; True
+    if it came from the cache).
     """
     from solver.io import checkpoint as ckpt
 
@@ -131,7 +134,23 @@ def settled_bed(spec: CaseSpec, grid: PeriodicGrid, comm: Communicator | None = 
             return None, True
         state, _ = ckpt.read_checkpoint(path)
         return state, True
-    state = settle_bed(spec, grid, comm, progress)
+    # Settled on rank 0 alone, whatever the rank count: a bed settled on N ranks differs
+    # from one settled on 1 at round-off (the order of the force sums), and the key, which
+    # a sweep's one-slot bed task shares with the N-rank cases, cannot say which it was.
+    state, outcome = None, ("ok", "")
+    if rank == 0:
+        try:
+            state = settle_bed(spec, grid, None, progress)
+        except ValueError as exc:          # the mix does not fit: every rank must hear
+            outcome = ("invalid", str(exc))
+        except Exception as exc:            # re-raised on every rank below
+            outcome = ("failed", f"{type(exc).__name__}: {exc}")
+    if comm is not None:
+        outcome = comm.bcast(outcome, root=0)
+    if outcome[0] == "invalid":
+        raise ValueError(outcome[1])
+    if outcome[0] == "failed":
+        raise RuntimeError(f"settling the bed failed on rank 0: {outcome[1]}")
     if rank == 0:
         path.parent.mkdir(parents=True, exist_ok=True)
         # a unique temporary name per writer, then an atomic rename (module docstring)

@@ -1010,7 +1010,12 @@ def count_points_in_spheres(xs, ys, zs, pos, radius, cell_start, cell_items, ori
 
 
 # --------------------------------------------------------------------------- serial loop
-@njit(cache=True)
+# Not cached, alone of the kernels: numba's cached copy of a function that calls another
+# compiled function (here step) can round differently from the code the compiling process
+# runs (with fastmath), so a one-rank run would depend on whether its process compiled the
+# kernels or loaded them (docs/dem.md, "Round-off and numba's cache"). Compiled afresh in
+# every process it is always the same; it costs about half a second per process.
+@njit(cache=False)
 def run_serial(n_steps, half_skin2, ghost_src, ghost_shift,
                n_own, n_ghost, pos, vel, vel_c, omega, omega_c, force, torque, force_out,
                ext_force, ext_torque, radius, species, mass_s, inv_mass_s, inv_inertia_s,
