@@ -6,47 +6,10 @@ import json
 
 import numpy as np
 import pytest
+from tiny_case import TINY_FLOW
 
 from solver.io.checkpoint import read_checkpoint
 from solver.parallel.launch import run_mpi
-
-CASE = """
-[case]
-name = "tiny_bed"
-kind = "oscillating-flow"
-
-[geometry]
-n_cross = 16
-n_axial = 24
-
-[[species]]
-name = "S"
-diameter = 0.002
-density = 1996.4
-count = 60
-
-[[species]]
-name = "L"
-diameter = 0.003
-density = 1996.4
-count = 30
-
-[contact]
-k_n = 5000.0
-restitution = 0.5
-friction = 0.5
-
-[drive]
-u0 = 0.1
-period = 0.18
-
-[bed]
-max_time = 0.1
-
-[run]
-periods = 0.1
-seed = 3
-"""
 
 
 @pytest.mark.mpi
@@ -56,7 +19,7 @@ def test_bed_is_the_same_settled_from_one_or_two_ranks(tmp_path):
     # would differ at round-off (the order of the force sums): it is settled on rank 0
     # alone. Bitwise, since both are the same computation.
     case = tmp_path / "bed.toml"
-    case.write_text(CASE)
+    case.write_text(TINY_FLOW.format(u0=0.1))
     states, keys = [], []
     for ranks in (1, 2):
         cache = tmp_path / f"cache{ranks}"

@@ -12,53 +12,9 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from tiny_case import TINY_FLOW as CASE
 
 from solver.io.metrics import read_metrics
-
-CASE = """
-[case]
-name = "tiny_flow"
-kind = "oscillating-flow"
-
-[geometry]
-n_cross = 16
-n_axial = 24
-
-[[species]]
-name = "S"
-diameter = 0.002
-density = 1996.4
-count = 60
-
-[[species]]
-name = "L"
-diameter = 0.003
-density = 1996.4
-count = 30
-
-[contact]
-k_n = 5000.0
-restitution = 0.5
-friction = 0.5
-
-[drive]
-u0 = {u0}
-period = 0.18
-
-[coupling]
-substeps = 100
-force_updates = 4
-
-[bed]
-max_time = 0.3
-
-[run]
-periods = 0.3
-metrics_interval = 0.009
-snapshot_interval = 0.018
-checkpoint_interval = 0.018
-seed = 2
-"""
 
 # Test-only fault injection (loaded by every rank through PYTHONPATH): rank 0 is killed by
 # SIGKILL in its 60th coupled step (t = 27.4 ms; liquid steps of 0.465 ms), after the
