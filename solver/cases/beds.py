@@ -60,13 +60,12 @@ def bed_key(spec: CaseSpec) -> str:
     return hashlib.sha256(text.encode()).hexdigest()
 
 
-def settle_bed(spec: CaseSpec, grid: PeriodicGrid, comm: Communicator | None = None,
-               progress=None) -> DemState:
-    """Insert and settle the case's bed, DEM only (collective over ``comm``).
+def settle_bed(spec: CaseSpec, grid: PeriodicGrid, progress=None) -> DemState:
+    """Insert and settle the case's bed, DEM only, in this process (one rank).
 
     Gravity acts on every grain and the liquid's buoyancy ρf V_p g is an external force per
-    grain, so each species settles under its own submerged weight. Returns the global
-    state (on rank 0; None elsewhere) at time 0 with the velocities zeroed.
+    grain, so each species settles under its own submerged weight. Returns the state at
+    time 0 with the velocities zeroed. Raises ValueError when the mix does not fit.
     """
     from solver.cases.setup import initial_bed
     from solver.dem.insertion import settle
@@ -82,20 +81,8 @@ def settle_bed(spec: CaseSpec, grid: PeriodicGrid, comm: Communicator | None = N
     species = to_species(spec)
     system = DemSystem(species, to_contact(spec), ParticleBox(x0, length, periodic=True),
                        walls=WallMesh(*wall_quads(grid)), gravity=(0.0, 0.0, -GRAVITY),
-                       dt=spec.run.dt,
-                       comm=comm if comm is not None and comm.Get_size() > 1 else None)
-    rank = 0 if comm is None else comm.Get_rank()
-    placed: tuple[str, Any] = ("", None)
-    if rank == 0:
-        try:
-            placed = ("ok", initial_bed(spec, grid))
-        except ValueError as exc:   # the mix does not fit: every rank must hear of it
-            placed = ("invalid", str(exc))
-    if comm is not None:
-        placed = comm.bcast(placed, root=0)
-    if placed[0] != "ok":
-        raise ValueError(placed[1])
-    pos, idx = placed[1]
+                       dt=spec.run.dt)
+    pos, idx = initial_bed(spec, grid)
     system.add_particles(pos, idx)
     p = system.p
     n = p.n_own
@@ -104,10 +91,7 @@ def settle_bed(spec: CaseSpec, grid: PeriodicGrid, comm: Communicator | None = N
     p.ext_force[:n, 2] = rho_f * volume[p.species[:n]] * GRAVITY
     settle(system, ke_per_particle=bed.ke_per_particle, max_time=bed.max_time,
            progress=progress)
-    state = system.gather_state()
-    if state is None:
-        return None
-    f = state.fields
+    f = system.state().fields
     for name in ("vel", "vel_c", "omega", "omega_c", "ext_force", "ext_torque", "force_out"):
         f[name] = np.zeros_like(f[name])
     order = np.argsort(f["gid"], kind="stable")
@@ -140,7 +124,7 @@ def settled_bed(spec: CaseSpec, grid: PeriodicGrid, comm: Communicator | None = 
     state, outcome = None, ("ok", "")
     if rank == 0:
         try:
-            state = settle_bed(spec, grid, None, progress)
+            state = settle_bed(spec, grid, progress)
         except ValueError as exc:          # the mix does not fit: every rank must hear
             outcome = ("invalid", str(exc))
         except Exception as exc:            # re-raised on every rank below
