@@ -19,7 +19,7 @@ import numpy as np
 from numba import njit
 
 from solver.dem.contact import LAW_ETA_N, LAW_ETA_T, LAW_FRICTION, LAW_K_N, LAW_K_T
-from solver.dem.walls import closest_point_triangle
+from solver.dem.walls import EDGE_CONCAVE, EDGE_FLAT, closest_point_triangle
 
 MAX_WALL_SLOTS = 4          # simultaneous wall contacts with tangential history
 MAX_WALL_CANDIDATES = 64    # wall faces touching one particle at once (more are ignored)
@@ -416,14 +416,14 @@ def classify_wall_entries(n_own, pos, radius, skin, cand_start, cand_tri, tri_pt
             countable = False
             for e in range(3):
                 kind = edge_kind[t, e]
-                if kind == 0:
+                if kind == EDGE_FLAT:
                     continue
                 f = (e + 1) % 3
                 if _segment_distance2(qx, qy, qz, tri_pts[t, e, 0], tri_pts[t, e, 1],
                                       tri_pts[t, e, 2], tri_pts[t, f, 0], tri_pts[t, f, 1],
                                       tri_pts[t, f, 2]) > rho2:
                     continue
-                if kind == 1 and (sd - rho) * edge_lift[t, e] > margin:
+                if kind == EDGE_CONCAVE and (sd - rho) * edge_lift[t, e] > margin:
                     continue
                 countable = True
             for c in range(3):
@@ -491,14 +491,14 @@ def classify_wall_entries(n_own, pos, radius, skin, cand_start, cand_tri, tri_pt
                             merge = False
                     for e in range(3):
                         kind = edge_kind[t, e]
-                        if kind == 0 or not merge:
+                        if kind == EDGE_FLAT or not merge:
                             continue
                         f = (e + 1) % 3
                         if _segment_distance2(jx, jy, jz, tri_pts[t, e, 0], tri_pts[t, e, 1],
                                               tri_pts[t, e, 2], tri_pts[t, f, 0],
                                               tri_pts[t, f, 1], tri_pts[t, f, 2]) > rho2:
                             continue
-                        if kind != 1 or (sd - rho) * edge_lift[t, e] <= margin:
+                        if kind != EDGE_CONCAVE or (sd - rho) * edge_lift[t, e] <= margin:
                             merge = False
                             continue
                         mx = edge_inward[t, e, 0]

@@ -252,14 +252,14 @@ def _unit(v: np.ndarray) -> np.ndarray:
     return np.divide(v, n, out=np.zeros_like(v), where=n > 0)
 
 
-def _edge_classes(pts, normals, corner, edge_nbr, nv, base=None) -> dict[str, np.ndarray]:
+def _edge_classes(pts, normals, corner, edge_nbr, nv, images=None) -> dict[str, np.ndarray]:
     """Plane offsets, in-plane edge normals, edge kinds, flat patches and flat vertices.
 
-    ``base``: how many of the faces are the mesh's own (the rest are periodic images,
-    which take the patch of the face they copy, in order); None: all.
+    ``images``: for the last len(images) faces, periodic images, the index of the face
+    each copies (an image continues that face's patch); None: every face is the mesh's.
     """
     nt = len(pts)
-    nb = nt if base is None else base
+    nb = nt if images is None else nt - len(images)
     offset = np.einsum("ij,ij->i", normals, pts[:, 0]) if nt else np.zeros(0)
     inward = np.zeros((nt, 3, 3))
     for e in range(3):
@@ -294,8 +294,8 @@ def _edge_classes(pts, normals, corner, edge_nbr, nv, base=None) -> dict[str, np
             if o != t:
                 parent[find(t)] = find(o)
     patch = np.array([find(t) for t in range(nb)], dtype=np.int64)
-    if nt > nb:
-        patch = np.concatenate([patch, np.zeros(nt - nb, dtype=np.int64)])
+    if images is not None:
+        patch = np.concatenate([patch, patch[images]])
     vflat = np.ones(max(nv, 0), dtype=np.int64)
     for e in range(3):
         bad = kind[:, e] != EDGE_FLAT
@@ -357,7 +357,6 @@ def prepare_triangles(mesh: WallMesh, *, x0: float = 0.0, length: float | None =
     vstart[1:] = np.cumsum([len(d) for d in dirs])
     vdir = _unit(np.array([d for ds in dirs for d in ds]).reshape(-1, 3))
 
-    nb = nt
     sel = np.zeros(0, dtype=np.int64)
     if length is not None:
         xmin = pts[:, :, 0].min(axis=1)
@@ -374,8 +373,7 @@ def prepare_triangles(mesh: WallMesh, *, x0: float = 0.0, length: float | None =
         normals = np.concatenate([normals, normals[sel]])
         corner = np.concatenate([corner, corner[sel]])
         edge_nbr = np.concatenate([edge_nbr, edge_nbr[sel]])
-    extra = _edge_classes(pts, normals, corner, edge_nbr, nv, base=nb)
-    extra["patch"][nb:] = extra["patch"][sel]      # an image continues its face's patch
+    extra = _edge_classes(pts, normals, corner, edge_nbr, nv, images=sel)
     return WallTriangles(np.ascontiguousarray(pts), np.ascontiguousarray(normals),
                          np.ascontiguousarray(corner), np.ascontiguousarray(edge_nbr),
                          vstart, np.ascontiguousarray(vdir), **extra)
