@@ -82,7 +82,6 @@ timed run, and checks that LIGGGHTS' atom count equals the CSV's (the pipe: segs
 from __future__ import annotations
 
 import argparse
-import gzip
 import json
 import os
 import re
@@ -94,14 +93,10 @@ import sys
 import tempfile
 from pathlib import Path
 
-BENCH_DIR = Path(__file__).resolve().parents[1].parent / "shared" / "bench"
+from dem import BEDS, BENCH_DIR, load_bed  # the same beds as dem.py (this script's folder)
+
 TEMPLATE = Path(__file__).resolve().parent / "liggghts" / "in.bench"
 PIPE_TEMPLATE = TEMPLATE.with_name("in.pipe")
-BEDS = {  # box (m) and step counts from BENCH_DEM.md; the pipe's as dem.py's
-    "small": {"lx": 0.090, "ly": 0.050, "warmup": 2000, "timed": 20000},
-    "large": {"lx": 0.417743, "ly": 0.232079, "warmup": 200, "timed": 500},
-    "pipe": {"warmup": 2000, "timed": 20000},
-}
 PIPE_MARGIN = 0.005         # m: the pipe box's y and z bounds, beyond the wall's
 MESH_OPTIONS = ""           # fix mesh/surface's defaults (see the docstring)
 K_N, K_T, GAMMA_N, GAMMA_T, MU = 5000.0, 5000.0 * 2.0 / 7.0, 6000.0, 3000.0, 0.5
@@ -116,13 +111,12 @@ class _Template(string.Template):
     delimiter = "@"   # LIGGGHTS uses $ for its own variables
 
 
-def load_bed(path: Path) -> list[tuple[int, float, float, float, float, float]]:
-    """(id, diameter, density, x, y, z) rows of a bench CSV."""
-    with gzip.open(path, "rt") as f:
-        rows = [ln.strip().split(",") for ln in f if ln.strip() and not ln.startswith("#")]
-    col = {h: k for k, h in enumerate(rows[0])}
-    keys = ("diameter_m", "density_kg_m3", "x_m", "y_m", "z_m")
-    return [(int(r[col["id"]]), *(float(r[col[k]]) for k in keys)) for r in rows[1:]]
+def bed_rows(bed: str, bench_dir: Path) -> list[tuple[int, float, float, float, float, float]]:
+    """(id, diameter, density, x, y, z) rows of a bench bed (dem.py's reader), as plain
+    Python numbers so that they print as numbers in the data file."""
+    data = load_bed(bed, bench_dir)
+    cols = [data[k].tolist() for k in ("diameter_m", "density_kg_m3", "x_m", "y_m", "z_m")]
+    return [(int(i), *r) for i, *r in zip(data["id"].tolist(), *cols, strict=True)]
 
 
 def write_case(bed: str, rows: list, where: Path) -> dict:
@@ -187,8 +181,6 @@ def write_stl(points, path: Path) -> None:
 def write_pipe_case(where: Path) -> dict:
     """dem.py's pipe bed, built by segsim: bed.data, pipe.stl and in.pipe into ``where``."""
     import numpy as np
-
-    sys.path.insert(0, str(Path(__file__).resolve().parent))
     from dem import PIPE_CASE, build_system
 
     system = build_system("pipe", BENCH_DIR, None, 0.0)
@@ -299,7 +291,7 @@ def main() -> None:
     if mpirun is None:
         sys.exit(f"no {a.mpirun}: install OpenMPI's (`apt-get install openmpi-bin`)")
 
-    rows = None if a.bed == "pipe" else load_bed(a.bench_dir / f"{a.bed}_bed.csv.gz")
+    rows = None if a.bed == "pipe" else bed_rows(a.bed, a.bench_dir)
     env = {k: v for k, v in os.environ.items() if not k.startswith(("OMPI_", "PMI", "PMIX"))}
     env.update(OMP_NUM_THREADS="1", OMPI_ALLOW_RUN_AS_ROOT="1",
                OMPI_ALLOW_RUN_AS_ROOT_CONFIRM="1")
