@@ -627,22 +627,29 @@ _INDEX = re.compile(r"^([A-Za-z_][A-Za-z0-9_]*)(?:\[(\d+)\])?$")
 _EVERY = re.compile(r"^([A-Za-z_][A-Za-z0-9_]*)\[\*\]\.(.+)$")
 
 
-def _every_entry(data: dict[str, Any], key: str, value: Any, source: str) -> dict[str, Any]:
-    """The plain overrides ``key = value`` stands for on ``data``: ``species[*].density``
-    sets ``species[0].density``, ``species[1].density``, ... (the sweep files' language
-    too); any other key stands for itself."""
+def expand_every(data: dict[str, Any], key: str, value: Any, where: str) -> dict[str, Any]:
+    """The plain overrides ``key = value`` stands for on the case ``data``:
+    ``species[*].density`` sets ``species[0].density``, ``species[1].density``, ... ; any
+    other key stands for itself. The one expansion of ``[*]``, shared by ``--set`` and the
+    sweep files' axes. ``where``: how a message names the key (``case.toml: --set KEY``).
+
+    Raises
+    ------
+    CaseError
+        for a ``*`` anywhere but in ``name[*].field``, or an array of tables the case
+        does not have.
+    """
     m = _EVERY.match(key)
     if m is None:
         if "*" in key:
-            raise CaseError(f"{source}: --set {key}: '*' is allowed only as name[*].field, "
-                            "e.g. species[*].density")
+            raise CaseError(f"{where}: '*' is allowed only as name[*].field, e.g. "
+                            "species[*].density")
         return {key: value}
     name, rest = m.groups()
     entries = data.get(name)
     if not isinstance(entries, list) or not entries:
-        raise CaseError(f"{source}: --set {key}: the case has no {name} entries")
+        raise CaseError(f"{where}: the case has no {name} entries")
     return {f"{name}[{i}].{rest}": value for i in range(len(entries))}
-
 
 
 def apply_overrides(data: dict[str, Any], overrides: dict[str, Any], source: str = "<case>"
@@ -667,7 +674,7 @@ def apply_overrides(data: dict[str, Any], overrides: dict[str, Any], source: str
     out = copy.deepcopy(data)
     plain: dict[str, Any] = {}
     for key, value in overrides.items():
-        plain.update(_every_entry(out, key, value, source))
+        plain.update(expand_every(out, key, value, f"{source}: --set {key}"))
     for key, value in plain.items():
         parts = key.split(".")
         node: Any = out

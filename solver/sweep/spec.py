@@ -62,6 +62,7 @@ from solver.cases.schema import (
     CaseSpec,
     Name,
     apply_overrides,
+    expand_every,
     format_errors,
     parse_case,
     read_case_data,
@@ -74,7 +75,6 @@ from solver.provenance import CASE_SOURCE, source_digest
 MAX_CASES = 4096
 #: The derived field of the mix (module docstring).
 LARGE_FRACTION = "mix.large_fraction"
-_ALL_SPECIES = re.compile(r"^species\[\*\]\.([A-Za-z_][A-Za-z0-9_]*)$")
 #: Fields whose change would change the height bands or axial bins of the metrics, so the
 #: consolidated store could not hold every case on one layout.
 _LAYOUT_FIELDS = re.compile(r"^(geometry\.pipe_diameter|geometry\.pipe_length|"
@@ -214,16 +214,15 @@ def _large_fraction(spec: CaseSpec, value: Any, where: str) -> dict[str, Any]:
             f"species[{small}].count": round((1.0 - value) * total / vol[small])}
 
 
-def expand(field_name: str, value: Any, spec: CaseSpec, where: str) -> dict[str, Any]:
-    """The plain dotted overrides that setting ``field_name = value`` means on ``spec``."""
+def expand(field_name: str, value: Any, data: dict[str, Any], spec: CaseSpec, where: str
+           ) -> dict[str, Any]:
+    """The plain dotted overrides that setting ``field_name = value`` means on the case
+    ``spec`` (TOML data ``data``): ``mix.large_fraction`` here, ``species[*].<field>`` by
+    the case schema's own expansion (:func:`~solver.cases.schema.expand_every`, which
+    ``--set`` uses too)."""
     if field_name == LARGE_FRACTION:
         return _large_fraction(spec, value, where)
-    m = _ALL_SPECIES.match(field_name)
-    if m is not None:
-        return {f"species[{i}].{m.group(1)}": value for i in range(len(spec.species))}
-    if "*" in field_name:
-        raise CaseError(f"{where}: '*' is allowed only as species[*].<field>")
-    return {field_name: value}
+    return expand_every(data, field_name, value, where)
 
 
 def _dimension_name(field_name: str) -> str:
@@ -239,7 +238,7 @@ def _build_case(base_data: dict[str, Any], base_spec: CaseSpec, values: dict[str
                 source: str, ranks: int, where: str) -> tuple[dict[str, Any], CaseSpec]:
     overrides: dict[str, Any] = {}
     for f, v in values.items():
-        for k, x in expand(f, v, base_spec, f"{where}: {f}").items():
+        for k, x in expand(f, v, base_data, base_spec, f"{where}: {f}").items():
             if k in overrides:
                 raise CaseError(f"{where}: {f} sets {k}, which another field of the sweep "
                                 "sets too")

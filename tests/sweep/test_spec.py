@@ -152,6 +152,16 @@ values = [0.1, 0.2]
     ('[sweep]\nname = "s"\nbase = "base.toml"\n[[axis]]\nfield = "species[0].count"\n'
      'values = [100000]\n', "species: the 100030 particles fill"),
     ('[sweep\nname = "s"\n', "invalid TOML"),
+    # species[*] is expanded by the case schema, as for --set: its errors, named by the axis
+    ('[sweep]\nname = "s"\nbase = "base.toml"\n[[axis]]\nfield = "species*.density"\n'
+     'values = [2650.0]\n', "axis[0] species*.density = 2650.0: species*.density: '*' is "
+                             "allowed only as name[*].field"),
+    ('[sweep]\nname = "s"\nbase = "base.toml"\n[[axis]]\nfield = "drive[*].u0"\n'
+     'values = [0.1]\n', "drive[*].u0: the case has no drive entries"),
+    ('[sweep]\nname = "s"\nbase = "base.toml"\n[[axis]]\nfield = "species[*].density"\n'
+     'values = [2650.0]\n[[axis]]\nfield = "species[1].density"\nvalues = [3000.0]\n',
+     "species[1].density = 3000.0: species[1].density sets species[1].density, which "
+     "another field"),
 ])
 def test_bad_sweep_files_name_the_field(tmp_path, body, named):
     path = write_sweep(tmp_path, body)
