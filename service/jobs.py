@@ -214,7 +214,7 @@ class Service:
                                 "queued or running); try again later")
 
     # -- cases ----------------------------------------------------------------------------
-    def _case(self, data: dict[str, Any], source: str) -> tuple[SweepCase, int]:
+    def _case(self, data: dict[str, Any], source: str) -> SweepCase:
         try:
             spec = parse_case(data, source)
         except CaseError as exc:
@@ -222,35 +222,35 @@ class Service:
         problems = self._limits(spec)
         if problems:
             raise Rejected(422, "; ".join(f"{f}: {m}" for f, m in problems), problems)
-        ranks = spec.run.ranks or self.settings.ranks
-        # the normalised spec (defaults filled in), as the case file the run gets
+        # the normalised spec (defaults filled in), as the case file the run gets; on the
+        # ranks segsim run would take (run.ranks, else SEGSIM_RANKS, else 2 capped at
+        # this machine's cores)
         return SweepCase.of(spec, spec.model_dump(mode="json", exclude_none=True),
-                            ranks), ranks
+                            default=self.settings.ranks)
 
     def submit_case(self, data: dict[str, Any]) -> tuple[dict[str, Any], bool]:
         """Validate and queue a case (TOML-shaped dict). Returns (its record, True if it
         was queued now; False if the same case was submitted before)."""
-        case, ranks = self._case(data, "request")
+        case = self._case(data, "request")
         with self._lock:
             record = self.jobs.get(case.case_id)
             if record is not None:
                 return record, False
             if T.case_state(self.places.case_dir(case.case_id)) == "finished":
                 record = {"id": case.case_id, "kind": "case", "state": "finished",
-                          "name": case.spec.case.name, "ranks": ranks, "reason": None,
+                          "name": case.spec.case.name, "ranks": case.ranks, "reason": None,
                           "submitted": _now(), "spec": case.data}
                 return self.jobs.put(record), False
             self._admit(1)
             record = {"id": case.case_id, "kind": "case", "state": "queued",
-                      "name": case.spec.case.name, "ranks": ranks, "reason": None,
+                      "name": case.spec.case.name, "ranks": case.ranks, "reason": None,
                       "submitted": _now(), "spec": case.data}
             self.jobs.put(record)
-            self._launch(case, ranks)
+            self._launch(case)
             return record, True
 
-    def _launch(self, case: SweepCase, ranks: int) -> None:
-        fut = submit_case(self.client, case, self.places, ranks, self.settings.retries,
-                          self._beds)
+    def _launch(self, case: SweepCase) -> None:
+        fut = submit_case(self.client, case, self.places, self.settings.retries, self._beds)
         self._futures[case.case_id] = fut
         fut.add_done_callback(lambda f, cid=case.case_id: self._case_done(cid, f))
 
@@ -285,9 +285,9 @@ class Service:
         with self._lock:
             record = self._resumable(cid, "case")
             self._admit(1)
-            case, ranks = self._case(record["spec"], f"case {cid}")
+            case = self._case(record["spec"], f"case {cid}")
             record = self.jobs.update(cid, state="queued", reason=None)
-            self._launch(case, ranks)
+            self._launch(case)
             return record
 
     def cancel_case(self, cid: str) -> dict[str, Any]:

@@ -11,7 +11,7 @@
 | ``SEGSIM_MAX_GRID_CELLS`` | 200000 | n_cross² x n_axial per case |
 | ``SEGSIM_MAX_SIMULATED_S`` | 10.0 | simulated time per case (s) |
 | ``SEGSIM_MAX_QUEUED`` | 32 | cases queued or running at once (a sweep's count one each) |
-| ``SEGSIM_RANKS`` | 1 | MPI ranks of a case that does not set ``run.ranks`` |
+| ``SEGSIM_RANKS`` | 2 (capped) | ranks of a case without ``run.ranks``; unset: as ``segsim run`` |
 | ``SEGSIM_RETRIES`` | 2 | further attempts of a case task that raised |
 """
 
@@ -39,7 +39,7 @@ class Settings(BaseSettings):
     max_grid_cells: int = Field(200_000, ge=1)
     max_simulated_s: float = Field(10.0, gt=0)
     max_queued: int = Field(32, ge=1)
-    ranks: int = Field(1, ge=1)
+    ranks: int | None = Field(None, ge=1)
     retries: int = Field(2, ge=0)
 
     def check_binding(self) -> None:

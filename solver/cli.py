@@ -261,7 +261,9 @@ def build_parser() -> argparse.ArgumentParser:
     r = sub.add_parser("run", help="run a case file")
     r.add_argument("case", help="a case file (CASE.toml), or the name of a case shipped with "
                                 "segsim: " + ", ".join(shipped_cases()))
-    r.add_argument("--ranks", type=int, default=None, help="MPI ranks (default: from case)")
+    r.add_argument("--ranks", type=int, default=None,
+                   help="MPI ranks (default: run.ranks of the case, else 2 capped at the core "
+                        "count, as in sweeps and the service)")
     r.add_argument("--out", default=None, help="output directory (default: from case)")
     r.add_argument("--resume", action="store_true",
                    help="continue the unfinished run in the output directory from its "

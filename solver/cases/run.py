@@ -62,7 +62,7 @@ from solver.cases.exits import (
     INTERRUPTED,
     signal_exit,
 )
-from solver.cases.schema import CaseError, CaseSpec, default_ranks, load_case
+from solver.cases.schema import CaseError, CaseSpec, case_ranks, load_case
 from solver.io import checkpoint as ckpt
 from solver.io import errors, runlock
 from solver.io import snapshots as snap
@@ -240,6 +240,7 @@ def run_case_file(path: str | os.PathLike[str], ranks: int | None = None,
     ----------
     path : the ``CASE.toml``, or the bare name of a case shipped with segsim
     ranks : MPI ranks; default ``run.ranks`` of the case, else 2 capped at the core count
+        (:func:`~solver.cases.schema.case_ranks`, the rule sweeps and the service follow)
     out : output directory; default ``[output] dir``, else ``runs/<case.name>``
     resume : continue the unfinished run in the output directory from its checkpoint
         (any rank count), instead of starting afresh
@@ -267,7 +268,7 @@ def run_case_file(path: str | os.PathLike[str], ranks: int | None = None,
             moved = _moved_steps(path, spec)
         else:
             spec = load_case(path, ranks=ranks)
-        n = ranks if ranks is not None else (spec.run.ranks or default_ranks())
+        n = case_ranks(spec, ranks)
         out_dir = resolve_output_dir(spec, out)
     except CaseError as exc:
         print(exc, file=sys.stderr)

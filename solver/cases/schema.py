@@ -131,7 +131,8 @@ class RunSection(_Section):
     """``[run]``: how long to run, how often to write, on how many ranks."""
 
     ranks: Annotated[int, Field(ge=1, le=1024)] | None = Field(
-        None, description="MPI ranks (default: 2, capped at the machine's core count)")
+        None, description="MPI ranks (default: 2, capped at the machine's core count, for "
+                          "segsim run, sweeps and the service alike)")
     end_time: PositiveFloat | None = Field(None, description="run for this long (s)")
     periods: PositiveFloat | None = Field(
         None, description="oscillating-flow: run for this many drive periods (t/T)")
@@ -410,9 +411,29 @@ class CaseSpec(_Section):
 
 
 # ---------------------------------------------------------------------- cross-field checks
-def default_ranks() -> int:
-    """2 ranks, or fewer on a machine with fewer cores."""
-    return max(1, min(2, os.cpu_count() or 1))
+#: MPI ranks of a case that gives no ``run.ranks``, before the cap at the slots there are.
+DEFAULT_RANKS = 2
+
+
+def default_ranks(slots: int | None = None) -> int:
+    """The rank count of a case that gives no ``run.ranks``: :data:`DEFAULT_RANKS`, capped
+    at ``slots``, the MPI slots there are (default: this machine's core count, which is
+    also what a local cluster's worker offers). ``segsim run``, sweeps and the service all
+    take it, so that a case gives one result whichever way it is run."""
+    slots = slots if slots is not None else (os.cpu_count() or 1)
+    return max(1, min(DEFAULT_RANKS, slots))
+
+
+def case_ranks(spec: CaseSpec, ranks: int | None = None, default: int | None = None) -> int:
+    """The rank count a case runs on, by the one rule every entry point follows.
+
+    ``ranks``: an override (``--ranks``, ``sweep.ranks``) if given; else the case's
+    ``run.ranks``; else ``default`` (the service's ``SEGSIM_RANKS``) if given; else
+    :func:`default_ranks`.
+    """
+    if ranks is not None:
+        return ranks
+    return spec.run.ranks or default or default_ranks()
 
 
 def contact_range(spec: CaseSpec) -> float:
@@ -448,7 +469,7 @@ def check_case(spec: CaseSpec, ranks: int | None = None) -> list[tuple[str, str]
                          f"the {spec.n_particles} particles fill {v_solid / v_pipe:.0%} of the "
                          f"pipe volume; no random packing exceeds "
                          f"{RANDOM_PACKING_LIMIT:.0%}: lower the counts or enlarge the pipe"))
-    n = ranks if ranks is not None else (spec.run.ranks or default_ranks())
+    n = case_ranks(spec, ranks)
     where = "run.ranks" if ranks is None else "--ranks"
     concurrent = spec.coupling is not None and spec.coupling.layout == "concurrent"
     if concurrent and n % 2:

@@ -103,10 +103,11 @@ def case_dir(out_dir: Path, case: SweepCase) -> Path:
     return Places.inside(out_dir).case_dir(case.case_id)
 
 
-def submit_case(client, case: SweepCase, places: Places, ranks: int, retries: int,
+def submit_case(client, case: SweepCase, places: Places, retries: int,
                 beds: dict[str, Any]):
-    """Submit ``case`` (and its bed task, unless cached or already in ``beds``, which is
-    updated): the case task's future, keyed ``segsim-case-<id>``."""
+    """Submit ``case`` on its ``case.ranks`` ranks (and its bed task, unless cached or
+    already in ``beds``, which is updated): the case task's future, keyed
+    ``segsim-case-<id>``."""
     toml = dump_toml(case.data)
     (places.case_dir(case.case_id) / T.STOP).unlink(missing_ok=True)   # an old request
     if case.bed_key not in beds and not places.bed_cached(case.bed_key):
@@ -115,8 +116,8 @@ def submit_case(client, case: SweepCase, places: Places, ranks: int, retries: in
             key=f"segsim-bed-{case.bed_key[:16]}", resources={SLOTS: 1}, retries=retries,
             pure=False)
     return client.submit(T.run_case_task, toml, str(places.case_dir(case.case_id)),
-                         str(places.cache), ranks, beds.get(case.bed_key),
-                         key=f"segsim-case-{case.case_id}", resources={SLOTS: ranks},
+                         str(places.cache), case.ranks, beds.get(case.bed_key),
+                         key=f"segsim-case-{case.case_id}", resources={SLOTS: case.ranks},
                          retries=retries, pure=False)
 
 
@@ -144,9 +145,10 @@ def _check_slots(client, sweep: Sweep, wait: float = 30.0) -> None:
     if not slots:
         raise SweepError(f"{sweep.source}: the scheduler has no workers (waited {wait:g} s)")
     if max(slots) < sweep.ranks:
-        raise SweepError(f"{sweep.source}: sweep.ranks: cases need {sweep.ranks} MPI slots, "
-                         f"but no worker has that many ({SLOTS} per worker: "
-                         f"{sorted(slots)}); start workers with --resources "
+        raise SweepError(f"{sweep.source}: sweep.ranks: cases need {sweep.ranks} MPI slots "
+                         "(sweep.ranks, else the cases' run.ranks, else 2 capped at this "
+                         f"machine's cores), but no worker has that many ({SLOTS} per "
+                         f"worker: {sorted(slots)}); start workers with --resources "
                          f"{SLOTS}={sweep.ranks} or more, or lower sweep.ranks")
 
 
@@ -301,7 +303,7 @@ def _run(sweep: Sweep, out: Path, places: Places, client, todo: list[SweepCase],
     from distributed import as_completed
 
     beds: dict[str, Any] = {}
-    futures = {submit_case(client, case, places, sweep.ranks, sweep.retries, beds): case
+    futures = {submit_case(client, case, places, sweep.retries, beds): case
                for case in todo}
     if not futures:
         return len(beds), False

@@ -5,7 +5,7 @@ A sweep file is TOML::
     [sweep]
     name = "mix-period"
     base = "oscillating_pipe"     # a shipped case, or a path relative to this file
-    ranks = 1                     # MPI ranks per case
+    ranks = 2                     # MPI ranks per case (default: what segsim run takes)
     retries = 2                   # further attempts of a task that raised
 
     [set]                         # fields set on the base for every case (dotted names)
@@ -62,6 +62,7 @@ from solver.cases.schema import (
     CaseSpec,
     Name,
     apply_overrides,
+    case_ranks,
     expand_every,
     format_errors,
     parse_case,
@@ -95,7 +96,9 @@ class SweepSection(_Strict):
     base: Annotated[str, Field(min_length=1)] = Field(
         description="the base case: a shipped case's name or a path (relative to the sweep "
                     "file)")
-    ranks: Annotated[int, Field(ge=1, le=1024)] = Field(1, description="MPI ranks per case")
+    ranks: Annotated[int, Field(ge=1, le=1024)] | None = Field(
+        None, description="MPI ranks per case (default: each case's run.ranks, else 2 "
+                          "capped at this machine's cores: what segsim run takes)")
     retries: Annotated[int, Field(ge=0, le=10)] = Field(
         2, description="further attempts of a case task that raised (a worker that died is "
                        "rescheduled by the scheduler as well)")
@@ -129,24 +132,28 @@ class SweepCase:
 
     ``index`` is its position along the sweep's dimensions (one index per axis; for a list
     of points, the point's number); ``values`` the axis values by field; ``data`` the case
-    as TOML data and ``spec`` validated; ``case_id`` and ``bed_key`` its content addresses.
+    as TOML data and ``spec`` validated; ``ranks`` the MPI ranks it runs on; ``case_id``
+    and ``bed_key`` its content addresses.
     """
 
     index: tuple[int, ...]
     values: dict[str, Any]
     data: dict[str, Any]
     spec: CaseSpec
+    ranks: int
     case_id: str
     bed_key: str
 
     @classmethod
-    def of(cls, spec: CaseSpec, data: dict[str, Any], ranks: int,
-           index: tuple[int, ...] = (0,), values: dict[str, Any] | None = None
-           ) -> SweepCase:
-        """The case ``spec`` (TOML data ``data``) run on ``ranks`` ranks, with its content
-        addresses."""
-        return cls(index, dict(values or {}), data, spec, case_id(spec, ranks),
-                   bed_key(spec))
+    def of(cls, spec: CaseSpec, data: dict[str, Any], ranks: int | None = None,
+           index: tuple[int, ...] = (0,), values: dict[str, Any] | None = None,
+           default: int | None = None) -> SweepCase:
+        """The case ``spec`` (TOML data ``data``) with its rank count and content
+        addresses: on ``ranks`` ranks if given, else by the rule ``segsim run`` follows
+        (:func:`~solver.cases.schema.case_ranks`: ``run.ranks``, else ``default`` if
+        given, else 2 capped at this machine's cores)."""
+        n = case_ranks(spec, ranks, default)
+        return cls(index, dict(values or {}), data, spec, n, case_id(spec, n), bed_key(spec))
 
 
 @dataclass(frozen=True)
@@ -155,7 +162,8 @@ class Sweep:
 
     ``dims``: the dimension names; ``fields``: dimension -> case field (for points, the
     only dimension is ``point`` and ``fields`` maps each coordinate name to its field);
-    ``coords``: coordinate name -> values along its dimension.
+    ``coords``: coordinate name -> values along its dimension; ``ranks``: the most ranks a
+    case of it runs on (the MPI slots a worker needs).
     """
 
     name: str
@@ -235,7 +243,8 @@ def _full_name(field_name: str) -> str:
 
 
 def _build_case(base_data: dict[str, Any], base_spec: CaseSpec, values: dict[str, Any],
-                source: str, ranks: int, where: str) -> tuple[dict[str, Any], CaseSpec]:
+                source: str, ranks: int | None, where: str
+                ) -> tuple[dict[str, Any], CaseSpec]:
     overrides: dict[str, Any] = {}
     for f, v in values.items():
         for k, x in expand(f, v, base_data, base_spec, f"{where}: {f}").items():
@@ -316,7 +325,8 @@ def parse_sweep(raw: dict[str, Any], source: str = "<sweep>", base_dir: Path | N
         data, spec = _build_case(base_data, base_spec, values, source, ranks,
                                  f"{source}: case {label}")
         cases.append(SweepCase.of(spec, data, ranks, index, values))
-    sweep = Sweep(sf.sweep.name, source, base_path, ranks, sf.sweep.retries, dims,
+    sweep = Sweep(sf.sweep.name, source, base_path, max(c.ranks for c in cases),
+                  sf.sweep.retries, dims,
                   tuple(len(coords[d]) if d in coords else len(combos) for d in dims),
                   fields, coords, cases, text)
     ids = [c.case_id for c in cases]

@@ -12,6 +12,7 @@ import zipfile
 import numpy as np
 import pytest
 
+from solver.cases.schema import default_ranks
 from solver.io.metrics import read_metrics
 from tests.cases.tiny_case import tiny_case
 from tests.service.conftest import wait_for
@@ -65,6 +66,7 @@ def test_a_case_runs_once_and_its_metrics_are_the_store(make_client, tmp_path):
     wait_for(lambda: _state(client, cid) in ("finished", "failed"), 240, "the case")
     view = client.get(f"/cases/{cid}").json()
     assert view["state"] == "finished", view
+    assert view["ranks"] == default_ranks()   # what segsim run takes (no SEGSIM_RANKS)
     case_dir = tmp_path / "data" / "cases" / cid
     assert (case_dir / "run.log").read_text().count("$ ") == 1   # one run for both posts
     store = read_metrics(case_dir / "out" / "metrics.zarr")

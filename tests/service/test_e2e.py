@@ -6,6 +6,7 @@ in a real headless browser."""
 
 from __future__ import annotations
 
+import json
 import os
 import shutil
 import socket
@@ -21,6 +22,7 @@ import httpx
 import numpy as np
 import pytest
 
+from solver.cases.schema import default_ranks
 from solver.io.metrics import VARIABLES, read_metrics
 from tests.cases.tiny_case import tiny_case
 from tests.dask_processes import Cluster, start, stop
@@ -77,25 +79,40 @@ def _finished(url: str, path: str, timeout: float = 300) -> dict:
     return view
 
 
-def test_a_case_over_http_gives_the_numbers_of_a_direct_run(server, tmp_path):
+def test_one_case_gives_one_result_over_http_in_a_sweep_and_directly(server, tmp_path):
+    """The same case, none of them told a rank count: over HTTP, as a one-case ``segsim
+    sweep`` (its own local cluster: a task key of the service's scheduler is not shared)
+    and as a direct ``segsim run``: each runs on the same ranks (2, capped at the cores)
+    and gives the same metrics, bit for bit."""
     url, data, _ = server
     r = httpx.post(f"{url}/cases", json=tiny_case(output={"figures": True}), timeout=30)
     assert r.status_code == 202, r.text
     cid = r.json()["id"]
     _finished(url, f"/cases/{cid}")
     got = httpx.get(f"{url}/cases/{cid}/metrics", timeout=30).json()
+    case_toml = data / "cases" / cid / "case.toml"
+    env = {**os.environ, "SEGSIM_CACHE": str(tmp_path / "cache")}
 
-    proc = subprocess.run([sys.executable, "-m", "solver.cli", "run",
-                           str(data / "cases" / cid / "case.toml"), "--ranks", "1",
+    proc = subprocess.run([sys.executable, "-m", "solver.cli", "run", str(case_toml),
                            "--out", str(tmp_path / "direct")], capture_output=True,
-                          text=True, timeout=300,
-                          env={**os.environ, "SEGSIM_CACHE": str(tmp_path / "cache")})
+                          text=True, timeout=300, env=env)
     assert proc.returncode == 0, proc.stderr
+    (tmp_path / "one.toml").write_text(f'[sweep]\nname = "one"\nbase = "{case_toml}"\n'
+                                       '[[point]]\n"run.seed" = 2\n', encoding="utf-8")
+    proc = subprocess.run([sys.executable, "-m", "solver.cli", "sweep",
+                           str(tmp_path / "one.toml"), "--out", str(tmp_path / "sweep")],
+                          capture_output=True, text=True, timeout=300, env=env)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    swept = tmp_path / "sweep" / "cases" / cid / "out"   # the same content address
     direct = read_metrics(tmp_path / "direct" / "metrics.zarr")
     assert got["coords"]["time"]["data"] == direct["time"].tolist()
     for name in VARIABLES:
         np.testing.assert_array_equal(np.array(got["variables"][name]["data"], dtype=float),
                                       direct[name], err_msg=name)
+        np.testing.assert_array_equal(read_metrics(swept / "metrics.zarr")[name],
+                                      direct[name], err_msg=name)
+    for out in (data / "cases" / cid / "out", swept, tmp_path / "direct"):
+        assert json.loads((out / "summary.json").read_text())["ranks"] == default_ranks()
 
 
 def test_a_sweep_over_http(server):

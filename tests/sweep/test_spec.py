@@ -101,6 +101,25 @@ ranks = 2
     assert sweep.ranks == 2
 
 
+def test_the_rank_count_is_the_one_segsim_run_takes(tmp_path):
+    """No sweep.ranks: each case runs on its run.ranks, else on 2 capped at the cores, as
+    ``segsim run`` and the service (docs/sweeps.md); sweep.ranks overrides both."""
+    from solver.cases.schema import DEFAULT_RANKS, case_ranks, default_ranks
+
+    assert (default_ranks(1), default_ranks(2), default_ranks(64)) == (1, 2, DEFAULT_RANKS)
+    axis = '[[axis]]\nfield = "drive.u0"\nvalues = [0.1, 0.2]\n'
+    sweep = load_sweep(write_sweep(tmp_path, f'[sweep]\nname = "s"\nbase = "base.toml"\n{axis}'))
+    assert [c.ranks for c in sweep.cases] == [default_ranks()] * 2
+    assert all(c.ranks == case_ranks(c.spec) for c in sweep.cases)   # segsim run's rule
+    assert sweep.cases[0].case_id == case_id(sweep.cases[0].spec, default_ranks())
+    one = load_sweep(write_sweep(tmp_path, '[sweep]\nname = "s"\nbase = "base.toml"\n'
+                                           f'[set]\n"run.ranks" = 1\n{axis}'))
+    assert [c.ranks for c in one.cases] == [1, 1] and one.ranks == 1
+    two = load_sweep(write_sweep(tmp_path, '[sweep]\nname = "s"\nbase = "base.toml"\n'
+                                           f'ranks = 2\n[set]\n"run.ranks" = 1\n{axis}'))
+    assert [c.ranks for c in two.cases] == [2, 2]
+
+
 def test_set_applies_to_every_case(tmp_path):
     sweep = load_sweep(write_sweep(tmp_path, """
 [sweep]

@@ -29,6 +29,7 @@ SWEEP = """
 [sweep]
 name = "mix-period"
 base = "base.toml"
+ranks = 1                 # two cases at once on the 2 slots
 
 [[axis]]
 field = "mix.large_fraction"
