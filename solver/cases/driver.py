@@ -326,11 +326,16 @@ class OscillatingFlow(CaseKind):
         return {"n_total": model.n_particles, "timers": timers}
 
     def summary(self, run, reason, final):
+        from solver.cases.setup import contact_steps
+
         model = run.model
         period = run.spec.period
         return {"periods": None if period is None else model.time / period,
                 "dt_liquid_s": model.dt,
-                "dt_dem_s": run.dem_step, "n_metrics": run.metrics.count,
+                "dt_dem_s": run.dem_step,
+                # before it was shortened to land on the output times (the bed's step)
+                "dt_dem_contact_s": contact_steps(run.spec)[0],
+                "n_metrics": run.metrics.count,
                 "final_metrics": self.final_metrics(run),
                 **self.flow_numbers(run),
                 "loop_time_s": run.loop_time, "phase_s": final["timers"]}

@@ -259,13 +259,14 @@ def run_case_file(path: str | os.PathLike[str], ranks: int | None = None,
     SIGINT / SIGTERM (resumable from the last checkpoint, if one was written).
     """
     path = resolve_case_path(path)
+    file_spec = None
     try:
         if overrides:
             from solver.cases.schema import apply_overrides, parse_case, read_case_data
 
             data = apply_overrides(read_case_data(path), overrides, str(path))
             spec = parse_case(data, f"{path} with --set", ranks=ranks)
-            moved = _moved_steps(path, spec)
+            file_spec = _file_alone(path)
         else:
             spec = load_case(path, ranks=ranks)
         n = case_ranks(spec, ranks)
@@ -307,8 +308,14 @@ def run_case_file(path: str | os.PathLike[str], ranks: int | None = None,
         return _busy(path, out_dir, exc.holder, resume)
     print(f"segsim: case {spec.case.name!r} from {path} ({spec.n_particles} particles) on "
           f"{n} rank(s) -> {out_dir}", file=sys.stderr, flush=True)
-    if overrides and moved:
+    from solver.cases.setup import moved_steps, steps_note
+
+    moved = moved_steps(file_spec, spec) if file_spec is not None else None
+    if moved:
         print(f"segsim: with --set, {moved}", file=sys.stderr, flush=True)
+    note = steps_note(spec)
+    if note is not None:
+        print(f"segsim: {note}", file=sys.stderr, flush=True)
     launched = time.time()
     _stop_with_parent()
     effective = None
@@ -392,16 +399,13 @@ def _busy(path: Path, out_dir: Path, holder: dict[str, Any], resume: bool) -> in
     return EXIT_BUSY
 
 
-def _moved_steps(path: Path, spec: CaseSpec) -> str | None:
-    """What ``--set`` did to the time steps of the case file at ``path`` (None: nothing,
-    or the file alone does not validate)."""
-    from solver.cases.setup import moved_steps
-
+def _file_alone(path: Path) -> CaseSpec | None:
+    """The case file at ``path`` without its ``--set`` items (None: it does not validate
+    alone), to tell what the items changed."""
     try:
-        base = load_case(path)
+        return load_case(path)
     except CaseError:
         return None
-    return moved_steps(base, spec)
 
 
 def _stop_with_parent() -> None:

@@ -516,6 +516,13 @@ def check_case(spec: CaseSpec, ranks: int | None = None) -> list[tuple[str, str]
     if spec.run.dt is not None and not problems and spec.run.dt > spec.snapshot_interval:
         problems.append(("run.dt", f"{spec.run.dt:g} s is longer than snapshot_interval "
                                    f"{spec.snapshot_interval:g} s"))
+    if spec.coupled and not problems:
+        # lazily: the time steps import the contact law (numba)
+        from solver.cases.setup import fit_problem
+
+        problem = fit_problem(spec)
+        if problem is not None:
+            problems.append(problem)
     return problems
 
 

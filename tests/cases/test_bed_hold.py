@@ -40,8 +40,8 @@ def test_a_held_bed_stands_still_and_the_liquid_still_feels_it(tmp_path):
     case.write_text(tiny_case_toml(bed={"hold_time": HOLD}))
     assert run_here(case, tmp_path / "out") == 0
     m = read_metrics(tmp_path / "out" / "metrics.zarr")
-    # outputs fall on the liquid step that ends at or after their time (0.93 ms steps),
-    # and the hold lasts to the end of the step it ends in
+    # outputs fall on liquid steps (0.45 ms: 20 a metrics interval), and the hold lasts to
+    # the end of the step it ends in
     held = m["time"] < HOLD + 0.005
     after = m["time"] > HOLD + 0.005
     assert held.sum() == 3 and after.sum() >= 2      # t = 0, 0.009, 0.018; then 0.027, ...

@@ -401,16 +401,19 @@ def test_a_density_change_says_which_time_steps_it_moved():
     """--set species[*].density=2650 lengthens the DEM step (t_c grows with the mass) and
     with it the liquid step; the run says so. A period change moves neither."""
     from solver.cases.schema import apply_overrides, read_case_data
-    from solver.cases.setup import moved_steps, time_steps
+    from solver.cases.setup import contact_steps, moved_steps, time_steps
 
     data = read_case_data(resources.files("solver.cases") / "oscillating_pipe.toml")
     base = parse_case(data)
     dem, liquid = time_steps(base)
-    assert liquid == pytest.approx(200 * dem) and 4e-6 < dem < 5e-6      # 4.65 µs, 0.93 ms
+    assert liquid == pytest.approx(200 * dem) and 4e-6 < dem < 5e-6      # 4.5 µs, 0.9 ms
     heavy = parse_case(apply_overrides(data, {"species[*].density": 2650.0}))
     dem2, liquid2 = time_steps(heavy)
-    # t_c ∝ √m: √(2650 / 1996.4) = 1.152
-    assert dem2 / dem == pytest.approx((2650.0 / 1996.4) ** 0.5, rel=1e-2)
+    # the contact law's t_c ∝ √m: √(2650 / 1996.4) = 1.152 (4.652 -> 5.359 µs), which is
+    # then shortened to land on T/20 (0.9303 -> 0.9 ms, 1.072 -> 1 ms)
+    assert contact_steps(heavy)[0] / contact_steps(base)[0] == pytest.approx(
+        (2650.0 / 1996.4) ** 0.5, rel=1e-12)
+    assert (dem, dem2) == (4.5e-6, 5e-6)
     text = moved_steps(base, heavy)
     assert text.startswith(f"the DEM step is {1e6 * dem2:.4g} µs (the case file's "
                            f"{1e6 * dem:.4g}) and the liquid step {1e3 * liquid2:.4g} ms")
@@ -418,3 +421,49 @@ def test_a_density_change_says_which_time_steps_it_moved():
     assert moved_steps(base, parse_case(apply_overrides(data, {"drive.period": 0.36}))) is None
     held = apply_overrides(data, {"species[*].density": 2650.0, "run.dt": dem})
     assert moved_steps(base, parse_case(held)) is None
+
+
+def test_the_liquid_step_lands_on_every_output_time_and_the_end():
+    """The shipped case's liquid step (200 x the contact law's 4.652 µs = 0.9303 ms) is
+    shortened to 0.9 ms: T/20, T/4, T/2 and 5.6 T are then 10, 50, 100 and 1120 steps.
+    A step that fits already is kept bit for bit; output times that share no step of at
+    least half the liquid step are an error naming the field."""
+    from solver.cases.schema import apply_overrides, read_case_data
+    from solver.cases.setup import (
+        common_step,
+        contact_steps,
+        fitted_step,
+        output_times,
+        steps_note,
+        time_steps,
+    )
+
+    data = read_case_data(resources.files("solver.cases") / "oscillating_pipe.toml")
+    spec = parse_case(data)
+    assert contact_steps(spec) == pytest.approx((4.6517e-6, 0.93034e-3), rel=1e-4)
+    dem, liquid = time_steps(spec)
+    assert (dem, liquid) == (4.5e-6, 200 * 4.5e-6)
+    steps = [t / liquid for _, t in output_times(spec)]
+    assert steps == pytest.approx([10, 50, 100, 1120], rel=1e-13)
+    assert [n for n, _ in output_times(spec)] == [
+        "run.metrics_per_period", "run.snapshots_per_period", "run.checkpoints_per_period",
+        "run.periods"]
+    assert "shortened from 4.652 µs" in steps_note(spec)
+    assert common_step([0.18 / 20, 0.18 / 4, 5.6 * 0.18]) == 0.009
+    assert common_step([0.009, 0.0045, 0.0108]) == pytest.approx(0.0009, rel=1e-15)
+    assert fitted_step(0.001, [0.009, 5.6 * 0.18]) == 0.001          # fits already: kept
+    held = parse_case(apply_overrides(data, {"run.dt": 4.5e-6}))
+    assert time_steps(held) == contact_steps(held) == (4.5e-6, 200 * 4.5e-6)
+    assert steps_note(held).endswith("1120 to the end")               # nothing shortened
+    # another period keeps T/20 a whole number of steps
+    slow = parse_case(apply_overrides(data, {"drive.period": 0.36}))
+    assert slow.metrics_interval / time_steps(slow)[1] == pytest.approx(20, rel=1e-13)
+    # no common step of at least half the liquid step: an error naming the field
+    with pytest.raises(CaseError, match=re.escape(
+            "case.toml: run.periods: 1.234 periods (0.22212 s) is not a whole multiple of "
+            "0.009 s")) as err:
+        parse_case(apply_overrides(data, {"run.periods": 1.234}), "case.toml")
+    assert "give a multiple of 0.05 periods (e.g. 1.25)" in str(err.value)
+    with pytest.raises(CaseError, match="run.metrics_interval: 0.0001 s is shorter than "
+                                        "half the liquid step"):
+        parse_case(apply_overrides(data, {"run.metrics_interval": 0.0001}), "case.toml")

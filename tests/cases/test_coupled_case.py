@@ -20,9 +20,10 @@ from solver.io.metrics import BED_VARIABLES, VARIABLES, read_metrics
 CASE = tiny_case_toml(run={"periods": 0.3}, output={"figures": True})
 
 # Test-only fault injection (loaded by every rank through PYTHONPATH): rank 0 is killed by
-# SIGKILL in its 60th coupled step (t = 27.4 ms; liquid steps of 0.465 ms), after the
-# checkpoint at t = 18 ms and the metrics at 18 and 27 ms: the one at 27 ms was written
-# after the checkpoint and must be dropped and written again on resume.
+# SIGKILL in its 61st coupled step (from t = 27 ms; liquid steps of 0.45 ms, the contact
+# law's 0.465 shortened to fit the 9 ms metrics interval), after the checkpoint at t = 18
+# ms and the metrics at 18 and 27 ms: the one at 27 ms was written after the checkpoint
+# and must be dropped and written again on resume.
 KILL = """
 import os
 import signal
@@ -35,7 +36,7 @@ _calls = [0]
 
 def _killed_step(self):
     _calls[0] += 1
-    if _calls[0] >= 60 and self.particles.topo.rank == 0:
+    if _calls[0] >= 61 and self.particles.topo.rank == 0:
         os.kill(os.getpid(), signal.SIGKILL)
     return _step(self)
 
@@ -78,6 +79,9 @@ def test_outputs_of_a_finished_run(work):
     assert set(ds.dims) == {"time", "species", "band", "x", "mode"}
     assert list(ds["species"].values) == ["S", "L"]
     assert ds["time"].size == 7 and ds.attrs["complete"] is True
+    # the liquid step (0.45 ms) lands on every metrics time and on the end, t/T = 0.3
+    np.testing.assert_allclose(np.diff(ds["time"]), 0.009, rtol=1e-12)
+    assert float(ds["time"][-1]) == pytest.approx(0.3 * 0.18, abs=1e-13)
     assert ds["distribution"].attrs["units"] == "%"
     np.testing.assert_allclose(ds["distribution"].sum("band"), 100.0)
     np.testing.assert_allclose(ds["t_over_T"], ds["time"] / 0.18)
@@ -99,6 +103,10 @@ def test_outputs_of_a_finished_run(work):
     assert (ds["bedload_flux"].isel(time=slice(1, None)) > 0).all()
     summary = json.loads((out / "summary.json").read_text())
     assert summary["n_particles"] == 90 and set(summary["phase_s"]) >= {"liquid", "dem"}
+    assert (summary["steps"], summary["dt_liquid_s"], summary["dt_dem_s"]) == \
+        (120, 100 * 4.5e-6, 4.5e-6)
+    assert summary["dt_dem_contact_s"] == pytest.approx(4.6517e-6, rel=1e-4)
+    assert summary["periods"] == pytest.approx(0.3, abs=1e-14)
     # the headline numbers of the last record, as the store holds them
     final = summary["final_metrics"]
     assert final["time_s"] == float(ds["time"][-1])
@@ -235,7 +243,7 @@ def test_second_run_reuses_the_settled_bed_and_a_bad_case_names_the_field(work):
 
 
 # Test-only fault injection: one liquid velocity turns NaN at the end of the 30th coupled
-# step (t = 30 x 0.465 ms = 14.0 ms), as a blow-up would.
+# step (t = 30 x 0.45 ms = 13.5 ms), as a blow-up would.
 BLOW_UP = """
 import numpy as np
 
@@ -269,7 +277,7 @@ def test_a_blow_up_stops_the_run_at_once_naming_phase_quantity_and_time(work, tm
     assert report["status"] == "failed" and report["error_type"] == "BlowUp"
     # found by the health check of that very step (it runs every 10 steps)
     assert report["message"].startswith("liquid: velocity is no longer finite at t = ")
-    assert report["step"] == 30 and report["time_s"] == pytest.approx(30 * 0.4652e-3,
-                                                                       rel=1e-3)
+    assert report["step"] == 30 and report["time_s"] == pytest.approx(30 * 0.45e-3,
+                                                                       rel=1e-12)
     assert "liquid: velocity is no longer finite" in proc.stderr
     assert not (tmp_path / "blown" / "summary.json").exists()
