@@ -267,7 +267,8 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--out", default=None, help="output directory (default: from case)")
     r.add_argument("--resume", action="store_true",
                    help="continue the unfinished run in the output directory from its "
-                        "last checkpoint")
+                        "last checkpoint, or extend a finished one to a later end (with "
+                        "--set run.periods=...)")
     r.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="set a case field by its dotted name, e.g. drive.u0=0.2 or "
                         "species[1].count=400 (repeatable; validated like the file)")

@@ -236,7 +236,8 @@ class Metrics:
         from solver.io.metrics import MetricsWriter
 
         self.count = int(state["count"])
-        self.writer = MetricsWriter.resume(self.run_dir.path, self.count)
+        self.writer = MetricsWriter.resume(self.run_dir.path, self.count,
+                                           attrs={"case": self.store["case"]})
         if state.get("initial") is not None:
             self.initial = np.asarray(state["initial"])
 

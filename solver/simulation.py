@@ -25,6 +25,11 @@ closes them, complete or not.
 One ``advance(n)`` call takes at most ``max_steps`` steps: between two calls signal
 handlers and watchdog threads run (compiled code holds the interpreter), so a bound keeps a
 run responsive however small its time step.
+
+With :attr:`Simulation.checkpoint_at_end` a run that reaches its stop time also takes its
+checkpoints there, before the final outputs, as a longer run would at that step (its
+schedules advanced past it, the final outputs not in its state): the run can then be
+extended, resuming from the end as from any checkpoint.
 """
 
 from __future__ import annotations
@@ -155,6 +160,8 @@ class Simulation:
         self.stop_reason: str | None = None
         self.final_outputs = True
         self.resumed = False
+        #: take the checkpoints at the stop time too (module docstring)
+        self.checkpoint_at_end = False
 
     def add_callback(self, name: str, func: Callable[[Simulation], None],
                      schedule: Schedule) -> None:
@@ -223,6 +230,10 @@ class Simulation:
                 for cb in self.checkpoints.values():
                     if cb.schedule.due(model):
                         cb.func(self)
+        if self.stop_reason == "stop_time" and self.checkpoint_at_end:
+            for cb in self.checkpoints.values():
+                cb.schedule.due(model)   # past this step, as in a run that goes on
+                cb.func(self)
         if self.final_outputs:
             for cb in self.callbacks.values():
                 if cb.final and not abs(model.time - cb.last_time) <= 0.5 * model.dt:

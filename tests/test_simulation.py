@@ -51,6 +51,58 @@ def test_step_schedule_and_order_of_events():
                    ("b", 40), ("ck", 40), ("b", 50)]      # no checkpoint at the stop time
 
 
+class _Out:
+    """A do-nothing output that logs its writes."""
+
+    def __init__(self, log: list, schedule) -> None:
+        self.log, self.schedule = log, schedule
+
+    def write(self, sim) -> None:
+        self.log.append(("out", sim.model.step_count))
+
+    def state(self) -> dict:
+        return {}
+
+    def restore(self, state: dict) -> None:
+        pass
+
+    def close(self, complete: bool) -> None:
+        pass
+
+
+def test_checkpoint_at_end_is_the_checkpoint_a_longer_run_takes_there():
+    """With checkpoint_at_end the stop time also gets the checkpoints, before the final
+    outputs (which a longer run would not write there) and with the schedules past it:
+    resumed to a later stop, the loop meets the events of the longer run, step for step."""
+    def events(stop_time: float, at_end: bool, resume_from: dict | None = None):
+        m, log, saved = Decay(), [], {}
+        if resume_from is not None:
+            m.time, m.step_count, m.y = resume_from["model"]
+        sim = Simulation(m, stop_time)
+        sim.checkpoint_at_end = at_end
+        sim.add_output("out", _Out(log, TimeInterval(0.015)))
+
+        def ck(s):
+            log.append(("ck", s.model.step_count))
+            saved.update(loop=s.loop_state(), model=(m.time, m.step_count, m.y))
+
+        sim.add_checkpoint("ck", ck, TimeInterval(0.01))
+        if resume_from is not None:
+            sim.restore_loop(resume_from["loop"])
+        sim.run()
+        return log, saved, m.y
+
+    longer, _, y_longer = events(0.06, False)
+    short, saved, _ = events(0.04, True)
+    # the end (step 40) gets its checkpoint, then the final output (the last was at 30)
+    assert short[-2:] == [("ck", 40), ("out", 40)] and saved["loop"]["ck"] > 0.04
+    assert events(0.04, False)[0][-1] == ("out", 40)             # without: no checkpoint
+    assert ("ck", 40) not in events(0.04, False)[0]
+    rest, _, y_rest = events(0.06, True, saved)
+    assert short[:-1] + rest == longer + [("ck", 60)]          # + the new end's checkpoint
+    assert y_rest == y_longer                                 # bit for bit
+
+
 def test_a_callback_stops_the_run_and_no_checkpoint_follows():
     m = Decay()
     sim = Simulation(m, stop_time=10.0)

@@ -21,8 +21,10 @@ Order of work, chosen so that a bad case writes nothing:
 6. the time loop: the kind's participants (progress, metrics, snapshots), the health
    check (stop requests, blow-ups), then checkpoints; the Simulation writes the initial
    and final outputs;
-7. on success rank 0 closes the files under their final names, writes ``summary.json``
-   and removes the checkpoint. Figures are drawn afterwards by whoever started the run
+7. on success rank 0 closes the files under their final names and writes
+   ``summary.json``; a run to a set end keeps a checkpoint at its end (taken before the
+   final outputs), from which ``--resume --set run.periods=...`` extends it, a settle
+   removes its last one. Figures are drawn afterwards by whoever started the run
    (``segsim run``), not by the ranks.
 """
 
@@ -462,13 +464,7 @@ def _run_case(case_path: str, out: str, comm: Communicator, resume: bool, ctx: R
     except ValueError as exc:   # the same on every rank: the set-up is deterministic
         raise InvalidCase(f"{label(case_path)}: {exc}") from None
     ctx.model = model
-    if resume:
-        if meta["dt"] != model.dt:   # e.g. another segsim version's default dt
-            raise InvalidCase(f"{label(case_path)}: run.dt: --resume: the checkpoint was run "
-                              f"with dt = {meta['dt']!r} s, this case now gives {model.dt!r} "
-                              "s (a default dt of another segsim version?); resume with the "
-                              "version that started it, or run without --resume to start "
-                              "again")
+    if resume:   # check_resume has compared the checkpoint's dt with the case's
         model.restore(ModelState(state.time, state.step_count, particles=state,
                                  liquid=rank_state.get("liquid"),
                                  coupling=rank_state.get("coupling")))
@@ -529,6 +525,10 @@ class CaseRun:
         self.loop_time = 0.0
         if self.root and self.resumed:
             errors.remove_error(run_dir.path)   # the reason the run stopped before: superseded
+            if run_dir.summary.is_file():   # a finished run extended from its last checkpoint
+                from solver.cases import run as run_mod
+
+                run_mod.reopen_output_dir(run_dir.path, case_path)
         elif self.root:
             from solver.cases import run as run_mod
 
@@ -539,6 +539,8 @@ class CaseRun:
                                  else None)
         self.health = Health(model, lambda: ctx.stop.signum or 0)
         self.sim = Simulation(model, spec.target_time, max_steps=model.max_steps_per_advance())
+        # a run to a set end keeps a checkpoint there, so that it can be extended
+        self.sim.checkpoint_at_end = not spec.run.settle
         self.snapshots: Snapshots | None = None
         self.metrics: Metrics | None = None
         self.at_rest: AtRest | None = None
@@ -633,8 +635,10 @@ class CaseRun:
         summary["n_snapshots"] = self.snapshots.count if self.snapshots else 0
         summary["wall_time_s"] = time.perf_counter() - wall_start
         write_json_atomic(self.run_dir.summary, summary)
-        # The run is complete: its checkpoint has nothing left to resume.
-        self.run_dir.checkpoint.unlink(missing_ok=True)
+        if not self.sim.checkpoint_at_end:
+            # A settle is complete: its last checkpoint (mid-run) has nothing to resume. A
+            # run to a set end keeps the one at its end, to be extended (--resume --set).
+            self.run_dir.checkpoint.unlink(missing_ok=True)
         when = (f"t/T = {model.time / spec.period:.3g}" if spec.period
                 else f"{model.time:.4g} s simulated")
         print(f"segsim: {spec.case.name}: {final['n_total']} particles, {when} in "

@@ -42,6 +42,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import signal
 import socket
 import subprocess
@@ -160,8 +161,31 @@ def _differing(a: Any, b: Any, path: str = "") -> list[str]:
     return [] if a == b else [path or "(top level)"]
 
 
-def check_resume(out_dir: Path, spec: CaseSpec, source: str) -> dict[str, Any]:
-    """Check that ``out_dir`` holds an unfinished run of this case to resume (read-only).
+#: The fields that say when a run ends: the only ones ``--resume`` may change (a finished
+#: run is extended, an unfinished one given another end).
+END_FIELDS = ("run.periods", "run.end_time")
+
+
+def _set_keys(overrides: dict[str, Any], fields: list[str]) -> list[str]:
+    """The ``--set`` items whose key names one of ``fields`` (``species[*].x`` names
+    ``species[1].x``), as ``KEY=VALUE``."""
+    hits = []
+    for key, value in overrides.items():
+        pattern = re.escape(key).replace(r"\[\*\]", r"\[\d+\]")
+        if any(re.fullmatch(pattern, f) for f in fields):
+            hits.append(f"{key}={value!r}")
+    return hits
+
+
+def check_resume(out_dir: Path, spec: CaseSpec, source: str,
+                 overrides: dict[str, Any] | None = None,
+                 file_spec: CaseSpec | None = None) -> dict[str, Any]:
+    """Check that ``out_dir`` holds a run of this case to resume (read-only): an unfinished
+    one from its last checkpoint, or a finished one (run to a set end, which keeps a
+    checkpoint there) to extend to the case's later end.
+
+    ``overrides`` and ``file_spec``: the ``--set`` items and the case file alone, so that a
+    case that differs from the checkpoint's only by a ``--set`` is refused naming it.
 
     Returns
     -------
@@ -170,48 +194,100 @@ def check_resume(out_dir: Path, spec: CaseSpec, source: str) -> dict[str, Any]:
     Raises
     ------
     CaseError
-        no checkpoint, an unreadable one, one of another case, or no unfinished
-        ``particles.h5.partial`` holding the snapshots written before it.
+        no checkpoint, an unreadable one, one of another case (a case may differ from the
+        checkpoint's in its end alone, :data:`END_FIELDS`), an end not after the
+        checkpoint, another time step, or no snapshot file holding the snapshots written
+        before the checkpoint.
     """
+    from solver.cases.setup import time_steps
+
     run_dir = RunDirectory(out_dir)
     checkpoint = run_dir.checkpoint
+    finished = run_dir.summary.is_file()
     if not checkpoint.is_file():
+        why = ("the run finished without keeping one at its end (a settle, or a run of an "
+               "earlier segsim), so it cannot be extended; run it again with the later end"
+               if finished else "the run never started, or stopped before its first "
+               "checkpoint; run without --resume to start it")
         raise CaseError(f"{source}: --resume: no checkpoint to resume from ({checkpoint} "
-                        "does not exist: the run finished, never started, or stopped before "
-                        "its first checkpoint; run without --resume to start it)")
+                        f"does not exist: {why})")
     try:
         meta = ckpt.read_checkpoint_meta(checkpoint)
     except ValueError as exc:
         raise CaseError(f"{source}: --resume: {exc}") from None
-    mine, digest = ckpt.case_identity(spec.physics())
-    if meta.get("case_hash") != digest:
-        try:
-            diff = _differing(json.loads(meta.get("case_physics", "{}")), spec.physics())
-        except ValueError:
-            diff = []
-        where = f" (differs in {', '.join(diff)})" if diff else ""
+    try:
+        stored = json.loads(meta["case_physics"])
+        diff = [d for d in _differing(stored, spec.physics()) if d not in END_FIELDS]
+    except (KeyError, ValueError):   # no readable identity: the digest alone decides
+        stored = None
+        diff = [] if meta.get("case_hash") == ckpt.case_identity(spec.physics())[1] \
+            else ["(the case's digest)"]
+    if diff:
+        where = f"differs in {', '.join(diff)}"
+        mine = None if file_spec is None or stored is None else \
+            [d for d in _differing(stored, file_spec.physics()) if d not in END_FIELDS]
+        if overrides and mine == []:   # the file is the checkpoint's case: --set is not
+            given = _set_keys(overrides, diff) or [f"{k}={v!r}" for k, v in overrides.items()]
+            raise CaseError(f"{source}: --resume: {' '.join(f'--set {g}' for g in given)} "
+                            f"makes the case another than the one checkpointed in "
+                            f"{checkpoint} ({where}); --resume may change only the end "
+                            f"({' or '.join(END_FIELDS)}): drop that --set, or give "
+                            "another --out")
         raise CaseError(f"{source}: --resume: {checkpoint} belongs to another case, "
-                        f"{meta.get('case_name', '?')!r}{where}; resume with the case file "
+                        f"{meta.get('case_name', '?')!r} ({where}); resume with the case file "
                         "it was run with, or give another --out")
-    partial = run_dir.partial(run_dir.particles)
-    if not partial.is_file():
-        raise CaseError(f"{source}: --resume: {partial} is missing, so the snapshots before "
+    at = float(meta["time"])
+    step = time_steps(spec)
+    dt = step[1] if step[1] is not None else step[0]
+    if not spec.target_time > at + 0.5 * dt:
+        when = f"t/T = {at / spec.period:.6g}" if spec.period else f"t = {at:.6g} s"
+        what = (f"the run finished at {when}: give a later end to extend it (--set "
+                f"{END_FIELDS[0] if spec.period else END_FIELDS[1]}=...)" if finished else
+                f"its checkpoint is at {when}, at or after the case's end")
+        raise CaseError(f"{source}: --resume: {what}")
+    if meta["dt"] != dt:
+        if stored is not None and _differing(stored, spec.physics()):   # the end moved
+            why = (" (the new end moves the liquid step, which is fitted to land on every "
+                   "output time and on the end); give an end that the checkpoint's step "
+                   "divides")
+        else:
+            why = (" (a default dt of another segsim version?); resume with the version "
+                   "that started it, or run without --resume to start again")
+        raise CaseError(f"{source}: run.dt: --resume: the checkpoint was run with dt = "
+                        f"{meta['dt']!r} s, this case now gives {dt!r} s{why}")
+    particles = run_dir.particles if finished else run_dir.partial(run_dir.particles)
+    if not particles.is_file():
+        raise CaseError(f"{source}: --resume: {particles} is missing, so the snapshots before "
                         f"the checkpoint are lost; run without --resume to start again")
     try:
-        n_written = len(snap.snapshot_times(partial))
+        n_written = len(snap.snapshot_times(particles))
     except Exception as exc:   # h5py raises OSError, KeyError, RuntimeError, ... on damage
         if "unable to lock file" in str(exc):
             # HDF5's own lock: a process still has it open (a run of an older segsim, which
             # took no run.lock; or one started by hand). Not damage: do not suggest a restart.
-            raise CaseError(f"{source}: --resume: {partial} is open in another process "
+            raise CaseError(f"{source}: --resume: {particles} is open in another process "
                             f"({exc}); is a run still writing into {out_dir}? Stop it first"
                             ) from None
-        raise CaseError(f"{source}: --resume: {partial} is unreadable ({exc}); run without "
+        raise CaseError(f"{source}: --resume: {particles} is unreadable ({exc}); run without "
                         "--resume to start again") from None
     if n_written < int(meta["n_snapshots"]):
-        raise CaseError(f"{source}: --resume: {partial} holds {n_written} snapshots, fewer "
+        raise CaseError(f"{source}: --resume: {particles} holds {n_written} snapshots, fewer "
                         f"than the {meta['n_snapshots']} written before the checkpoint")
     return meta
+
+
+def reopen_output_dir(out_dir: Path, case_path: str | os.PathLike[str]) -> None:
+    """A finished run's outputs back under their unfinished names, so that a run resumed
+    from its end checkpoint extends them as it would an unfinished run's: the snapshot
+    files renamed to ``.partial`` (the resumed writers cut them back to the checkpoint),
+    ``summary.json`` removed (written again at the end), the case copy replaced by the
+    case as run now (its later end). Call only after :func:`check_resume` accepted it."""
+    run_dir = RunDirectory(out_dir)
+    for path in (run_dir.particles, run_dir.field_snapshots):
+        if path.is_file():
+            os.replace(path, run_dir.partial(path))
+    run_dir.summary.unlink(missing_ok=True)
+    snap.write_text_atomic(run_dir.case_copy, Path(case_path).read_text(encoding="utf-8"))
 
 
 def prepare_output_dir(out_dir: Path, case_path: str | os.PathLike[str]) -> None:
@@ -281,14 +357,19 @@ def run_case_file(path: str | os.PathLike[str], ranks: int | None = None,
         return _busy(path, out_dir, busy, resume)
     try:
         if resume:
-            meta = check_resume(out_dir, spec, str(path))
+            meta = check_resume(out_dir, spec, f"{path} with --set" if overrides else str(path),
+                                overrides, file_spec)
             status = "resume"
         else:
             status = check_output_dir(out_dir, spec, str(path))
     except CaseError as exc:
         print(exc, file=sys.stderr)
         return EXIT_INVALID
-    if status == "resume":
+    if status == "resume" and RunDirectory(out_dir).summary.is_file():
+        print(f"segsim: extending the finished run of case {spec.case.name!r} from its end "
+              f"at t = {meta['time']:.6g} s (step {meta['step']}) to t = "
+              f"{spec.target_time:.6g} s", file=sys.stderr)
+    elif status == "resume":
         print(f"segsim: resuming case {spec.case.name!r} from its checkpoint at t = "
               f"{meta['time']:.6g} s (step {meta['step']})", file=sys.stderr)
     elif status == "rerun":

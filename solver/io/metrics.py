@@ -265,11 +265,14 @@ class MetricsWriter:
         self._arrays = {name: self._root[name] for name in growing}
 
     @classmethod
-    def resume(cls, directory: str | os.PathLike[str], count: int) -> MetricsWriter:
-        """Reopen an unfinished run's store to append after its first ``count`` times.
+    def resume(cls, directory: str | os.PathLike[str], count: int,
+               attrs: Mapping[str, Any] | None = None) -> MetricsWriter:
+        """Reopen a run's store to append after its first ``count`` times.
 
         Times written after the checkpoint a run resumes from (``count`` of them are
-        older) are dropped, so the resumed run writes them again, identically.
+        older) are dropped, so the resumed run writes them again, identically. The store
+        is marked not ``complete`` (a finished run's, extended, too) until :meth:`close`;
+        ``attrs`` replace root attributes (the case as run now, whose end may be later).
 
         Raises
         ------
@@ -292,6 +295,7 @@ class MetricsWriter:
             self._variables.update(BED_VARIABLES)
         growing = ["time", *(["t_over_T"] if "t_over_T" in g else []), *self._variables]
         self._root = zarr.open_group(str(self.path), mode="r+", zarr_format=3)
+        self._root.attrs.update({**dict(attrs or {}), "complete": False})
         self._arrays = {name: self._root[name] for name in growing}
         for a in self._arrays.values():
             a.resize((count, *a.shape[1:]))

@@ -10,7 +10,8 @@ nobody else spells a file name. Layout (docs/cli.md, "The output directory")::
       snapshots.h5[.partial]    particles and liquid fields (an oscillating-flow run)
       snapshots.xmf             its XDMF description, for ParaView
       metrics.zarr/             the segregation metrics (an oscillating-flow run)
-      checkpoint.h5             the last checkpoint (``.tmp`` while being written)
+      checkpoint.h5             the last checkpoint (``.tmp`` while being written); a run
+                                to a set end keeps one at its end, to be extended
       progress.json             how far the run is (rewritten while it runs; final at the end)
       summary.json              written last: its presence means the run finished
       error.json                why the last start did not finish (failed / interrupted)

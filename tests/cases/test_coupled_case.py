@@ -74,7 +74,11 @@ def test_outputs_of_a_finished_run(work):
     out = root / "ref"
     assert {"case.toml", "particles.h5", "summary.json", "metrics.zarr", "figures",
             "snapshots.h5", "snapshots.xmf"} <= {p.name for p in out.iterdir()}
-    assert not (out / "checkpoint.h5").exists()
+    # a run to a set end keeps a checkpoint there, to be extended from
+    from solver.io.checkpoint import read_checkpoint_meta
+
+    assert read_checkpoint_meta(out / "checkpoint.h5")["time"] == pytest.approx(0.054,
+                                                                              abs=1e-12)
     ds = xr.open_zarr(out / "metrics.zarr")
     assert set(ds.dims) == {"time", "species", "band", "x", "mode"}
     assert list(ds["species"].values) == ["S", "L"]
@@ -225,6 +229,56 @@ def test_killed_run_resumes_to_the_uninterrupted_metrics(work):
         last = sorted(a["snapshots"])[-1]
         assert np.array_equal(a[f"snapshots/{last}/liquid/velocity"][()],
                               b[f"snapshots/{last}/liquid/velocity"][()])
+
+
+@pytest.mark.mpi
+def test_a_finished_run_extended_equals_the_longer_run(work):
+    """Run to t/T = 0.2, then ``--resume --set run.periods=0.3``: the run continues from the
+    checkpoint it kept at its end and ends with the metrics and snapshots of the run made
+    to 0.3 at once (``ref``), bit for bit (its end, 36 ms, is a checkpoint time of the
+    longer run too, so both rebuild their lists there). A --resume whose --set changes
+    another field, or gives no later end, is refused naming it, and changes nothing."""
+    import h5py
+
+    root, env = work
+    out = root / "extended"
+    quick = ("--ranks", "1", "--out", "extended", "--set", "output.figures=False")
+    proc = segsim("run", "case.toml", *quick, "--set", "run.periods=0.2", cwd=root, env=env)
+    assert proc.returncode == 0, proc.stderr
+    assert (out / "summary.json").is_file() and (out / "checkpoint.h5").is_file()
+    assert read_metrics(out / "metrics.zarr")["time"].size == 5
+    before = {p.name: p.stat().st_mtime_ns for p in out.iterdir()}
+    proc = segsim("run", "case.toml", *quick, "--resume", "--set", "run.periods=0.3",
+                  "--set", "drive.u0=0.2", cwd=root, env=env)
+    assert proc.returncode == 2
+    assert "--resume: --set drive.u0=0.2 makes the case another than the one checkpointed" \
+        in proc.stderr and "(differs in drive.u0)" in proc.stderr, proc.stderr
+    assert "resume with the case file" not in proc.stderr    # the file is not to blame
+    proc = segsim("run", "case.toml", *quick, "--resume", "--set", "run.periods=0.2",
+                  cwd=root, env=env)
+    assert proc.returncode == 2 and "the run finished at t/T = 0.2: give a later end" in \
+        proc.stderr, proc.stderr
+    assert {p.name: p.stat().st_mtime_ns for p in out.iterdir()} == before
+
+    proc = segsim("run", "case.toml", *quick, "--resume", "--set", "run.periods=0.3",
+                  cwd=root, env=env)
+    assert proc.returncode == 0, proc.stderr
+    assert "extending the finished run of case 'tiny_flow' from its end at t = 0.036" in \
+        proc.stderr
+    got, want = read_metrics(out / "metrics.zarr"), read_metrics(root / "ref" / "metrics.zarr")
+    for name in ("time", *VARIABLES, *BED_VARIABLES):
+        assert np.array_equal(got[name], want[name], equal_nan=True), name
+    assert got["attrs"]["complete"] is True and got["attrs"]["case"]["run"]["periods"] == 0.3
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["resumed_from"]["time_s"] == pytest.approx(0.036, abs=1e-12)
+    assert summary["periods"] == pytest.approx(0.3, abs=1e-12)
+    assert "periods = 0.3" in (out / "case.toml").read_text()
+    for name in ("particles.h5", "snapshots.h5"):    # each snapshot once, as uninterrupted
+        with h5py.File(out / name) as a, h5py.File(root / "ref" / name) as b:
+            assert sorted(a["snapshots"]) == sorted(b["snapshots"])
+            for key in a["snapshots"]:
+                assert np.array_equal(a["snapshots"][key]["pos"][()],
+                                      b["snapshots"][key]["pos"][()])
 
 
 @pytest.mark.mpi

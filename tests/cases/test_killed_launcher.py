@@ -23,6 +23,7 @@ import numpy as np
 import pytest
 from tiny_case import tiny_case_toml
 
+from solver.io.checkpoint import read_checkpoint_meta
 from solver.io.rundir import RUN_LOCK
 from tests import proc_tree
 
@@ -132,8 +133,11 @@ def test_resume_after_the_kill_equals_the_uninterrupted_run(killed):
 
     proc, out, root = killed["resumed"], killed["out"], killed["root"]
     assert proc.returncode == 0, proc.stderr
-    assert not (out / RUN_LOCK).exists() and not (out / "checkpoint.h5").exists()
+    assert not (out / RUN_LOCK).exists()
     summary = json.loads((out / "summary.json").read_text())
+    # the checkpoint left is the one at the end, to extend the run from
+    assert read_checkpoint_meta(out / "checkpoint.h5")["time"] == pytest.approx(
+        summary["time_simulated_s"], abs=1e-12)
     assert summary["resumed_from"]["time_s"] == pytest.approx(FIRST_CHECKPOINT, abs=5e-4)
     got, want = xr.open_zarr(out / "metrics.zarr"), xr.open_zarr(root / "ref" / "metrics.zarr")
     assert dict(got.sizes) == dict(want.sizes) and got.sizes["time"] >= 2   # 0, 9 ms, end

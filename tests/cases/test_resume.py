@@ -249,7 +249,8 @@ def test_resume_with_a_missing_short_or_truncated_partial_file_exits_2(work):
 @pytest.mark.mpi
 def test_resume_with_another_time_step_exits_2(work):
     # As if the checkpoint came from a segsim whose default dt differed: the case file
-    # (default dt, same hash) now gives another step. Found by the worker, before it writes.
+    # (default dt, same hash) now gives another step. Found by check_resume, before anything
+    # is written.
     out = fresh_copy(work, "killed1", "otherdt")
     with h5py.File(out / CHECKPOINT, "r+") as f:
         dt = float(f.attrs["dt"])
