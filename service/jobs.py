@@ -8,14 +8,17 @@ case schema (:func:`solver.cases.schema.parse_case`), named by its content addre
 
     DATA/jobs/<id>.json       one record per submitted case or sweep (written atomically)
     DATA/cases/<id>/          a case: case.toml, run.log, out/ (metrics.zarr, figures/, ...)
-    DATA/cache/beds/          the settled beds, shared by every case
     DATA/sweeps/<id>/         a sweep: sweep.zarr, figures/, sweep.json
     DATA/bases/<sha>.toml     the base cases given inline with a sweep
+
+and the settled beds in the one bed cache that ``segsim run`` and sweeps use too
+(``$SEGSIM_CACHE``, else ``~/.cache/segsim``: :func:`solver.cases.beds.cache_root`).
 
 A case is run once whoever asks for it: a case finished by a sweep is finished for
 ``POST /cases`` too, and the other way round.
 
-Job states: ``queued`` (submitted, not started), ``running`` (with t/T and the ETA from the
+Job states: ``queued`` (submitted, not started), ``settling`` (its bed is being settled,
+with the settle's simulated time and ETA), ``running`` (with t/T and the ETA from the
 run's ``progress.json``), ``finished``, ``failed`` (with the reason), ``cancelled``, and
 ``interrupted`` — a job that was queued or running when the service stopped, resumable
 from its last checkpoint (``POST /cases/{id}/resume``).
@@ -53,6 +56,8 @@ ACTIVE = ("queued", "running")
 CLUSTER_VIEW_REFRESH_S = 1.0   # how old /health's view of the cluster may be
 UNREACHABLE = {"reachable": False, "address": None, "workers": 0, "mpi_slots": 0.0}
 STATES = ("queued", "running", "finished", "failed", "cancelled", "interrupted")
+#: What a view says of an active case whose bed is being settled (not a stored state).
+SETTLING = "settling"
 
 
 class Rejected(Exception):
@@ -131,7 +136,9 @@ class Service:
         self.settings = settings
         self.data = Path(settings.data).absolute()
         self.data.mkdir(parents=True, exist_ok=True)
-        self.places = Places(self.data / "cases", self.data / "cache")
+        from solver.cases.beds import cache_root
+
+        self.places = Places(self.data / "cases", cache_root().absolute())
         self.jobs = JobStore(self.data)
         self.client = None
         self._cluster = None
@@ -315,7 +322,12 @@ class Service:
             record = {"id": cid, "kind": "case", "state": T.case_state(d),
                       "reason": None, "submitted": None, "from_sweep": True}
         view = {k: v for k, v in record.items() if k != "spec"}
-        if record["state"] in ACTIVE and T.is_running(d):
+        settle = T.bed_settling(d, self.places.cache) if record["state"] in ACTIVE else None
+        if settle is not None:   # by its bed task, or by its own run before it starts
+            view["state"] = SETTLING
+            view["progress"] = {k: settle.get(k) for k in ("state", "time_s",
+                                                           "target_time_s", "eta_s")}
+        elif record["state"] in ACTIVE and T.is_running(d):
             view["state"] = "running"
         if view["state"] == "running":
             try:
@@ -438,8 +450,12 @@ class Service:
                 row = ds.isel(at)
                 cid = str(row["case_id"].values)
                 state = str(row["state"].values)
-                if state == "pending" and T.is_running(self.places.case_dir(cid)):
-                    state = "running"
+                if state == "pending":
+                    case_dir = self.places.case_dir(cid)
+                    if T.bed_settling(case_dir, self.places.cache) is not None:
+                        state = SETTLING
+                    elif T.is_running(case_dir):
+                        state = "running"
                 values = {}
                 for name in ds["case_id"].coords:
                     if name in dims or ds[name].dims == tuple(dims):

@@ -252,10 +252,10 @@ class Progress:
     """How far the run is: a tqdm bar on rank 0 (stderr) and ``progress.json``.
 
     In periods (t/T) when the case has a ``period``, else in seconds; ``show``: draw the
-    bar (rank 0). ``path`` (``progress.json``; None: none) holds time_s, t_over_T, the
-    target, steps, steps_per_s, eta_s, state ("running", then "finished" / "stopped" at
-    :meth:`close`) and updated_unix, for whoever follows the run from outside (a sweep,
-    the service).
+    bar (rank 0). ``path`` (``progress.json``; None: none; written with or without the
+    bar) holds time_s, t_over_T, the target, steps, steps_per_s, eta_s, state (``phase``:
+    "running", then "finished" / "stopped" at :meth:`close`) and updated_unix, for whoever
+    follows the run from outside (a sweep, the service).
     """
 
     def __init__(self, show: bool, target_time: float, period: float | None = None,
@@ -264,13 +264,14 @@ class Progress:
         self.period = period
         self.scale = period or 1.0
         self.target = target_time
+        self.total = target_time / self.scale
         self.phase = phase
         self.bar = None
         if show:
             from tqdm import tqdm
 
             shown = ("t/T {n:.2f}/{total:.2f}" if period else "t {n:.3f}/{total:.3f} s")
-            self.bar = tqdm(total=target_time / self.scale, file=sys.stderr,
+            self.bar = tqdm(total=self.total, file=sys.stderr,
                             unit="T" if period else "s", mininterval=PROGRESS_EVERY,
                             dynamic_ncols=True, desc=None if phase == "running" else phase,
                             bar_format="{l_bar}{bar}| " + shown +
@@ -283,18 +284,20 @@ class Progress:
 
     def update(self, t: float, steps: int, note: str = "") -> None:
         """Redraw (rate-limited) at model time ``t`` (s) after ``steps`` steps."""
-        if self.bar is None:
+        if self.bar is None and self.path is None:
             return
         now = time.perf_counter()
         if self._steps0 is None:
             self._steps0, self._t0, self._start = steps, now, t / self.scale
         rate = (steps - self._steps0) / max(now - self._t0, 1e-9)
-        self.bar.set_postfix_str(note or f"{rate:.1f} steps/s", refresh=False)
-        self.bar.update(min(t / self.scale, self.bar.total) - self.bar.n)
+        done = min(t / self.scale, self.total)
+        if self.bar is not None:
+            self.bar.set_postfix_str(note or f"{rate:.1f} steps/s", refresh=False)
+            self.bar.update(done - self.bar.n)
         # periods (or s) per second of wall time since this start (a resumed run counts
         # from its checkpoint)
-        speed = (self.bar.n - self._start) / max(now - self._t0, 1e-9)
-        eta = (self.bar.total - self.bar.n) / speed if speed > 0 else None
+        speed = (done - self._start) / max(now - self._t0, 1e-9)
+        eta = (self.total - done) / speed if speed > 0 else None
         self.last = {"state": self.phase, "time_s": t,
                      "t_over_T": t / self.period if self.period else None,
                      "target_time_s": self.target,
@@ -312,13 +315,13 @@ class Progress:
     def close(self, state: str | None = None) -> None:
         """Close the bar; with ``state`` ("finished", "stopped", "failed"), record it as
         the final state in ``progress.json`` (no ETA)."""
-        if self.bar is None:
-            return
-        self.bar.close()
+        if self.bar is not None:
+            self.bar.close()
+            self.bar = None
         if state is not None and self.last and self.path is not None:
             self.last.update(state=state, eta_s=0.0 if state == "finished" else None)
             self._write()
-        self.bar = None
+        self.path = None   # closed: nothing more to write
 
 
 class Health:

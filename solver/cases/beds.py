@@ -10,8 +10,14 @@ the case's rank count), so cases that differ only in the drive, the coupling or 
 output share one bed. The key is the sha256 of
 those fields as canonical JSON; the bed is stored as ``<key>.h5`` (the checkpoint
 format, :mod:`solver.io.checkpoint`) in the cache directory: ``$SEGSIM_CACHE/beds``, by
-default ``~/.cache/segsim/beds``. Written atomically, so concurrent runs that settle the
-same bed at the same time both end with a whole file.
+default ``~/.cache/segsim/beds``. ``segsim run``, sweeps and the service all keep their
+beds there (:func:`cache_root`), so a bed settled by one is found by the others.
+
+While a bed is settled, its settling process holds an ``flock`` on ``<key>.lock`` and
+rewrites ``<key>.progress.json`` (the ``progress.json`` fields of a run, state "settling
+the bed": simulated time, target, ETA), so that a sweep or the service can show the
+settle (:func:`settle_progress`), and a second process that needs the same bed meanwhile
+waits for it rather than settling it again. The bed is written atomically.
 """
 
 from __future__ import annotations
@@ -35,11 +41,52 @@ if TYPE_CHECKING:
     from solver.parallel.comm import Communicator
 
 
-def cache_dir() -> Path:
-    """Where settled beds are kept: ``$SEGSIM_CACHE/beds`` or ``~/.cache/segsim/beds``."""
+#: What a settle's progress file says it is doing (its ``state``).
+SETTLING = "settling the bed"
+#: Seconds between two looks at the lock of a bed another process is settling.
+LOCK_POLL = 0.5
+
+
+def cache_root() -> Path:
+    """The one cache of ``segsim run``, sweeps and the service: ``$SEGSIM_CACHE``, else
+    ``~/.cache/segsim``; the settled beds are in its ``beds/``."""
     root = os.environ.get("SEGSIM_CACHE")
-    base = Path(root) if root else Path.home() / ".cache" / "segsim"
-    return base / "beds"
+    return Path(root) if root else Path.home() / ".cache" / "segsim"
+
+
+def cache_dir(root: str | os.PathLike[str] | None = None) -> Path:
+    """Where settled beds are kept: ``root``/beds, by default :func:`cache_root`/beds."""
+    return (Path(root) if root is not None else cache_root()) / "beds"
+
+
+def _progress_path(path: Path) -> Path:
+    return path.with_name(f"{path.stem}.progress.json")
+
+
+def settle_progress(key: str, root: str | os.PathLike[str] | None = None
+                    ) -> dict[str, Any] | None:
+    """How far the settle of bed ``key`` in the cache at ``root`` is (its progress file:
+    ``state`` "settling the bed", ``time_s``, ``target_time_s``, ``eta_s``, ...) while a
+    process settles it now (holds its lock); None when none does."""
+    import fcntl
+
+    bed = cache_dir(root) / f"{key}.h5"
+    lock = bed.with_suffix(".lock")
+    try:
+        fd = os.open(lock, os.O_RDONLY)
+    except OSError:   # never settled here
+        return None
+    try:
+        fcntl.flock(fd, fcntl.LOCK_SH | fcntl.LOCK_NB)
+        return None   # nobody holds it: no settle going on (a progress file is stale)
+    except BlockingIOError:
+        pass
+    finally:
+        os.close(fd)   # closing drops the lock if we took it
+    try:
+        return json.loads(_progress_path(bed).read_text(encoding="utf-8"))
+    except (OSError, ValueError):   # not written yet, or being replaced
+        return {"state": SETTLING}
 
 
 def bed_identity(spec: CaseSpec) -> dict[str, Any]:
@@ -99,13 +146,14 @@ def settle_bed(spec: CaseSpec, grid: PeriodicGrid,
 
 
 def settled_bed(spec: CaseSpec, grid: PeriodicGrid, comm: Communicator | None = None,
-                progress: Callable[[float, int, str], None] | None = None
-                ) -> tuple[DemState | None, bool]:
+                bar: bool = False) -> tuple[DemState | None, bool]:
     """The case's settled bed from the cache, or settled now and cached (collective).
 
     A bed is always settled on rank 0 alone (the others wait), so that it is the same
-    whichever rank count first needed it. Returns (state on rank 0, None elsewhere; True
-    if it came from the cache).
+    whichever rank count first needed it; meanwhile rank 0 holds the bed's lock and keeps
+    its progress file (module docstring), and with ``bar`` says so on stderr and draws a
+    progress bar. Returns (state on rank 0, None elsewhere; True if it came from the
+    cache, also after waiting for another process that was settling it).
     """
     from solver.io import checkpoint as ckpt
 
@@ -125,7 +173,7 @@ def settled_bed(spec: CaseSpec, grid: PeriodicGrid, comm: Communicator | None = 
     state, outcome = None, ("ok", "")
     if rank == 0:
         try:
-            state = settle_bed(spec, grid, progress)
+            state, cached = _settle_and_cache(spec, grid, path, bar)
         except ValueError as exc:          # the mix does not fit: every rank must hear
             outcome = ("invalid", str(exc))
         except Exception as exc:            # re-raised on every rank below
@@ -140,14 +188,56 @@ def settled_bed(spec: CaseSpec, grid: PeriodicGrid, comm: Communicator | None = 
         raise ValueError(outcome[1])
     if outcome[0] == "failed":
         raise RuntimeError(f"settling the bed failed on rank 0: {outcome[1]}")
-    if rank == 0:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        # a unique temporary name per writer, then an atomic rename (module docstring)
-        ckpt.write_checkpoint(path.with_name(f"{path.stem}.{os.getpid()}.h5"), state,
-                              {"bed_identity": json.dumps(bed_identity(spec),
-                                                          sort_keys=True)})
-        os.replace(path.with_name(f"{path.stem}.{os.getpid()}.h5"), path)
-    return state, False
+    return state, bool(cached)
+
+
+def _settle_and_cache(spec: CaseSpec, grid: PeriodicGrid, path: Path, bar: bool
+                      ) -> tuple[DemState, bool]:
+    """Rank 0: settle the bed into ``path`` under its lock, with its progress file; if
+    another process settled it while this one waited for the lock, read that one (True)."""
+    import fcntl
+    import sys
+    import time
+
+    from solver.io import checkpoint as ckpt
+    from solver.outputs import Progress
+
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd = os.open(path.with_suffix(".lock"), os.O_RDWR | os.O_CREAT, 0o644)
+    try:
+        waited = False
+        while True:   # released by the kernel if its holder dies: no wait outlives it
+            try:
+                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+                break
+            except BlockingIOError:
+                if bar and not waited:
+                    print(f"segsim: {SETTLING}: another process is settling it into "
+                          f"{path}; waiting for it", file=sys.stderr, flush=True)
+                waited = True
+                time.sleep(LOCK_POLL)
+        if path.is_file():
+            return ckpt.read_checkpoint(path)[0], True
+        max_time = (spec.bed or BedSection()).max_time
+        if bar:
+            print(f"segsim: {SETTLING}: none cached as {path.name} in {path.parent}; DEM "
+                  f"only, to rest or {max_time:g} s of simulated time", file=sys.stderr,
+                  flush=True)
+        progress = Progress(bar, max_time, path=_progress_path(path), phase=SETTLING)
+        progress.update(0.0, 0)   # on file (and drawn) from the start, before a first check
+        try:
+            state = settle_bed(spec, grid, progress.update)
+        finally:
+            progress.close()
+            _progress_path(path).unlink(missing_ok=True)
+        # a unique temporary name per writer, then an atomic rename
+        tmp = path.with_name(f"{path.stem}.{os.getpid()}.h5")
+        ckpt.write_checkpoint(tmp, state, {"bed_identity": json.dumps(bed_identity(spec),
+                                                                      sort_keys=True)})
+        os.replace(tmp, path)
+        return state, False
+    finally:
+        os.close(fd)   # drops the lock
 
 
 def main(argv: list[str] | None = None) -> int:

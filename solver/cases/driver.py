@@ -225,12 +225,7 @@ class OscillatingFlow(CaseKind):
     def first_particles(self, spec, grid, comm, inserted):
         from solver.cases import beds
 
-        progress = Progress(comm.Get_rank() == 0, spec.bed.max_time if spec.bed else 1.0,
-                            phase="settling the bed")
-        try:
-            bed, cached = beds.settled_bed(spec, grid, comm, progress=progress.update)
-        finally:
-            progress.close()
+        bed, cached = beds.settled_bed(spec, grid, comm, bar=comm.Get_rank() == 0)
         rank0_print(comm, f"segsim: settled bed {'from the cache' if cached else 'made'} "
                           f"({beds.cache_dir()})")
         return comm.bcast(bed, root=0)

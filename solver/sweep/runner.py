@@ -4,7 +4,7 @@ consolidated store and its figures.
 The graph (docs/sweeps.md):
 
 - one **bed task** (:func:`tasks.settle_bed_task`, 1 slot) per distinct settled bed that
-  is not in the sweep's cache yet: the cases of one mix and density share it, whatever
+  is not in the bed cache yet: the cases of one mix and density share it, whatever
   their period or drive;
 - one **case task** (:func:`tasks.run_case_task`) per case not finished yet, depending on
   its bed task and asking for ``ranks`` units of the worker resource ``MPI_SLOTS``, so it
@@ -23,7 +23,9 @@ The output directory::
 
     DIR/sweep.toml   the sweep file          DIR/sweep.zarr   the consolidated store
     DIR/sweep.json   the last run's summary  DIR/figures/     segregation index per axis
-    DIR/cache/beds/  the settled beds        DIR/cases/<id>/  each case (tasks module)
+    DIR/cases/<id>/  each case (tasks module)
+
+and the settled beds in the one bed cache (:class:`Places`).
 """
 
 from __future__ import annotations
@@ -80,22 +82,29 @@ class SweepResult:
 
 @dataclass(frozen=True)
 class Places:
-    """Where a sweep's cases and settled beds live: by default inside its directory
-    (``DIR/cases``, ``DIR/cache``); a service shares one of each between all its sweeps
-    and single cases, so that a case is run once whoever asks for it."""
+    """Where a sweep's cases and settled beds live: by default its cases inside its
+    directory (``DIR/cases``) and its beds in the one cache of ``segsim run``, sweeps and
+    the service (:func:`solver.cases.beds.cache_root`: ``$SEGSIM_CACHE``, else
+    ``~/.cache/segsim``), so that a bed settled by any of them is settled once; a service
+    shares one case directory between all its sweeps and single cases, so that a case is
+    run once whoever asks for it."""
 
     cases: Path
     cache: Path
 
     @classmethod
     def inside(cls, out_dir: Path) -> Places:
-        return cls(out_dir / "cases", out_dir / "cache")
+        from solver.cases.beds import cache_root
+
+        return cls(out_dir / "cases", cache_root().absolute())
 
     def case_dir(self, case_id: str) -> Path:
         return self.cases / case_id
 
     def bed_cached(self, key: str) -> bool:
-        return (self.cache / "beds" / f"{key}.h5").is_file()
+        from solver.cases.beds import cache_dir
+
+        return (cache_dir(self.cache) / f"{key}.h5").is_file()
 
 
 def case_dir(out_dir: Path, case: SweepCase) -> Path:
@@ -109,7 +118,10 @@ def submit_case(client, case: SweepCase, places: Places, retries: int,
     already in ``beds``, which is updated): the case task's future, keyed
     ``segsim-case-<id>``."""
     toml = dump_toml(case.data)
-    (places.case_dir(case.case_id) / T.STOP).unlink(missing_ok=True)   # an old request
+    d = places.case_dir(case.case_id)
+    (d / T.STOP).unlink(missing_ok=True)   # an old request
+    d.mkdir(parents=True, exist_ok=True)
+    (d / T.BED).write_text(case.bed_key, encoding="utf-8")   # whose settle to follow
     if case.bed_key not in beds and not places.bed_cached(case.bed_key):
         beds[case.bed_key] = client.submit(
             T.settle_bed_task, toml, str(places.cache),
@@ -169,12 +181,44 @@ def prepare(sweep: Sweep, out_dir: Path) -> None:
         S.create_store(out_dir, sweep)
 
 
-class _Follow:
-    """Progress on stderr: cases done of all, and t/T of each running case (from its
-    ``progress.json``), redrawn every ``every`` seconds by a daemon thread."""
+def progress_parts(running: dict[str, Path], cache: Path) -> list[str]:
+    """What a sweep's progress bar shows beside its count of cases done: each settle of a
+    bed going on, once per bed, from its progress file (``bed 3fa2c1 settling
+    0.12/0.30s``), then how far each running case is, from its ``progress.json``
+    (``8d0e44 1.20/5.60T``). ``running``: case id -> case directory of the cases not
+    ended; ``cache``: the bed cache."""
+    import json
 
-    def __init__(self, enabled: bool, total: int, running: dict[str, Path], every: float = 2.0):
-        self.running, self.every, self.bar = running, every, None
+    from solver.cases.beds import settle_progress
+
+    settles: dict[str, str] = {}
+    parts = []
+    for cid, d in list(running.items()):
+        key = T.bed_of(d)
+        if key is not None and key not in settles:
+            p = settle_progress(key, cache)
+            if p is not None:
+                done = (f" {p['time_s']:.2f}/{p['target_time_s']:.2f}s"
+                        if "time_s" in p else "")
+                settles[key] = f"bed {key[:6]} settling{done}"
+        try:
+            p = json.loads(T.run_dir(d).progress.read_text(encoding="utf-8"))
+            if p.get("t_over_T") is None:   # a steady drive has no period
+                parts.append(f"{cid[:6]} {p['time_s']:.2f}/{p['target_time_s']:.2f}s")
+            else:
+                parts.append(f"{cid[:6]} {p['t_over_T']:.2f}/{p['target_t_over_T']:.2f}T")
+        except (OSError, ValueError, KeyError):
+            continue
+    return [*settles.values(), *parts]
+
+
+class _Follow:
+    """Progress on stderr: cases done of all, beds being settled and t/T of each running
+    case (:func:`progress_parts`), redrawn every ``every`` seconds by a daemon thread."""
+
+    def __init__(self, enabled: bool, total: int, running: dict[str, Path], cache: Path,
+                 every: float = 2.0):
+        self.running, self.cache, self.every, self.bar = running, cache, every, None
         self._stop = threading.Event()
         if enabled and total:
             from tqdm import tqdm
@@ -184,21 +228,9 @@ class _Follow:
             threading.Thread(target=self._loop, daemon=True, name="sweep-progress").start()
 
     def _loop(self) -> None:
-        import json
-
         while not self._stop.wait(self.every):
-            parts = []
-            for cid, d in list(self.running.items()):
-                try:
-                    p = json.loads(T.run_dir(d).progress.read_text(encoding="utf-8"))
-                    if p.get("t_over_T") is None:   # a steady drive has no period
-                        parts.append(f"{cid[:6]} {p['time_s']:.2f}/{p['target_time_s']:.2f}s")
-                    else:
-                        parts.append(f"{cid[:6]} {p['t_over_T']:.2f}/"
-                                     f"{p['target_t_over_T']:.2f}T")
-                except (OSError, ValueError, KeyError):
-                    continue
             if self.bar is not None:
+                parts = progress_parts(self.running, self.cache)
                 self.bar.set_postfix_str(" ".join(parts[:4]), refresh=True)
 
     def done(self, line: str) -> None:
@@ -308,7 +340,7 @@ def _run(sweep: Sweep, out: Path, places: Places, client, todo: list[SweepCase],
     if not futures:
         return len(beds), False
     running = {c.case_id: places.case_dir(c.case_id) for c in todo}
-    follow = _Follow(progress, len(todo), running)
+    follow = _Follow(progress, len(todo), running, places.cache)
     interrupted = False
     try:
         for fut in as_completed(list(futures)):

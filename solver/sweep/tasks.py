@@ -46,6 +46,8 @@ LOG = "run.log"
 CASE = CASE_COPY
 #: The run's output directory inside the case directory.
 OUT = "out"
+#: The key of the settled bed the case starts from (written when the case is submitted).
+BED = "bed.key"
 #: Seconds a task waits for the lock of a run still stopping elsewhere before it gives up
 #: (and is retried).
 LOCK_WAIT = 120.0
@@ -112,6 +114,26 @@ def case_state(case_dir: str | os.PathLike[str]) -> str:
     "interrupted" (a checkpoint to resume from), "failed" (an ``error.json`` and no
     checkpoint), or "pending"."""
     return run_dir(case_dir).state()
+
+
+def bed_of(case_dir: str | os.PathLike[str]) -> str | None:
+    """The key of the settled bed the case in ``case_dir`` starts from (None: submitted
+    without it)."""
+    try:
+        return (Path(case_dir) / BED).read_text(encoding="utf-8").strip() or None
+    except OSError:
+        return None
+
+
+def bed_settling(case_dir: str | os.PathLike[str], cache_root: str | os.PathLike[str]
+                 ) -> dict[str, Any] | None:
+    """The progress of the settle of the case's bed (:func:`solver.cases.beds.
+    settle_progress`: state, time_s, target_time_s, eta_s) while a process settles it in
+    the cache at ``cache_root`` — the sweep's bed task, or the case's own run — else None."""
+    from solver.cases.beds import settle_progress
+
+    key = bed_of(case_dir)
+    return None if key is None else settle_progress(key, cache_root)
 
 
 def same_case(case_dir: Path, case_toml: str) -> bool:

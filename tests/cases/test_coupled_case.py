@@ -59,6 +59,8 @@ def work(tmp_path_factory) -> tuple[Path, dict[str, str]]:
     env = {**os.environ, "SEGSIM_CACHE": str(root / "cache")}
     proc = segsim("run", "case.toml", "--ranks", "1", "--out", "ref", cwd=root, env=env)
     assert proc.returncode == 0, proc.stderr
+    # the settle is shown from its start, before the bar's first step
+    assert "segsim: settling the bed: none cached as" in proc.stderr
     assert "settled bed made" in proc.stderr
     killed = {**env, "PYTHONPATH": str(root / "hook")}
     proc = segsim("run", "case.toml", "--ranks", "1", "--out", "killed", cwd=root, env=killed)

@@ -63,7 +63,20 @@ def test_a_case_runs_once_and_its_metrics_are_the_store(make_client, tmp_path):
     cid = r.json()["id"]
     again = client.post("/cases", json=tiny_case(output={"figures": True}))
     assert again.status_code == 200 and again.json()["id"] == cid
-    wait_for(lambda: _state(client, cid) in ("finished", "failed"), 240, "the case")
+    views = []
+
+    def ended() -> bool:
+        views.append(client.get(f"/cases/{cid}").json())
+        return views[-1]["state"] in ("finished", "failed")
+
+    wait_for(ended, 240, "the case", every=0.1)
+    # the module's bed cache is empty: the case shows its bed being settled, with how far
+    # the settle is (then it runs), not "queued" throughout
+    settling = [v for v in views if v["state"] == "settling"]
+    assert settling, [v["state"] for v in views]
+    assert all(set(v["progress"]) == {"state", "time_s", "target_time_s", "eta_s"}
+               for v in settling)
+    assert any(v["progress"]["target_time_s"] == 0.3 for v in settling)   # bed.max_time
     view = client.get(f"/cases/{cid}").json()
     assert view["state"] == "finished", view
     assert view["ranks"] == default_ranks()   # what segsim run takes (no SEGSIM_RANKS)

@@ -24,7 +24,7 @@ import pytest
 
 from solver.cases.schema import default_ranks
 from solver.io.metrics import VARIABLES, read_metrics
-from tests.cases.tiny_case import tiny_case
+from tests.cases.tiny_case import tiny_case, tiny_case_toml
 from tests.dask_processes import Cluster, start, stop
 from tests.service.conftest import wait_for
 
@@ -79,39 +79,51 @@ def _finished(url: str, path: str, timeout: float = 300) -> dict:
     return view
 
 
-def test_one_case_gives_one_result_over_http_in_a_sweep_and_directly(server, tmp_path):
-    """The same case, none of them told a rank count: over HTTP, as a one-case ``segsim
-    sweep`` (its own local cluster: a task key of the service's scheduler is not shared)
-    and as a direct ``segsim run``: each runs on the same ranks (2, capped at the cores)
-    and gives the same metrics, bit for bit."""
+def test_one_case_gives_one_result_directly_in_a_sweep_and_over_http(server, tmp_path):
+    """The same case, none of them told a rank count: a direct ``segsim run``, a one-case
+    ``segsim sweep`` (its own local cluster: a task key of the service's scheduler is not
+    shared) and the service each run it on the same ranks (2, capped at the cores) and
+    give the same metrics, bit for bit. All three keep their beds in the one cache
+    (``SEGSIM_CACHE``, here this module's): the bed the direct run settles, the sweep and
+    the service take from it, without a bed task."""
     url, data, _ = server
+    cache = Path(os.environ["SEGSIM_CACHE"]) / "beds"
+    (tmp_path / "case.toml").write_text(tiny_case_toml(output={"figures": True}))
+    proc = subprocess.run([sys.executable, "-m", "solver.cli", "run", "case.toml",
+                           "--out", "direct"], cwd=tmp_path, capture_output=True,
+                          text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr
+    assert "settled bed made" in proc.stderr
+    beds = sorted(cache.glob("*.h5"))
+    assert len(beds) == 1
+
+    (tmp_path / "one.toml").write_text('[sweep]\nname = "one"\nbase = "case.toml"\n'
+                                       '[[point]]\n"run.seed" = 2\n', encoding="utf-8")
+    proc = subprocess.run([sys.executable, "-m", "solver.cli", "sweep", "one.toml",
+                           "--out", "sweep"], cwd=tmp_path, capture_output=True,
+                          text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert json.loads((tmp_path / "sweep" / "sweep.json").read_text())["bed_tasks"] == 0
+    (swept,) = (tmp_path / "sweep" / "cases").iterdir()
+    assert "settled bed from the cache" in (swept / "run.log").read_text()
+
     r = httpx.post(f"{url}/cases", json=tiny_case(output={"figures": True}), timeout=30)
     assert r.status_code == 202, r.text
     cid = r.json()["id"]
+    assert cid == swept.name                            # one content address
     _finished(url, f"/cases/{cid}")
+    assert "settled bed from the cache" in (data / "cases" / cid / "run.log").read_text()
+    assert sorted(cache.glob("*.h5")) == beds           # settled once for all three
     got = httpx.get(f"{url}/cases/{cid}/metrics", timeout=30).json()
-    case_toml = data / "cases" / cid / "case.toml"
-    env = {**os.environ, "SEGSIM_CACHE": str(tmp_path / "cache")}
 
-    proc = subprocess.run([sys.executable, "-m", "solver.cli", "run", str(case_toml),
-                           "--out", str(tmp_path / "direct")], capture_output=True,
-                          text=True, timeout=300, env=env)
-    assert proc.returncode == 0, proc.stderr
-    (tmp_path / "one.toml").write_text(f'[sweep]\nname = "one"\nbase = "{case_toml}"\n'
-                                       '[[point]]\n"run.seed" = 2\n', encoding="utf-8")
-    proc = subprocess.run([sys.executable, "-m", "solver.cli", "sweep",
-                           str(tmp_path / "one.toml"), "--out", str(tmp_path / "sweep")],
-                          capture_output=True, text=True, timeout=300, env=env)
-    assert proc.returncode == 0, proc.stderr[-3000:]
-    swept = tmp_path / "sweep" / "cases" / cid / "out"   # the same content address
     direct = read_metrics(tmp_path / "direct" / "metrics.zarr")
     assert got["coords"]["time"]["data"] == direct["time"].tolist()
     for name in VARIABLES:
         np.testing.assert_array_equal(np.array(got["variables"][name]["data"], dtype=float),
                                       direct[name], err_msg=name)
-        np.testing.assert_array_equal(read_metrics(swept / "metrics.zarr")[name],
+        np.testing.assert_array_equal(read_metrics(swept / "out" / "metrics.zarr")[name],
                                       direct[name], err_msg=name)
-    for out in (data / "cases" / cid / "out", swept, tmp_path / "direct"):
+    for out in (data / "cases" / cid / "out", swept / "out", tmp_path / "direct"):
         assert json.loads((out / "summary.json").read_text())["ranks"] == default_ranks()
 
 

@@ -66,7 +66,9 @@ def test_the_graph_shares_one_bed_per_mix(finished):
     assert result.ok, result.results
     assert result.case_tasks == 4
     assert result.bed_tasks == 2          # 2 mixes; both periods start from each
-    assert len(list((out / "cache" / "beds").glob("*.h5"))) == 2
+    # in the one bed cache (this module's SEGSIM_CACHE), not in the sweep's directory
+    assert len(list((Path(os.environ["SEGSIM_CACHE"]) / "beds").glob("*.h5"))) == 2
+    assert not (out / "cache").exists()
     # and the cases of one mix did start from the same grains
     by_mix = {}
     for case in sweep.cases:
