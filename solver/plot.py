@@ -299,6 +299,21 @@ def plot_run(out: str | os.PathLike[str]) -> list[Path]:
 
 
 # ---------------------------------------------------------------------- sweeps
+def _unit_suffix(coord: Any) -> str:
+    """" m/s" for a coordinate with units, "" without (or for "1")."""
+    units = coord.attrs.get("units")
+    return "" if units in (None, "1") else f" {units}"
+
+
+def axis_label(coord: Any) -> str:
+    """The label of a sweep axis: the case field it sets and its units, from the store's
+    coordinate attributes (``drive.u0 (m/s)``; ``mix.large_fraction`` for a number of
+    units "1")."""
+    field = coord.attrs.get("long_name", coord.name)
+    units = _unit_suffix(coord).strip()
+    return f"{field} ({units})" if units else str(field)
+
+
 def figure_sweep_axis(ds: Any, dim: str, figdir: Path) -> Path:
     """``sweep_<dim>.png``: the final segregation index (and its value at t = 0, dashed)
     against one axis of a sweep, a line for each combination of the other axes."""
@@ -313,16 +328,15 @@ def figure_sweep_axis(ds: Any, dim: str, figdir: Path) -> Path:
     fig = Figure(figsize=(6.0, 4.0), layout="constrained")
     ax = fig.subplots()
     for j, combo in enumerate(combos):
-        label = ", ".join(f"{d} = {ds[d].values[i]:g}" if ds[d].dtype.kind in "fi"
-                          else f"{d} = {ds[d].values[i]}"
+        label = ", ".join(f"{d} = {ds[d].values[i]:g}{_unit_suffix(ds[d])}"
+                          if ds[d].dtype.kind in "fi" else f"{d} = {ds[d].values[i]}"
                           for d, i in zip(others, combo, strict=True)) or "final"
         colour = COLOURS[j % len(COLOURS)] if len(combos) <= len(COLOURS) else None
         line = ax.plot(pos, final[:, j], "o-", color=colour, label=label)[0]
         ax.plot(pos, initial[:, j], "--", color=line.get_color(), alpha=0.6, linewidth=0.8)
     if not numeric:
         ax.set_xticks(pos, [str(v) for v in x])
-    field = ds[dim].attrs.get("long_name", dim)
-    ax.set_xlabel(f"{dim} ({field})" if field != dim else dim)
+    ax.set_xlabel(axis_label(ds[dim]))
     ax.set_ylabel("segregation index (1)")
     n_done = int((ds["state"].values == "finished").sum())
     ax.set_title(f"at the end of each case (dashed: t = 0); {n_done} of "

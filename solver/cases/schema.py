@@ -526,6 +526,57 @@ def check_case(spec: CaseSpec, ranks: int | None = None) -> list[tuple[str, str]
     return problems
 
 
+# ---------------------------------------------------------------------- units
+def _inner_model(annotation: Any) -> type[BaseModel] | None:
+    """The pydantic model inside a field's annotation (list[X], X | None, Annotated)."""
+    stack = [annotation]
+    while stack:
+        t = stack.pop()
+        if isinstance(t, type) and issubclass(t, BaseModel):
+            return t
+        stack.extend(getattr(t, "__args__", ()))
+        origin = getattr(t, "__origin__", None)
+        if origin is not None:
+            stack.append(origin)
+    return None
+
+
+#: The unit symbols a field description may give in parentheses, "(kg/m³)", "(m²/s)".
+_UNIT = re.compile(r"\(((?:kg|m|s|N|J|Pa|K|W|Hz|rad)[²³]?(?:[/·](?:kg|m|s|N|J|Pa|K|W|Hz|rad)"
+                   r"[²³]?)*)\)")
+
+
+def _field_units() -> dict[str, str]:
+    """Every numeric case field by dotted name (``species[*].density`` for the entries of
+    an array of tables), with its units: the first SI unit its description gives in
+    parentheses, else "1" (a number without units: a count, a ratio, t/T)."""
+    table: dict[str, str] = {}
+
+    def walk(model: type[BaseModel], prefix: str) -> None:
+        for name, info in model.model_fields.items():
+            inner = _inner_model(info.annotation)
+            kind = str(info.annotation)
+            if inner is not None:
+                walk(inner, f"{prefix}{name}{'[*]' if 'list' in kind else ''}.")
+            elif re.search(r"\b(float|int)\b", kind) and "list" not in kind:
+                m = _UNIT.search(info.description or "")
+                table[f"{prefix}{name}"] = m.group(1) if m else "1"
+
+    walk(CaseSpec, "")
+    return table
+
+
+#: The units of every case field (:func:`field_units`), from this schema's descriptions.
+FIELD_UNITS = _field_units()
+
+
+def field_units(field: str) -> str | None:
+    """The units of the case field ``field`` by its dotted name (``drive.u0`` -> "m/s",
+    ``species[1].density`` or ``species[*].density`` -> "kg/m³", ``contact.friction`` ->
+    "1"); None for a name that is no case field."""
+    return FIELD_UNITS.get(re.sub(r"\[(\d+|\*)\]", "[*]", field))
+
+
 # ---------------------------------------------------------------------- messages
 def _model_at(loc: tuple[int | str, ...]) -> type[BaseModel] | None:
     """The pydantic model that holds the field at ``loc`` (for 'allowed fields' hints)."""
@@ -536,19 +587,7 @@ def _model_at(loc: tuple[int | str, ...]) -> type[BaseModel] | None:
         field = model.model_fields.get(part)
         if field is None:
             return None
-        ann = field.annotation
-        # list[X] / X | None / Annotated: find the BaseModel inside.
-        model = None
-        stack = [ann]
-        while stack:
-            t = stack.pop()
-            if isinstance(t, type) and issubclass(t, BaseModel):
-                model = t
-                break
-            stack.extend(getattr(t, "__args__", ()))
-            origin = getattr(t, "__origin__", None)
-            if origin is not None:
-                stack.append(origin)
+        model = _inner_model(field.annotation)
     return model
 
 

@@ -64,6 +64,7 @@ from solver.cases.schema import (
     apply_overrides,
     case_ranks,
     expand_every,
+    field_units,
     format_errors,
     parse_case,
     read_case_data,
@@ -220,6 +221,13 @@ def _large_fraction(spec: CaseSpec, value: Any, where: str) -> dict[str, Any]:
     small = 1 - large
     return {f"species[{large}].count": round(value * total / vol[large]),
             f"species[{small}].count": round((1.0 - value) * total / vol[small])}
+
+
+def axis_units(field_name: str) -> str | None:
+    """The units of a sweep axis' field (``drive.u0`` -> "m/s"): a case field's from the
+    case schema's one table (:data:`~solver.cases.schema.FIELD_UNITS`), "1" for the mix's
+    large fraction; None for a field without (a string or a switch)."""
+    return "1" if field_name == LARGE_FRACTION else field_units(field_name)
 
 
 def expand(field_name: str, value: Any, data: dict[str, Any], spec: CaseSpec, where: str

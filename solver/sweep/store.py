@@ -7,7 +7,9 @@ or ``point`` for a list of points)::
                               (dimension -> case field), base (case name), sweep_file
                               (its text), segsim_version, created (UTC), layout_fixed
       <dim>                      (dim,)       the axis values (for points: the point number,
-                                              and one coordinate per field along ``point``)
+                                              and one coordinate per field along ``point``);
+                                              attrs long_name (the case field), units (its
+                                              units, from the case schema: "m/s", "1")
       species (species,), band (band,) m, x (x,) m        as in each case's metrics.zarr
       case_id, state, reason, host, spec   (D...)  str
       wall_s                     (D...)           s   the case run's wall time
@@ -47,7 +49,7 @@ import solver
 from solver.io import metrics as M
 from solver.io.sweeps import STORE
 from solver.provenance import provenance
-from solver.sweep.spec import Sweep, SweepCase
+from solver.sweep.spec import Sweep, SweepCase, axis_units
 
 STATES = ("pending", "finished", "failed", "cancelled", "interrupted")
 #: Per-case text variables.
@@ -109,9 +111,11 @@ def create_store(out_dir: str | os.PathLike[str], sweep: Sweep) -> Path:
     for name, values in sweep.coords.items():
         data = _coordinate(values)
         dim = name if name in dims else "point"
+        units = axis_units(sweep.fields[name]) if data.dtype.kind == "f" else None
         a = root.create_array(name, shape=data.shape, dtype=data.dtype if data.dtype.kind
                               == "f" else str, dimension_names=(dim,),
-                              attributes={"long_name": sweep.fields[name]})
+                              attributes={"long_name": sweep.fields[name],
+                                          **({"units": units} if units else {})})
         a[:] = data
     for name, data in fixed.items():
         _, units, long_name = M.COORDINATES[name]

@@ -102,3 +102,49 @@ def test_a_store_of_another_layout_is_refused(tmp_path):
     store, _ = _case_store(tmp_path / "case", other, np.random.default_rng(1))
     with pytest.raises(ValueError, match="differ from the sweep store"):
         write_case(out, sweep.cases[0], {"state": "finished"}, store)
+
+
+def test_axis_coordinates_carry_their_fields_units_and_the_figures_say_them(tmp_path):
+    """Each axis coordinate names its case field and its units, from the case schema's
+    one table (mix.large_fraction "1"; a string axis none); the figures label the axis
+    so ("drive.u0 (m/s)")."""
+    from solver.cases.schema import FIELD_UNITS
+    from solver.plot import axis_label, plot_sweep
+
+    sweep = load_sweep(write_sweep(tmp_path, """
+[sweep]
+name = "units"
+base = "base.toml"
+
+[[axis]]
+field = "drive.u0"
+values = [0.1, 0.2]
+
+[[axis]]
+field = "species[*].density"
+values = [1996.4, 2650.0]
+
+[[axis]]
+field = "mix.large_fraction"
+values = [0.4, 0.6]
+
+[[axis]]
+field = "liquid.turbulence"
+values = ["k-epsilon", "laminar"]
+"""))
+    out = tmp_path / "out"
+    create_store(out, sweep)
+    ds = open_sweep(out)
+    assert {d: ds[d].attrs.get("units") for d in sweep.dims} == {
+        "u0": "m/s", "density": "kg/m³", "large_fraction": "1", "turbulence": None}
+    assert ds["density"].attrs["long_name"] == "species[*].density"
+    assert [axis_label(ds[d]) for d in sweep.dims] == [
+        "drive.u0 (m/s)", "species[*].density (kg/m³)", "mix.large_fraction",
+        "liquid.turbulence"]
+    assert FIELD_UNITS["drive.period"] == "s" and FIELD_UNITS["contact.k_n"] == "N/m"
+    assert FIELD_UNITS["liquid.viscosity"] == "m²/s" and FIELD_UNITS["run.periods"] == "1"
+    points = load_sweep(write_sweep(tmp_path / "p", POINTS))
+    create_store(tmp_path / "pout", points)
+    pds = open_sweep(tmp_path / "pout")
+    assert (pds["u0"].attrs["units"], pds["friction"].attrs["units"]) == ("m/s", "1")
+    assert len(plot_sweep(out)) == 4   # drawn from the pending store too (NaN)
