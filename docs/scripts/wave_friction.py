@@ -8,7 +8,8 @@ docs/validation-bed.md, "Wave friction").
 Each run is ``segsim run oscillating_pipe`` at drive amplitude U0 for ``--periods``
 periods, without figures. "Held": the grains made 100 times denser (Sleath number 0.01,
 far below the bed's onset of plug flow 0.15, so the bed stands still), with the DEM step
-of the reference case (``run.dt``) so that the liquid step stays 0.93 ms. ``--free`` adds
+of the reference case (``run.dt``) so that the liquid step stays the reference's (both
+fitted alike to the output times). ``--free`` adds
 the reference bed itself. ``--n-cross`` lists the section resolutions: 12 is the reference
 grid (first node 2.8 mm above the bed's bottom); 24 halves the cells near the bed (its
 first cell 1.5 mm). ``--bandwidth`` sets the coupling kernel's b (m; the case's 6 mm by
