@@ -39,3 +39,20 @@ def _mpiexec_needs_the_mpi_marker(request, tmp_path_factory, monkeypatch):
     if Path(log).exists():
         pytest.fail(f"{request.node.nodeid} started mpiexec ({log.read_text().strip()}) but "
                     "has no @pytest.mark.mpi")
+
+
+#: The test directories whose modules each get a bed cache of their own (_own_bed_cache).
+OWN_BED_CACHE = ("sweep", "service")
+
+
+@pytest.fixture(scope="module", autouse=True)
+def _own_bed_cache(request, tmp_path_factory):
+    """Each module of tests/sweep and tests/service a bed cache of its own
+    (``SEGSIM_CACHE``, which ``segsim run``, sweeps and the service share), so that they
+    neither touch ~/.cache nor find beds another module settled."""
+    if request.path.parent.name not in OWN_BED_CACHE:
+        yield
+        return
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setenv("SEGSIM_CACHE", str(tmp_path_factory.mktemp("bed-cache")))
+        yield

@@ -204,6 +204,23 @@ def test_the_liquid_momentum_budget_closes(work):
     assert np.all(np.abs(increments - trapezoid) <= 0.02 * np.abs(increments).max())
 
 
+def _same_outputs(out: Path, ref: Path) -> None:
+    """The metrics (and bed quantities) of run directory ``out`` are those of ``ref`` bit
+    for bit, and its snapshot files hold the same snapshots, each once, at the same
+    positions."""
+    import h5py
+
+    got, want = read_metrics(out / "metrics.zarr"), read_metrics(ref / "metrics.zarr")
+    for name in ("time", *VARIABLES, *BED_VARIABLES):
+        assert np.array_equal(got[name], want[name], equal_nan=True), name
+    for name in ("particles.h5", "snapshots.h5"):
+        with h5py.File(out / name) as a, h5py.File(ref / name) as b:
+            assert sorted(a["snapshots"]) == sorted(b["snapshots"])
+            for key in a["snapshots"]:
+                assert np.array_equal(a["snapshots"][key]["pos"][()],
+                                      b["snapshots"][key]["pos"][()])
+
+
 @pytest.mark.mpi
 def test_killed_run_resumes_to_the_uninterrupted_metrics(work):
     root, env = work
@@ -214,19 +231,11 @@ def test_killed_run_resumes_to_the_uninterrupted_metrics(work):
     proc = segsim("run", "case.toml", "--ranks", "1", "--out", "resumed", "--resume",
                   cwd=root, env=env)
     assert proc.returncode == 0, proc.stderr
-    got, want = read_metrics(out / "metrics.zarr"), read_metrics(root / "ref" / "metrics.zarr")
-    for name in ("time", *VARIABLES, *BED_VARIABLES):
-        assert np.array_equal(got[name], want[name], equal_nan=True), name
+    _same_outputs(out, root / "ref")
     summary = json.loads((out / "summary.json").read_text())
     assert summary["resumed_from"]["time_s"] == pytest.approx(0.018, abs=5e-4)
     import h5py
 
-    for name in ("particles.h5", "snapshots.h5"):    # each snapshot once, as uninterrupted
-        with h5py.File(out / name) as a, h5py.File(root / "ref" / name) as b:
-            assert sorted(a["snapshots"]) == sorted(b["snapshots"])
-            for key in a["snapshots"]:
-                assert np.array_equal(a["snapshots"][key]["pos"][()],
-                                      b["snapshots"][key]["pos"][()])
     with h5py.File(out / "snapshots.h5") as a, h5py.File(root / "ref" / "snapshots.h5") as b:
         last = sorted(a["snapshots"])[-1]
         assert np.array_equal(a[f"snapshots/{last}/liquid/velocity"][()],
@@ -240,8 +249,6 @@ def test_a_finished_run_extended_equals_the_longer_run(work):
     to 0.3 at once (``ref``), bit for bit (its end, 36 ms, is a checkpoint time of the
     longer run too, so both rebuild their lists there). A --resume whose --set changes
     another field, or gives no later end, is refused naming it, and changes nothing."""
-    import h5py
-
     root, env = work
     out = root / "extended"
     quick = ("--ranks", "1", "--out", "extended", "--set", "output.figures=False")
@@ -267,20 +274,13 @@ def test_a_finished_run_extended_equals_the_longer_run(work):
     assert proc.returncode == 0, proc.stderr
     assert "extending the finished run of case 'tiny_flow' from its end at t = 0.036" in \
         proc.stderr
-    got, want = read_metrics(out / "metrics.zarr"), read_metrics(root / "ref" / "metrics.zarr")
-    for name in ("time", *VARIABLES, *BED_VARIABLES):
-        assert np.array_equal(got[name], want[name], equal_nan=True), name
+    _same_outputs(out, root / "ref")
+    got = read_metrics(out / "metrics.zarr")
     assert got["attrs"]["complete"] is True and got["attrs"]["case"]["run"]["periods"] == 0.3
     summary = json.loads((out / "summary.json").read_text())
     assert summary["resumed_from"]["time_s"] == pytest.approx(0.036, abs=1e-12)
     assert summary["periods"] == pytest.approx(0.3, abs=1e-12)
     assert "periods = 0.3" in (out / "case.toml").read_text()
-    for name in ("particles.h5", "snapshots.h5"):    # each snapshot once, as uninterrupted
-        with h5py.File(out / name) as a, h5py.File(root / "ref" / name) as b:
-            assert sorted(a["snapshots"]) == sorted(b["snapshots"])
-            for key in a["snapshots"]:
-                assert np.array_equal(a["snapshots"][key]["pos"][()],
-                                      b["snapshots"][key]["pos"][()])
 
 
 @pytest.mark.mpi

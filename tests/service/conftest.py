@@ -53,13 +53,3 @@ def make_client(tmp_path, dask_cluster):
     yield make
     for c in made:
         c.__exit__(None, None, None)
-
-
-@pytest.fixture(scope="module", autouse=True)
-def _own_bed_cache(tmp_path_factory):
-    """Each module a bed cache of its own (``SEGSIM_CACHE``, which ``segsim run``, sweeps
-    and the service share), so that the service tests neither touch ~/.cache nor find beds
-    another module settled."""
-    with pytest.MonkeyPatch.context() as mp:
-        mp.setenv("SEGSIM_CACHE", str(tmp_path_factory.mktemp("bed-cache")))
-        yield

@@ -23,13 +23,3 @@ def write_sweep(directory: Path, body: str, name: str = "sweep.toml") -> Path:
 @pytest.fixture
 def sweep_dir(tmp_path: Path) -> Path:
     return tmp_path
-
-
-@pytest.fixture(scope="module", autouse=True)
-def _own_bed_cache(tmp_path_factory):
-    """Each module a bed cache of its own (``SEGSIM_CACHE``, which ``segsim run``, sweeps
-    and the service share), so that the sweep tests neither touch ~/.cache nor find beds
-    another module settled."""
-    with pytest.MonkeyPatch.context() as mp:
-        mp.setenv("SEGSIM_CACHE", str(tmp_path_factory.mktemp("bed-cache")))
-        yield
