@@ -54,7 +54,8 @@ log = logging.getLogger("segsim.service")
 ID = re.compile(r"^[0-9a-f]{16}$")
 ACTIVE = ("queued", "running")
 CLUSTER_VIEW_REFRESH_S = 1.0   # how old /health's view of the cluster may be
-UNREACHABLE = {"reachable": False, "address": None, "workers": 0, "mpi_slots": 0.0}
+UNREACHABLE = {"reachable": False, "address": None, "workers": 0, "mpi_slots": 0.0,
+               "most_slots": 0.0}
 STATES = ("queued", "running", "finished", "failed", "cancelled", "interrupted")
 #: What a view says of an active case whose bed is being settled (not a stored state).
 SETTLING = "settling"
@@ -232,8 +233,17 @@ class Service:
         # the normalised spec (defaults filled in), as the case file the run gets; on the
         # ranks segsim run would take (run.ranks, else SEGSIM_RANKS, else 2 capped at
         # this machine's cores)
-        return SweepCase.of(spec, spec.model_dump(mode="json", exclude_none=True),
+        case = SweepCase.of(spec, spec.model_dump(mode="json", exclude_none=True),
                             default=self.settings.ranks)
+        most = self._cluster_view.get("most_slots", 0.0)
+        if most and case.ranks > most:   # no worker could ever take it: not queued forever
+            field = "run.ranks"
+            msg = (f"the case runs on {case.ranks} MPI ranks (run.ranks, else SEGSIM_RANKS, "
+                   "else 2 capped at this machine's cores, as segsim run), but no worker of "
+                   f"the cluster has more than {most:g} MPI_SLOTS; give run.ranks <= "
+                   f"{most:g}, or set SEGSIM_RANKS")
+            raise Rejected(422, f"{field}: {msg}", [(field, msg)])
+        return case
 
     def submit_case(self, data: dict[str, Any]) -> tuple[dict[str, Any], bool]:
         """Validate and queue a case (TOML-shaped dict). Returns (its record, True if it
@@ -479,11 +489,11 @@ class Service:
             info = self.client.scheduler_info() if reachable else {}
         except Exception:   # unreachable: report it, do not fail
             reachable, info = False, {}
-        workers = info.get("workers", {})
+        slots = [float(w.get("resources", {}).get("MPI_SLOTS", 0))
+                 for w in info.get("workers", {}).values()]
         return {"reachable": reachable, "address": info.get("address"),
-                "workers": len(workers),
-                "mpi_slots": sum(float(w.get("resources", {}).get("MPI_SLOTS", 0))
-                                 for w in workers.values())}
+                "workers": len(slots), "mpi_slots": sum(slots),
+                "most_slots": max(slots, default=0.0)}
 
     def _watch_cluster(self) -> None:
         # /health answers from this view: a round trip per request would wait behind

@@ -287,3 +287,23 @@ def test_a_restarted_service_keeps_its_cases_and_resumes_the_interrupted(tmp_pat
         summary = json.loads((out / "summary.json").read_text())
         assert summary["resumed_from"] is not None
         assert client.post(f"/cases/{long}/resume").status_code == 409
+
+
+def test_a_case_no_worker_can_hold_is_422_naming_run_ranks(tmp_path):
+    """A case runs on the ranks segsim run takes (2 capped at the cores here); when the
+    cluster's largest worker has fewer MPI slots, it is refused naming run.ranks rather
+    than queued for ever. (The service's view of the cluster is set by hand: no cluster.)"""
+    from service.jobs import Rejected, Service
+    from service.settings import Settings
+
+    service = Service(Settings(data=tmp_path / "data"))
+    service._cluster_view = {**service._cluster_view, "workers": 1, "most_slots": 1.0}
+    if default_ranks() > 1:
+        with pytest.raises(Rejected) as err:
+            service.submit_case(tiny_case())
+        assert err.value.status == 422 and err.value.problems[0][0] == "run.ranks"
+        assert "no worker of the cluster has more than 1 MPI_SLOTS" in str(err.value)
+    assert service._case(tiny_case(run={"ranks": 1}), "request").ranks == 1
+    service._cluster_view = {**service._cluster_view, "most_slots": 4.0}
+    assert service._case(tiny_case(), "request").ranks == default_ranks()
+    assert not (tmp_path / "data" / "cases").exists()          # nothing was queued
