@@ -323,7 +323,7 @@ class OscillatingFlow(CaseKind):
         return {"n_total": model.n_particles, "timers": timers}
 
     def summary(self, run, reason, final):
-        from solver.cases.setup import contact_steps
+        from solver.cases.schema import contact_steps
 
         model = run.model
         period = run.spec.period

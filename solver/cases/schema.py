@@ -21,6 +21,8 @@ import math
 import os
 import re
 import tomllib
+from collections.abc import Sequence
+from fractions import Fraction
 from pathlib import Path
 from typing import TYPE_CHECKING, Annotated, Any, Literal
 
@@ -517,9 +519,6 @@ def check_case(spec: CaseSpec, ranks: int | None = None) -> list[tuple[str, str]
         problems.append(("run.dt", f"{spec.run.dt:g} s is longer than snapshot_interval "
                                    f"{spec.snapshot_interval:g} s"))
     if spec.coupled and not problems:
-        # lazily: the time steps import the contact law (numba)
-        from solver.cases.setup import fit_problem
-
         problem = fit_problem(spec)
         if problem is not None:
             problems.append(problem)
@@ -575,6 +574,113 @@ def field_units(field: str) -> str | None:
     ``species[1].density`` or ``species[*].density`` -> "kg/m³", ``contact.friction`` ->
     "1"); None for a name that is no case field."""
     return FIELD_UNITS.get(re.sub(r"\[(\d+|\*)\]", "[*]", field))
+
+
+# ---------------------------------------------------------------------- time steps
+#: A time within this fraction of a step of a whole number of steps counts as one.
+STEP_TOLERANCE = 1e-9
+#: The liquid step is shortened to fit the output times by at most this factor; a case
+#: whose output times need more (no common step of at least half the natural one) is an
+#: error naming the field.
+MIN_FIT = 0.5
+
+
+def output_times(spec: CaseSpec) -> list[tuple[str, float]]:
+    """An oscillating-flow case's output intervals and end time (s), each with the field
+    that sets it as the case spells it (``run.metrics_per_period`` or
+    ``run.metrics_interval``, ...; ``run.periods`` or ``run.end_time``): the times the
+    liquid step must land on."""
+    r = spec.run
+
+    def spelt(interval: str) -> str:
+        per_period = CADENCES[interval]
+        return f"run.{per_period}" if getattr(r, per_period) is not None else f"run.{interval}"
+
+    return [(spelt("metrics_interval"), spec.metrics_interval),
+            (spelt("snapshot_interval"), spec.snapshot_interval),
+            (spelt("checkpoint_interval"), spec.checkpoint_interval),
+            ("run.periods" if r.periods is not None else "run.end_time", spec.target_time)]
+
+
+def _exact(t: float) -> Fraction:
+    # a time as the fraction it was meant as: 0.18 / 20 -> 9/1000, 5.6 * 0.18 -> 126/125
+    return Fraction(t).limit_denominator(10**9)
+
+
+def common_step(times: Sequence[float]) -> float:
+    """The longest time (s) of which each of ``times`` (s) is a whole multiple: their
+    greatest common divisor, each time read as the nearest fraction of denominator at most
+    1e9 (so that the round-off of 0.18/20 does not count)."""
+    g = Fraction(0)
+    for t in map(_exact, times):
+        g = Fraction(math.gcd(g.numerator * t.denominator, t.numerator * g.denominator),
+                     g.denominator * t.denominator)
+    return float(g)
+
+
+def _whole(t: float, step: float) -> bool:
+    k = t / step
+    return abs(k - round(k)) <= STEP_TOLERANCE * max(1.0, k)
+
+
+def fitted_step(step: float, times: Sequence[float]) -> float:
+    """The liquid step (s) a run takes: ``step`` itself (bit for bit) if each of ``times``
+    (s) is a whole number of it already, else the longest step below it of which each is,
+    :func:`common_step` / n with n = ⌈common step / ``step``⌉ — never longer than
+    ``step``, so no stability limit it keeps is crossed."""
+    if all(_whole(t, step) for t in times):
+        return step
+    base = common_step(times)
+    return base / math.ceil(base / step * (1.0 - STEP_TOLERANCE))
+
+
+def contact_steps(spec: CaseSpec) -> tuple[float, float | None]:
+    """(DEM step, liquid step) in s before they are fitted to the outputs: ``run.dt`` or
+    the contact law's t_c/20 of the stiffest pair (it follows the grains' masses), and
+    ``coupling.substeps`` of it for a coupled case (None without a liquid). The settled
+    bed is made with this DEM step."""
+    from solver.dem.contact import default_time_step, pair_tables
+
+    dem = spec.run.dt or default_time_step(pair_tables(to_species(spec), to_contact(spec)))
+    if not spec.coupled:
+        return dem, None
+    return dem, substeps_of(spec) * dem
+
+
+def substeps_of(spec: CaseSpec) -> int:
+    """DEM steps per liquid step of a coupled case (``coupling.substeps``)."""
+    return spec.coupling.substeps if spec.coupling is not None else CouplingSection().substeps
+
+
+def fit_problem(spec: CaseSpec) -> tuple[str, str] | None:
+    """Why the liquid step of a coupled case cannot land on each of its output times and
+    its end: (the field, the message) of the first time that leaves the times no common
+    step of at least :data:`MIN_FIT` of the natural liquid step; None if it can."""
+    if not spec.coupled:
+        return None
+    _, liquid = contact_steps(spec)
+    times: list[float] = []
+    for name, t in output_times(spec):
+        if common_step([*times, t]) >= MIN_FIT * liquid * (1.0 - STEP_TOLERANCE):
+            times.append(t)
+            continue
+        if not times:
+            return name, (f"{t:g} s is shorter than half the liquid step "
+                          f"({1e3 * liquid:.4g} ms), which cannot land on each of its "
+                          f"times; give at least {MIN_FIT * liquid:.3g} s, or a shorter "
+                          "liquid step (coupling.substeps)")
+        share = common_step(times)
+        near = max(share, round(t / share) * share)
+        given, suggest = f"{t:g} s", f"a multiple of {share:g} s (e.g. {near:g} s)"
+        if name == "run.periods":
+            given = f"{spec.run.periods:g} periods ({t:g} s)"
+            suggest = f"a multiple of {share / spec.period:g} periods (e.g. " \
+                      f"{near / spec.period:g})"
+        return name, (f"{given} is not a whole multiple of {share:g} s, the step the output "
+                      "times before it share, nor of a step at least half the liquid step "
+                      f"({1e3 * liquid:.4g} ms): the liquid steps could not land on every "
+                      f"output time and on the end; give {suggest}")
+    return None
 
 
 # ---------------------------------------------------------------------- messages

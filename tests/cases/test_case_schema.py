@@ -400,8 +400,8 @@ def test_run_with_a_bad_override_names_the_field_and_writes_nothing(tmp_path, ca
 def test_a_density_change_says_which_time_steps_it_moved():
     """--set species[*].density=2650 lengthens the DEM step (t_c grows with the mass) and
     with it the liquid step; the run says so. A period change moves neither."""
-    from solver.cases.schema import apply_overrides, read_case_data
-    from solver.cases.setup import contact_steps, moved_steps, time_steps
+    from solver.cases.schema import apply_overrides, contact_steps, read_case_data
+    from solver.cases.setup import moved_steps, time_steps
 
     data = read_case_data(resources.files("solver.cases") / "oscillating_pipe.toml")
     base = parse_case(data)
@@ -428,15 +428,15 @@ def test_the_liquid_step_lands_on_every_output_time_and_the_end():
     shortened to 0.9 ms: T/20, T/4, T/2 and 5.6 T are then 10, 50, 100 and 1120 steps.
     A step that fits already is kept bit for bit; output times that share no step of at
     least half the liquid step are an error naming the field."""
-    from solver.cases.schema import apply_overrides, read_case_data
-    from solver.cases.setup import (
+    from solver.cases.schema import (
+        apply_overrides,
         common_step,
         contact_steps,
         fitted_step,
         output_times,
-        steps_note,
-        time_steps,
+        read_case_data,
     )
+    from solver.cases.setup import steps_note, time_steps
 
     data = read_case_data(resources.files("solver.cases") / "oscillating_pipe.toml")
     spec = parse_case(data)
