@@ -195,8 +195,9 @@ def test_mix_that_cannot_be_inserted_exits_2_and_writes_nothing(tmp_path):
 
 
 def check_run(out: Path, n: int, ranks: int) -> None:
-    assert sorted(p.name for p in out.iterdir()) == ["case.toml", "particles.h5",
-                                                     "summary.json"]
+    # a run to a set end keeps the checkpoint at its end, to be extended from
+    assert sorted(p.name for p in out.iterdir()) == ["case.toml", "checkpoint.h5",
+                                                     "particles.h5", "summary.json"]
     times = snapshot_times(out / "particles.h5")
     assert times[0] == 0.0 and np.all(np.diff(times) > 0)
     assert len(times) == 5 and times[-1] == pytest.approx(0.01, abs=1e-4)
@@ -317,7 +318,7 @@ def test_crash_keeps_a_readable_partial_file(tmp_path, monkeypatch, failing_rank
     monkeypatch.delenv("PYTHONPATH")
     proc = segsim_run(str(case), "--ranks", "1", "--out", str(out), cwd=tmp_path)
     assert proc.returncode == 0, proc.stderr
-    check_run(out, 36, 1)   # exactly case.toml, particles.h5, summary.json
+    check_run(out, 36, 1)   # exactly case.toml, the end checkpoint, particles.h5, summary
 
 
 def test_bare_name_finds_the_shipped_case(tmp_path, monkeypatch):

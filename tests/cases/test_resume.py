@@ -126,7 +126,8 @@ def fresh_copy(work: Path, name: str, to: str) -> Path:
 
 
 def check_finished(out: Path, ranks_resumed_from: int) -> None:
-    assert sorted(p.name for p in out.iterdir()) == ["case.toml", "particles.h5",
+    # a run to a set end keeps the checkpoint at its end, to be extended from
+    assert sorted(p.name for p in out.iterdir()) == ["case.toml", CHECKPOINT, "particles.h5",
                                                      "summary.json"]
     times = snapshot_times(out / "particles.h5")
     assert len(times) == len(TIMES) and np.all(np.diff(times) > 0)   # once each, in order
@@ -201,13 +202,14 @@ def test_without_resume_an_unfinished_run_is_not_replaced(work):
 
 @pytest.mark.mpi
 def test_resume_errors_exit_2_and_write_nothing(work):
-    # no checkpoint: a directory that does not exist, and a finished run
+    # no checkpoint: a directory that does not exist; a finished run given no later end
     proc = segsim_run("case.toml", "--out", "nothing-here", "--resume", cwd=work)
     assert proc.returncode == 2 and "no checkpoint to resume from" in proc.stderr
     assert not (work / "nothing-here").exists()
     before = files(work / "ref1")
     proc = segsim_run("case.toml", "--out", "ref1", "--resume", cwd=work)
-    assert proc.returncode == 2 and "no checkpoint" in proc.stderr
+    assert proc.returncode == 2 and "the run finished at t = 0.06 s: give a later end to " \
+        "extend it (--set run.end_time=...)" in proc.stderr, proc.stderr
     assert files(work / "ref1") == before
     # the checkpoint of another case
     out = fresh_copy(work, "killed1", "othercase")

@@ -75,6 +75,7 @@ def test_a_killed_worker_is_replaced_and_the_case_resumes(cluster, tmp_path):
 [sweep]
 name = "killed"
 base = "base.toml"
+ranks = 1                 # the worker has one slot
 
 [set]
 "run.periods" = 0.6
