@@ -34,7 +34,14 @@ import time
 from pathlib import Path
 from typing import Any
 
-from solver.cases.exits import EXIT_BUSY, EXIT_INVALID, EXIT_NO_MPI, EXIT_OK, INTERRUPTED
+from solver.cases.exits import (
+    EXIT_BUSY,
+    EXIT_INVALID,
+    EXIT_NO_MPI,
+    EXIT_OK,
+    INTERRUPTED,
+    signal_exit,
+)
 from solver.io.rundir import CASE_COPY, RunDirectory
 from solver.io.runlock import lock_within
 
@@ -304,4 +311,8 @@ def _run(case_toml: str, d: Path, cache_root: str, ranks: int, threads_per_rank:
             proc.send_signal(signal.SIGTERM)
             proc.wait()
             raise
+    if signalled and proc.returncode == -signal.SIGTERM:
+        # our SIGTERM came before segsim run had its handler in place (a cancel within a
+        # moment of the start): it died of it having done nothing, as a stopped run
+        return signal_exit(signal.SIGTERM)
     return proc.returncode
