@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import shutil
 import signal
 import subprocess
@@ -208,8 +209,9 @@ def test_resume_errors_exit_2_and_write_nothing(work):
     assert not (work / "nothing-here").exists()
     before = files(work / "ref1")
     proc = segsim_run("case.toml", "--out", "ref1", "--resume", cwd=work)
-    assert proc.returncode == 2 and "the run finished at t = 0.06 s: give a later end to " \
-        "extend it (--set run.end_time=...)" in proc.stderr, proc.stderr
+    assert proc.returncode == 2 and re.search(   # the DEM step's nearest to 0.06 s
+        r"the run finished at t = 0\.06\d* s: give a later end to extend it \(--set "
+        r"run\.end_time=\.\.\.\)", proc.stderr), proc.stderr
     assert files(work / "ref1") == before
     # the checkpoint of another case
     out = fresh_copy(work, "killed1", "othercase")
