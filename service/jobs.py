@@ -8,14 +8,17 @@ case schema (:func:`solver.cases.schema.parse_case`), named by its content addre
 
     DATA/jobs/<id>.json       one record per submitted case or sweep (written atomically)
     DATA/cases/<id>/          a case: case.toml, run.log, out/ (metrics.zarr, figures/, ...)
-    DATA/cache/beds/          the settled beds, shared by every case
     DATA/sweeps/<id>/         a sweep: sweep.zarr, figures/, sweep.json
     DATA/bases/<sha>.toml     the base cases given inline with a sweep
+
+and the settled beds in the one bed cache that ``segsim run`` and sweeps use too
+(``$SEGSIM_CACHE``, else ``~/.cache/segsim``: :func:`solver.cases.beds.cache_root`).
 
 A case is run once whoever asks for it: a case finished by a sweep is finished for
 ``POST /cases`` too, and the other way round.
 
-Job states: ``queued`` (submitted, not started), ``running`` (with t/T and the ETA from the
+Job states: ``queued`` (submitted, not started), ``settling`` (its bed is being settled,
+with the settle's simulated time and ETA), ``running`` (with t/T and the ETA from the
 run's ``progress.json``), ``finished``, ``failed`` (with the reason), ``cancelled``, and
 ``interrupted`` — a job that was queued or running when the service stopped, resumable
 from its last checkpoint (``POST /cases/{id}/resume``).
@@ -51,8 +54,11 @@ log = logging.getLogger("segsim.service")
 ID = re.compile(r"^[0-9a-f]{16}$")
 ACTIVE = ("queued", "running")
 CLUSTER_VIEW_REFRESH_S = 1.0   # how old /health's view of the cluster may be
-UNREACHABLE = {"reachable": False, "address": None, "workers": 0, "mpi_slots": 0.0}
+UNREACHABLE = {"reachable": False, "address": None, "workers": 0, "mpi_slots": 0.0,
+               "most_slots": 0.0}
 STATES = ("queued", "running", "finished", "failed", "cancelled", "interrupted")
+#: What a view says of an active case whose bed is being settled (not a stored state).
+SETTLING = "settling"
 
 
 class Rejected(Exception):
@@ -131,7 +137,9 @@ class Service:
         self.settings = settings
         self.data = Path(settings.data).absolute()
         self.data.mkdir(parents=True, exist_ok=True)
-        self.places = Places(self.data / "cases", self.data / "cache")
+        from solver.cases.beds import cache_root
+
+        self.places = Places(self.data / "cases", cache_root().absolute())
         self.jobs = JobStore(self.data)
         self.client = None
         self._cluster = None
@@ -214,7 +222,7 @@ class Service:
                                 "queued or running); try again later")
 
     # -- cases ----------------------------------------------------------------------------
-    def _case(self, data: dict[str, Any], source: str) -> tuple[SweepCase, int]:
+    def _case(self, data: dict[str, Any], source: str) -> SweepCase:
         try:
             spec = parse_case(data, source)
         except CaseError as exc:
@@ -222,35 +230,44 @@ class Service:
         problems = self._limits(spec)
         if problems:
             raise Rejected(422, "; ".join(f"{f}: {m}" for f, m in problems), problems)
-        ranks = spec.run.ranks or self.settings.ranks
-        # the normalised spec (defaults filled in), as the case file the run gets
-        return SweepCase.of(spec, spec.model_dump(mode="json", exclude_none=True),
-                            ranks), ranks
+        # the normalised spec (defaults filled in), as the case file the run gets; on the
+        # ranks segsim run would take (run.ranks, else SEGSIM_RANKS, else 2 capped at
+        # this machine's cores)
+        case = SweepCase.of(spec, spec.model_dump(mode="json", exclude_none=True),
+                            default=self.settings.ranks)
+        most = self._cluster_view.get("most_slots", 0.0)
+        if most and case.ranks > most:   # no worker could ever take it: not queued forever
+            field = "run.ranks"
+            msg = (f"the case runs on {case.ranks} MPI ranks (run.ranks, else SEGSIM_RANKS, "
+                   "else 2 capped at this machine's cores, as segsim run), but no worker of "
+                   f"the cluster has more than {most:g} MPI_SLOTS; give run.ranks <= "
+                   f"{most:g}, or set SEGSIM_RANKS")
+            raise Rejected(422, f"{field}: {msg}", [(field, msg)])
+        return case
 
     def submit_case(self, data: dict[str, Any]) -> tuple[dict[str, Any], bool]:
         """Validate and queue a case (TOML-shaped dict). Returns (its record, True if it
         was queued now; False if the same case was submitted before)."""
-        case, ranks = self._case(data, "request")
+        case = self._case(data, "request")
         with self._lock:
             record = self.jobs.get(case.case_id)
             if record is not None:
                 return record, False
             if T.case_state(self.places.case_dir(case.case_id)) == "finished":
                 record = {"id": case.case_id, "kind": "case", "state": "finished",
-                          "name": case.spec.case.name, "ranks": ranks, "reason": None,
+                          "name": case.spec.case.name, "ranks": case.ranks, "reason": None,
                           "submitted": _now(), "spec": case.data}
                 return self.jobs.put(record), False
             self._admit(1)
             record = {"id": case.case_id, "kind": "case", "state": "queued",
-                      "name": case.spec.case.name, "ranks": ranks, "reason": None,
+                      "name": case.spec.case.name, "ranks": case.ranks, "reason": None,
                       "submitted": _now(), "spec": case.data}
             self.jobs.put(record)
-            self._launch(case, ranks)
+            self._launch(case)
             return record, True
 
-    def _launch(self, case: SweepCase, ranks: int) -> None:
-        fut = submit_case(self.client, case, self.places, ranks, self.settings.retries,
-                          self._beds)
+    def _launch(self, case: SweepCase) -> None:
+        fut = submit_case(self.client, case, self.places, self.settings.retries, self._beds)
         self._futures[case.case_id] = fut
         fut.add_done_callback(lambda f, cid=case.case_id: self._case_done(cid, f))
 
@@ -285,9 +302,9 @@ class Service:
         with self._lock:
             record = self._resumable(cid, "case")
             self._admit(1)
-            case, ranks = self._case(record["spec"], f"case {cid}")
+            case = self._case(record["spec"], f"case {cid}")
             record = self.jobs.update(cid, state="queued", reason=None)
-            self._launch(case, ranks)
+            self._launch(case)
             return record
 
     def cancel_case(self, cid: str) -> dict[str, Any]:
@@ -315,7 +332,12 @@ class Service:
             record = {"id": cid, "kind": "case", "state": T.case_state(d),
                       "reason": None, "submitted": None, "from_sweep": True}
         view = {k: v for k, v in record.items() if k != "spec"}
-        if record["state"] in ACTIVE and T.is_running(d):
+        settle = T.bed_settling(d, self.places.cache) if record["state"] in ACTIVE else None
+        if settle is not None:   # by its bed task, or by its own run before it starts
+            view["state"] = SETTLING
+            view["progress"] = {k: settle.get(k) for k in ("state", "time_s",
+                                                           "target_time_s", "eta_s")}
+        elif record["state"] in ACTIVE and T.is_running(d):
             view["state"] = "running"
         if view["state"] == "running":
             try:
@@ -438,8 +460,12 @@ class Service:
                 row = ds.isel(at)
                 cid = str(row["case_id"].values)
                 state = str(row["state"].values)
-                if state == "pending" and T.is_running(self.places.case_dir(cid)):
-                    state = "running"
+                if state == "pending":
+                    case_dir = self.places.case_dir(cid)
+                    if T.bed_settling(case_dir, self.places.cache) is not None:
+                        state = SETTLING
+                    elif T.is_running(case_dir):
+                        state = "running"
                 values = {}
                 for name in ds["case_id"].coords:
                     if name in dims or ds[name].dims == tuple(dims):
@@ -463,11 +489,11 @@ class Service:
             info = self.client.scheduler_info() if reachable else {}
         except Exception:   # unreachable: report it, do not fail
             reachable, info = False, {}
-        workers = info.get("workers", {})
+        slots = [float(w.get("resources", {}).get("MPI_SLOTS", 0))
+                 for w in info.get("workers", {}).values()]
         return {"reachable": reachable, "address": info.get("address"),
-                "workers": len(workers),
-                "mpi_slots": sum(float(w.get("resources", {}).get("MPI_SLOTS", 0))
-                                 for w in workers.values())}
+                "workers": len(slots), "mpi_slots": sum(slots),
+                "most_slots": max(slots, default=0.0)}
 
     def _watch_cluster(self) -> None:
         # /health answers from this view: a round trip per request would wait behind

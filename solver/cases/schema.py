@@ -21,6 +21,8 @@ import math
 import os
 import re
 import tomllib
+from collections.abc import Sequence
+from fractions import Fraction
 from pathlib import Path
 from typing import TYPE_CHECKING, Annotated, Any, Literal
 
@@ -131,7 +133,8 @@ class RunSection(_Section):
     """``[run]``: how long to run, how often to write, on how many ranks."""
 
     ranks: Annotated[int, Field(ge=1, le=1024)] | None = Field(
-        None, description="MPI ranks (default: 2, capped at the machine's core count)")
+        None, description="MPI ranks (default: 2, capped at the machine's core count, for "
+                          "segsim run, sweeps and the service alike)")
     end_time: PositiveFloat | None = Field(None, description="run for this long (s)")
     periods: PositiveFloat | None = Field(
         None, description="oscillating-flow: run for this many drive periods (t/T)")
@@ -415,9 +418,29 @@ class CaseSpec(_Section):
 
 
 # ---------------------------------------------------------------------- cross-field checks
-def default_ranks() -> int:
-    """2 ranks, or fewer on a machine with fewer cores."""
-    return max(1, min(2, os.cpu_count() or 1))
+#: MPI ranks of a case that gives no ``run.ranks``, before the cap at the slots there are.
+DEFAULT_RANKS = 2
+
+
+def default_ranks(slots: int | None = None) -> int:
+    """The rank count of a case that gives no ``run.ranks``: :data:`DEFAULT_RANKS`, capped
+    at ``slots``, the MPI slots there are (default: this machine's core count, which is
+    also what a local cluster's worker offers). ``segsim run``, sweeps and the service all
+    take it, so that a case gives one result whichever way it is run."""
+    slots = slots if slots is not None else (os.cpu_count() or 1)
+    return max(1, min(DEFAULT_RANKS, slots))
+
+
+def case_ranks(spec: CaseSpec, ranks: int | None = None, default: int | None = None) -> int:
+    """The rank count a case runs on, by the one rule every entry point follows.
+
+    ``ranks``: an override (``--ranks``, ``sweep.ranks``) if given; else the case's
+    ``run.ranks``; else ``default`` (the service's ``SEGSIM_RANKS``) if given; else
+    :func:`default_ranks`.
+    """
+    if ranks is not None:
+        return ranks
+    return spec.run.ranks or default or default_ranks()
 
 
 def contact_range(spec: CaseSpec) -> float:
@@ -453,7 +476,7 @@ def check_case(spec: CaseSpec, ranks: int | None = None) -> list[tuple[str, str]
                          f"the {spec.n_particles} particles fill {v_solid / v_pipe:.0%} of the "
                          f"pipe volume; no random packing exceeds "
                          f"{RANDOM_PACKING_LIMIT:.0%}: lower the counts or enlarge the pipe"))
-    n = ranks if ranks is not None else (spec.run.ranks or default_ranks())
+    n = case_ranks(spec, ranks)
     where = "run.ranks" if ranks is None else "--ranks"
     concurrent = spec.coupling is not None and spec.coupling.layout == "concurrent"
     if concurrent and n % 2:
@@ -505,7 +528,169 @@ def check_case(spec: CaseSpec, ranks: int | None = None) -> list[tuple[str, str]
     if spec.run.dt is not None and not problems and spec.run.dt > spec.snapshot_interval:
         problems.append(("run.dt", f"{spec.run.dt:g} s is longer than snapshot_interval "
                                    f"{spec.snapshot_interval:g} s"))
+    if spec.coupled and not problems:
+        problem = fit_problem(spec)
+        if problem is not None:
+            problems.append(problem)
     return problems
+
+
+# ---------------------------------------------------------------------- units
+def _inner_model(annotation: Any) -> type[BaseModel] | None:
+    """The pydantic model inside a field's annotation (list[X], X | None, Annotated)."""
+    stack = [annotation]
+    while stack:
+        t = stack.pop()
+        if isinstance(t, type) and issubclass(t, BaseModel):
+            return t
+        stack.extend(getattr(t, "__args__", ()))
+        origin = getattr(t, "__origin__", None)
+        if origin is not None:
+            stack.append(origin)
+    return None
+
+
+#: The unit symbols a field description may give in parentheses, "(kg/m³)", "(m²/s)".
+_UNIT = re.compile(r"\(((?:kg|m|s|N|J|Pa|K|W|Hz|rad)[²³]?(?:[/·](?:kg|m|s|N|J|Pa|K|W|Hz|rad)"
+                   r"[²³]?)*)\)")
+
+
+def _field_units() -> dict[str, str]:
+    """Every numeric case field by dotted name (``species[*].density`` for the entries of
+    an array of tables), with its units: the first SI unit its description gives in
+    parentheses, else "1" (a number without units: a count, a ratio, t/T)."""
+    table: dict[str, str] = {}
+
+    def walk(model: type[BaseModel], prefix: str) -> None:
+        for name, info in model.model_fields.items():
+            inner = _inner_model(info.annotation)
+            kind = str(info.annotation)
+            if inner is not None:
+                walk(inner, f"{prefix}{name}{'[*]' if 'list' in kind else ''}.")
+            elif re.search(r"\b(float|int)\b", kind) and "list" not in kind:
+                m = _UNIT.search(info.description or "")
+                table[f"{prefix}{name}"] = m.group(1) if m else "1"
+
+    walk(CaseSpec, "")
+    return table
+
+
+#: The units of every case field (:func:`field_units`), from this schema's descriptions.
+FIELD_UNITS = _field_units()
+
+
+def field_units(field: str) -> str | None:
+    """The units of the case field ``field`` by its dotted name (``drive.u0`` -> "m/s",
+    ``species[1].density`` or ``species[*].density`` -> "kg/m³", ``contact.friction`` ->
+    "1"); None for a name that is no case field."""
+    return FIELD_UNITS.get(re.sub(r"\[(\d+|\*)\]", "[*]", field))
+
+
+# ---------------------------------------------------------------------- time steps
+#: A time within this fraction of a step of a whole number of steps counts as one.
+STEP_TOLERANCE = 1e-9
+#: The liquid step is shortened to fit the output times by at most this factor; a case
+#: whose output times need more (no common step of at least half the natural one) is an
+#: error naming the field.
+MIN_FIT = 0.5
+
+
+def output_times(spec: CaseSpec) -> list[tuple[str, float]]:
+    """An oscillating-flow case's output intervals and end time (s), each with the field
+    that sets it as the case spells it (``run.metrics_per_period`` or
+    ``run.metrics_interval``, ...; ``run.periods`` or ``run.end_time``): the times the
+    liquid step must land on."""
+    r = spec.run
+
+    def spelt(interval: str) -> str:
+        per_period = CADENCES[interval]
+        return f"run.{per_period}" if getattr(r, per_period) is not None else f"run.{interval}"
+
+    return [(spelt("metrics_interval"), spec.metrics_interval),
+            (spelt("snapshot_interval"), spec.snapshot_interval),
+            (spelt("checkpoint_interval"), spec.checkpoint_interval),
+            ("run.periods" if r.periods is not None else "run.end_time", spec.target_time)]
+
+
+def _exact(t: float) -> Fraction:
+    # a time as the fraction it was meant as: 0.18 / 20 -> 9/1000, 5.6 * 0.18 -> 126/125
+    return Fraction(t).limit_denominator(10**9)
+
+
+def common_step(times: Sequence[float]) -> float:
+    """The longest time (s) of which each of ``times`` (s) is a whole multiple: their
+    greatest common divisor, each time read as the nearest fraction of denominator at most
+    1e9 (so that the round-off of 0.18/20 does not count)."""
+    g = Fraction(0)
+    for t in map(_exact, times):
+        g = Fraction(math.gcd(g.numerator * t.denominator, t.numerator * g.denominator),
+                     g.denominator * t.denominator)
+    return float(g)
+
+
+def _whole(t: float, step: float) -> bool:
+    k = t / step
+    return abs(k - round(k)) <= STEP_TOLERANCE * max(1.0, k)
+
+
+def fitted_step(step: float, times: Sequence[float]) -> float:
+    """The liquid step (s) a run takes: ``step`` itself (bit for bit) if each of ``times``
+    (s) is a whole number of it already, else the longest step below it of which each is,
+    :func:`common_step` / n with n = ⌈common step / ``step``⌉ — never longer than
+    ``step``, so no stability limit it keeps is crossed."""
+    if all(_whole(t, step) for t in times):
+        return step
+    base = common_step(times)
+    return base / math.ceil(base / step * (1.0 - STEP_TOLERANCE))
+
+
+def contact_steps(spec: CaseSpec) -> tuple[float, float | None]:
+    """(DEM step, liquid step) in s before they are fitted to the outputs: ``run.dt`` or
+    the contact law's t_c/20 of the stiffest pair (it follows the grains' masses), and
+    ``coupling.substeps`` of it for a coupled case (None without a liquid). The settled
+    bed is made with this DEM step."""
+    from solver.dem.contact import default_time_step, pair_tables
+
+    dem = spec.run.dt or default_time_step(pair_tables(to_species(spec), to_contact(spec)))
+    if not spec.coupled:
+        return dem, None
+    return dem, substeps_of(spec) * dem
+
+
+def substeps_of(spec: CaseSpec) -> int:
+    """DEM steps per liquid step of a coupled case (``coupling.substeps``)."""
+    return spec.coupling.substeps if spec.coupling is not None else CouplingSection().substeps
+
+
+def fit_problem(spec: CaseSpec) -> tuple[str, str] | None:
+    """Why the liquid step of a coupled case cannot land on each of its output times and
+    its end: (the field, the message) of the first time that leaves the times no common
+    step of at least :data:`MIN_FIT` of the natural liquid step; None if it can."""
+    if not spec.coupled:
+        return None
+    _, liquid = contact_steps(spec)
+    times: list[float] = []
+    for name, t in output_times(spec):
+        if common_step([*times, t]) >= MIN_FIT * liquid * (1.0 - STEP_TOLERANCE):
+            times.append(t)
+            continue
+        if not times:
+            return name, (f"{t:g} s is shorter than half the liquid step "
+                          f"({1e3 * liquid:.4g} ms), which cannot land on each of its "
+                          f"times; give at least {MIN_FIT * liquid:.3g} s, or a shorter "
+                          "liquid step (coupling.substeps)")
+        share = common_step(times)
+        near = max(share, round(t / share) * share)
+        given, suggest = f"{t:g} s", f"a multiple of {share:g} s (e.g. {near:g} s)"
+        if name == "run.periods":
+            given = f"{spec.run.periods:g} periods ({t:g} s)"
+            suggest = f"a multiple of {share / spec.period:g} periods (e.g. " \
+                      f"{near / spec.period:g})"
+        return name, (f"{given} is not a whole multiple of {share:g} s, the step the output "
+                      "times before it share, nor of a step at least half the liquid step "
+                      f"({1e3 * liquid:.4g} ms): the liquid steps could not land on every "
+                      f"output time and on the end; give {suggest}")
+    return None
 
 
 # ---------------------------------------------------------------------- messages
@@ -518,19 +703,7 @@ def _model_at(loc: tuple[int | str, ...]) -> type[BaseModel] | None:
         field = model.model_fields.get(part)
         if field is None:
             return None
-        ann = field.annotation
-        # list[X] / X | None / Annotated: find the BaseModel inside.
-        model = None
-        stack = [ann]
-        while stack:
-            t = stack.pop()
-            if isinstance(t, type) and issubclass(t, BaseModel):
-                model = t
-                break
-            stack.extend(getattr(t, "__args__", ()))
-            origin = getattr(t, "__origin__", None)
-            if origin is not None:
-                stack.append(origin)
+        model = _inner_model(field.annotation)
     return model
 
 
@@ -637,22 +810,29 @@ _INDEX = re.compile(r"^([A-Za-z_][A-Za-z0-9_]*)(?:\[(\d+)\])?$")
 _EVERY = re.compile(r"^([A-Za-z_][A-Za-z0-9_]*)\[\*\]\.(.+)$")
 
 
-def _every_entry(data: dict[str, Any], key: str, value: Any, source: str) -> dict[str, Any]:
-    """The plain overrides ``key = value`` stands for on ``data``: ``species[*].density``
-    sets ``species[0].density``, ``species[1].density``, ... (the sweep files' language
-    too); any other key stands for itself."""
+def expand_every(data: dict[str, Any], key: str, value: Any, where: str) -> dict[str, Any]:
+    """The plain overrides ``key = value`` stands for on the case ``data``:
+    ``species[*].density`` sets ``species[0].density``, ``species[1].density``, ... ; any
+    other key stands for itself. The one expansion of ``[*]``, shared by ``--set`` and the
+    sweep files' axes. ``where``: how a message names the key (``case.toml: --set KEY``).
+
+    Raises
+    ------
+    CaseError
+        for a ``*`` anywhere but in ``name[*].field``, or an array of tables the case
+        does not have.
+    """
     m = _EVERY.match(key)
     if m is None:
         if "*" in key:
-            raise CaseError(f"{source}: --set {key}: '*' is allowed only as name[*].field, "
-                            "e.g. species[*].density")
+            raise CaseError(f"{where}: '*' is allowed only as name[*].field, e.g. "
+                            "species[*].density")
         return {key: value}
     name, rest = m.groups()
     entries = data.get(name)
     if not isinstance(entries, list) or not entries:
-        raise CaseError(f"{source}: --set {key}: the case has no {name} entries")
+        raise CaseError(f"{where}: the case has no {name} entries")
     return {f"{name}[{i}].{rest}": value for i in range(len(entries))}
-
 
 
 def apply_overrides(data: dict[str, Any], overrides: dict[str, Any], source: str = "<case>"
@@ -677,7 +857,7 @@ def apply_overrides(data: dict[str, Any], overrides: dict[str, Any], source: str
     out = copy.deepcopy(data)
     plain: dict[str, Any] = {}
     for key, value in overrides.items():
-        plain.update(_every_entry(out, key, value, source))
+        plain.update(expand_every(out, key, value, f"{source}: --set {key}"))
     for key, value in plain.items():
         parts = key.split(".")
         node: Any = out

@@ -17,9 +17,12 @@ import numpy as np
 
 from solver.cases.schema import (
     CaseSpec,
-    CouplingSection,
     DriveSection,
     LiquidSection,
+    contact_steps,
+    fitted_step,
+    output_times,
+    substeps_of,
     to_contact,
     to_coupling,
     to_species,
@@ -78,7 +81,8 @@ def build_model(spec: CaseSpec, grid: PeriodicGrid, comm: Communicator | None = 
 
 
 def coupled_arguments(spec: CaseSpec) -> dict[str, Any]:
-    """``Model.coupled``'s physics of an oscillating-flow case.
+    """``Model.coupled``'s physics of an oscillating-flow case, on its fitted DEM step
+    (:func:`time_steps`).
 
     The liquid from ``[liquid]`` (k–ε with θ = 1, backward Euler, as its validation runs)
     under the drive of ``[drive]``, F(t) = G + U0 ω cos ωt (``oscillating_drive``: a plain
@@ -100,7 +104,7 @@ def coupled_arguments(spec: CaseSpec) -> dict[str, Any]:
     return {"species": to_species(spec), "contact": to_contact(spec), "fluid_config": config,
             "drive": oscillating_drive(drive.u0, drive.period, drive.mean_gradient,
                                        drive.mean_gradient_ramp),
-            "gravity": (0.0, 0.0, -GRAVITY), "dem_dt": spec.run.dt, "coupling": coupling,
+            "gravity": (0.0, 0.0, -GRAVITY), "dem_dt": time_steps(spec)[0], "coupling": coupling,
             "layout": layout}
 
 
@@ -146,16 +150,44 @@ def build_coupled_model(spec: CaseSpec, grid: PeriodicGrid, comm: Communicator |
 
 
 def time_steps(spec: CaseSpec) -> tuple[float, float | None]:
-    """(DEM step, liquid step) of the case in s: ``run.dt`` or the contact law's t_c/20 of
-    the stiffest pair (it follows the grains' masses), and ``coupling.substeps`` of it for
-    a coupled case (None without a liquid)."""
-    from solver.dem.contact import default_time_step, pair_tables
+    """(DEM step, liquid step) the run of the case takes, in s (docs/cli.md, "Time steps").
 
-    dem = spec.run.dt or default_time_step(pair_tables(to_species(spec), to_contact(spec)))
-    if not spec.coupled:
+    A DEM case: ``run.dt`` or the contact law's (:func:`~solver.cases.schema.contact_steps`),
+    no liquid step. A coupled case: the liquid step is ``coupling.substeps`` DEM steps,
+    fitted (:func:`~solver.cases.schema.fitted_step`) so that each output interval and the
+    end time are whole numbers
+    of it: unchanged, bit for bit, if they are already, else shortened to the longest step
+    that fits, and the DEM step with it. The settled bed keeps the unfitted DEM step: it
+    does not depend on the outputs.
+    """
+    dem, liquid = contact_steps(spec)
+    if liquid is None:
         return dem, None
-    substeps = spec.coupling.substeps if spec.coupling is not None else CouplingSection().substeps
-    return dem, substeps * dem
+    fitted = fitted_step(liquid, [t for _, t in output_times(spec)])
+    if fitted == liquid:
+        return dem, liquid
+    substeps = substeps_of(spec)
+    dem = fitted / substeps
+    return dem, substeps * dem   # what the coupled model computes from the DEM step
+
+
+def steps_note(spec: CaseSpec) -> str | None:
+    """One line on the time steps a coupled case's run takes and how many of them make
+    each output interval and the run (None for a DEM case)."""
+    (dem0, _), (dem, liquid) = contact_steps(spec), time_steps(spec)
+    if liquid is None:
+        return None
+    what = ("liquid steps a metrics interval", "a snapshot interval", "a checkpoint interval",
+            "to the end")
+    counts = ", ".join(f"{round(t / liquid)} {per}"
+                       for per, (_, t) in zip(what, output_times(spec), strict=True))
+    text = (f"time steps: DEM {1e6 * dem:.4g} µs, liquid {1e3 * liquid:.4g} ms "
+            f"({substeps_of(spec)} DEM steps); {counts}")
+    if dem != dem0:
+        source = "run.dt" if spec.run.dt else "the contact law's t_c/20"
+        text += (f"; the DEM step shortened from {1e6 * dem0:.4g} µs ({source}) so that "
+                 "every output time and the end fall on a liquid step")
+    return text
 
 
 def moved_steps(base: CaseSpec, spec: CaseSpec) -> str | None:
@@ -170,5 +202,5 @@ def moved_steps(base: CaseSpec, spec: CaseSpec) -> str | None:
     if not parts:
         return None
     return (" and ".join(parts) + ": the DEM step follows the contact law and the grains' "
-            "masses, the liquid step is coupling.substeps of it; set run.dt or "
-            "coupling.substeps to hold them")
+            "masses, the liquid step is coupling.substeps of it, shortened where needed to "
+            "land on every output time; set run.dt or coupling.substeps to hold them")

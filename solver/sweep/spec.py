@@ -5,7 +5,7 @@ A sweep file is TOML::
     [sweep]
     name = "mix-period"
     base = "oscillating_pipe"     # a shipped case, or a path relative to this file
-    ranks = 1                     # MPI ranks per case
+    ranks = 2                     # MPI ranks per case (default: what segsim run takes)
     retries = 2                   # further attempts of a task that raised
 
     [set]                         # fields set on the base for every case (dotted names)
@@ -62,6 +62,9 @@ from solver.cases.schema import (
     CaseSpec,
     Name,
     apply_overrides,
+    case_ranks,
+    expand_every,
+    field_units,
     format_errors,
     parse_case,
     read_case_data,
@@ -74,7 +77,6 @@ from solver.provenance import CASE_SOURCE, source_digest
 MAX_CASES = 4096
 #: The derived field of the mix (module docstring).
 LARGE_FRACTION = "mix.large_fraction"
-_ALL_SPECIES = re.compile(r"^species\[\*\]\.([A-Za-z_][A-Za-z0-9_]*)$")
 #: Fields whose change would change the height bands or axial bins of the metrics, so the
 #: consolidated store could not hold every case on one layout.
 _LAYOUT_FIELDS = re.compile(r"^(geometry\.pipe_diameter|geometry\.pipe_length|"
@@ -95,7 +97,9 @@ class SweepSection(_Strict):
     base: Annotated[str, Field(min_length=1)] = Field(
         description="the base case: a shipped case's name or a path (relative to the sweep "
                     "file)")
-    ranks: Annotated[int, Field(ge=1, le=1024)] = Field(1, description="MPI ranks per case")
+    ranks: Annotated[int, Field(ge=1, le=1024)] | None = Field(
+        None, description="MPI ranks per case (default: each case's run.ranks, else 2 "
+                          "capped at this machine's cores: what segsim run takes)")
     retries: Annotated[int, Field(ge=0, le=10)] = Field(
         2, description="further attempts of a case task that raised (a worker that died is "
                        "rescheduled by the scheduler as well)")
@@ -129,24 +133,28 @@ class SweepCase:
 
     ``index`` is its position along the sweep's dimensions (one index per axis; for a list
     of points, the point's number); ``values`` the axis values by field; ``data`` the case
-    as TOML data and ``spec`` validated; ``case_id`` and ``bed_key`` its content addresses.
+    as TOML data and ``spec`` validated; ``ranks`` the MPI ranks it runs on; ``case_id``
+    and ``bed_key`` its content addresses.
     """
 
     index: tuple[int, ...]
     values: dict[str, Any]
     data: dict[str, Any]
     spec: CaseSpec
+    ranks: int
     case_id: str
     bed_key: str
 
     @classmethod
-    def of(cls, spec: CaseSpec, data: dict[str, Any], ranks: int,
-           index: tuple[int, ...] = (0,), values: dict[str, Any] | None = None
-           ) -> SweepCase:
-        """The case ``spec`` (TOML data ``data``) run on ``ranks`` ranks, with its content
-        addresses."""
-        return cls(index, dict(values or {}), data, spec, case_id(spec, ranks),
-                   bed_key(spec))
+    def of(cls, spec: CaseSpec, data: dict[str, Any], ranks: int | None = None,
+           index: tuple[int, ...] = (0,), values: dict[str, Any] | None = None,
+           default: int | None = None) -> SweepCase:
+        """The case ``spec`` (TOML data ``data``) with its rank count and content
+        addresses: on ``ranks`` ranks if given, else by the rule ``segsim run`` follows
+        (:func:`~solver.cases.schema.case_ranks`: ``run.ranks``, else ``default`` if
+        given, else 2 capped at this machine's cores)."""
+        n = case_ranks(spec, ranks, default)
+        return cls(index, dict(values or {}), data, spec, n, case_id(spec, n), bed_key(spec))
 
 
 @dataclass(frozen=True)
@@ -155,7 +163,8 @@ class Sweep:
 
     ``dims``: the dimension names; ``fields``: dimension -> case field (for points, the
     only dimension is ``point`` and ``fields`` maps each coordinate name to its field);
-    ``coords``: coordinate name -> values along its dimension.
+    ``coords``: coordinate name -> values along its dimension; ``ranks``: the most ranks a
+    case of it runs on (the MPI slots a worker needs).
     """
 
     name: str
@@ -214,16 +223,22 @@ def _large_fraction(spec: CaseSpec, value: Any, where: str) -> dict[str, Any]:
             f"species[{small}].count": round((1.0 - value) * total / vol[small])}
 
 
-def expand(field_name: str, value: Any, spec: CaseSpec, where: str) -> dict[str, Any]:
-    """The plain dotted overrides that setting ``field_name = value`` means on ``spec``."""
+def axis_units(field_name: str) -> str | None:
+    """The units of a sweep axis' field (``drive.u0`` -> "m/s"): a case field's from the
+    case schema's one table (:data:`~solver.cases.schema.FIELD_UNITS`), "1" for the mix's
+    large fraction; None for a field without (a string or a switch)."""
+    return "1" if field_name == LARGE_FRACTION else field_units(field_name)
+
+
+def expand(field_name: str, value: Any, data: dict[str, Any], spec: CaseSpec, where: str
+           ) -> dict[str, Any]:
+    """The plain dotted overrides that setting ``field_name = value`` means on the case
+    ``spec`` (TOML data ``data``): ``mix.large_fraction`` here, ``species[*].<field>`` by
+    the case schema's own expansion (:func:`~solver.cases.schema.expand_every`, which
+    ``--set`` uses too)."""
     if field_name == LARGE_FRACTION:
         return _large_fraction(spec, value, where)
-    m = _ALL_SPECIES.match(field_name)
-    if m is not None:
-        return {f"species[{i}].{m.group(1)}": value for i in range(len(spec.species))}
-    if "*" in field_name:
-        raise CaseError(f"{where}: '*' is allowed only as species[*].<field>")
-    return {field_name: value}
+    return expand_every(data, field_name, value, where)
 
 
 def _dimension_name(field_name: str) -> str:
@@ -236,10 +251,11 @@ def _full_name(field_name: str) -> str:
 
 
 def _build_case(base_data: dict[str, Any], base_spec: CaseSpec, values: dict[str, Any],
-                source: str, ranks: int, where: str) -> tuple[dict[str, Any], CaseSpec]:
+                source: str, ranks: int | None, where: str
+                ) -> tuple[dict[str, Any], CaseSpec]:
     overrides: dict[str, Any] = {}
     for f, v in values.items():
-        for k, x in expand(f, v, base_spec, f"{where}: {f}").items():
+        for k, x in expand(f, v, base_data, base_spec, f"{where}: {f}").items():
             if k in overrides:
                 raise CaseError(f"{where}: {f} sets {k}, which another field of the sweep "
                                 "sets too")
@@ -317,7 +333,8 @@ def parse_sweep(raw: dict[str, Any], source: str = "<sweep>", base_dir: Path | N
         data, spec = _build_case(base_data, base_spec, values, source, ranks,
                                  f"{source}: case {label}")
         cases.append(SweepCase.of(spec, data, ranks, index, values))
-    sweep = Sweep(sf.sweep.name, source, base_path, ranks, sf.sweep.retries, dims,
+    sweep = Sweep(sf.sweep.name, source, base_path, max(c.ranks for c in cases),
+                  sf.sweep.retries, dims,
                   tuple(len(coords[d]) if d in coords else len(combos) for d in dims),
                   fields, coords, cases, text)
     ids = [c.case_id for c in cases]

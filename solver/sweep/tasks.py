@@ -34,7 +34,14 @@ import time
 from pathlib import Path
 from typing import Any
 
-from solver.cases.exits import EXIT_BUSY, EXIT_INVALID, EXIT_NO_MPI, EXIT_OK, INTERRUPTED
+from solver.cases.exits import (
+    EXIT_BUSY,
+    EXIT_INVALID,
+    EXIT_NO_MPI,
+    EXIT_OK,
+    INTERRUPTED,
+    signal_exit,
+)
 from solver.io.rundir import CASE_COPY, RunDirectory
 from solver.io.runlock import lock_within
 
@@ -46,6 +53,8 @@ LOG = "run.log"
 CASE = CASE_COPY
 #: The run's output directory inside the case directory.
 OUT = "out"
+#: The key of the settled bed the case starts from (written when the case is submitted).
+BED = "bed.key"
 #: Seconds a task waits for the lock of a run still stopping elsewhere before it gives up
 #: (and is retried).
 LOCK_WAIT = 120.0
@@ -112,6 +121,26 @@ def case_state(case_dir: str | os.PathLike[str]) -> str:
     "interrupted" (a checkpoint to resume from), "failed" (an ``error.json`` and no
     checkpoint), or "pending"."""
     return run_dir(case_dir).state()
+
+
+def bed_of(case_dir: str | os.PathLike[str]) -> str | None:
+    """The key of the settled bed the case in ``case_dir`` starts from (None: submitted
+    without it)."""
+    try:
+        return (Path(case_dir) / BED).read_text(encoding="utf-8").strip() or None
+    except OSError:
+        return None
+
+
+def bed_settling(case_dir: str | os.PathLike[str], cache_root: str | os.PathLike[str]
+                 ) -> dict[str, Any] | None:
+    """The progress of the settle of the case's bed (:func:`solver.cases.beds.
+    settle_progress`: state, time_s, target_time_s, eta_s) while a process settles it in
+    the cache at ``cache_root`` — the sweep's bed task, or the case's own run — else None."""
+    from solver.cases.beds import settle_progress
+
+    key = bed_of(case_dir)
+    return None if key is None else settle_progress(key, cache_root)
 
 
 def same_case(case_dir: Path, case_toml: str) -> bool:
@@ -282,4 +311,8 @@ def _run(case_toml: str, d: Path, cache_root: str, ranks: int, threads_per_rank:
             proc.send_signal(signal.SIGTERM)
             proc.wait()
             raise
+    if signalled and proc.returncode == -signal.SIGTERM:
+        # our SIGTERM came before segsim run had its handler in place (a cancel within a
+        # moment of the start): it died of it having done nothing, as a stopped run
+        return signal_exit(signal.SIGTERM)
     return proc.returncode

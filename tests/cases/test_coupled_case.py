@@ -20,9 +20,10 @@ from solver.io.metrics import BED_VARIABLES, VARIABLES, read_metrics
 CASE = tiny_case_toml(run={"periods": 0.3}, output={"figures": True})
 
 # Test-only fault injection (loaded by every rank through PYTHONPATH): rank 0 is killed by
-# SIGKILL in its 60th coupled step (t = 27.4 ms; liquid steps of 0.465 ms), after the
-# checkpoint at t = 18 ms and the metrics at 18 and 27 ms: the one at 27 ms was written
-# after the checkpoint and must be dropped and written again on resume.
+# SIGKILL in its 61st coupled step (from t = 27 ms; liquid steps of 0.45 ms, the contact
+# law's 0.465 shortened to fit the 9 ms metrics interval), after the checkpoint at t = 18
+# ms and the metrics at 18 and 27 ms: the one at 27 ms was written after the checkpoint
+# and must be dropped and written again on resume.
 KILL = """
 import os
 import signal
@@ -35,7 +36,7 @@ _calls = [0]
 
 def _killed_step(self):
     _calls[0] += 1
-    if _calls[0] >= 60 and self.particles.topo.rank == 0:
+    if _calls[0] >= 61 and self.particles.topo.rank == 0:
         os.kill(os.getpid(), signal.SIGKILL)
     return _step(self)
 
@@ -58,6 +59,8 @@ def work(tmp_path_factory) -> tuple[Path, dict[str, str]]:
     env = {**os.environ, "SEGSIM_CACHE": str(root / "cache")}
     proc = segsim("run", "case.toml", "--ranks", "1", "--out", "ref", cwd=root, env=env)
     assert proc.returncode == 0, proc.stderr
+    # the settle is shown from its start, before the bar's first step
+    assert "segsim: settling the bed: none cached as" in proc.stderr
     assert "settled bed made" in proc.stderr
     killed = {**env, "PYTHONPATH": str(root / "hook")}
     proc = segsim("run", "case.toml", "--ranks", "1", "--out", "killed", cwd=root, env=killed)
@@ -73,11 +76,18 @@ def test_outputs_of_a_finished_run(work):
     out = root / "ref"
     assert {"case.toml", "particles.h5", "summary.json", "metrics.zarr", "figures",
             "snapshots.h5", "snapshots.xmf"} <= {p.name for p in out.iterdir()}
-    assert not (out / "checkpoint.h5").exists()
+    # a run to a set end keeps a checkpoint there, to be extended from
+    from solver.io.checkpoint import read_checkpoint_meta
+
+    assert read_checkpoint_meta(out / "checkpoint.h5")["time"] == pytest.approx(0.054,
+                                                                              abs=1e-12)
     ds = xr.open_zarr(out / "metrics.zarr")
     assert set(ds.dims) == {"time", "species", "band", "x", "mode"}
     assert list(ds["species"].values) == ["S", "L"]
     assert ds["time"].size == 7 and ds.attrs["complete"] is True
+    # the liquid step (0.45 ms) lands on every metrics time and on the end, t/T = 0.3
+    np.testing.assert_allclose(np.diff(ds["time"]), 0.009, rtol=1e-12)
+    assert float(ds["time"][-1]) == pytest.approx(0.3 * 0.18, abs=1e-13)
     assert ds["distribution"].attrs["units"] == "%"
     np.testing.assert_allclose(ds["distribution"].sum("band"), 100.0)
     np.testing.assert_allclose(ds["t_over_T"], ds["time"] / 0.18)
@@ -99,6 +109,10 @@ def test_outputs_of_a_finished_run(work):
     assert (ds["bedload_flux"].isel(time=slice(1, None)) > 0).all()
     summary = json.loads((out / "summary.json").read_text())
     assert summary["n_particles"] == 90 and set(summary["phase_s"]) >= {"liquid", "dem"}
+    assert (summary["steps"], summary["dt_liquid_s"], summary["dt_dem_s"]) == \
+        (120, 100 * 4.5e-6, 4.5e-6)
+    assert summary["dt_dem_contact_s"] == pytest.approx(4.6517e-6, rel=1e-4)
+    assert summary["periods"] == pytest.approx(0.3, abs=1e-14)
     # the headline numbers of the last record, as the store holds them
     final = summary["final_metrics"]
     assert final["time_s"] == float(ds["time"][-1])
@@ -190,6 +204,23 @@ def test_the_liquid_momentum_budget_closes(work):
     assert np.all(np.abs(increments - trapezoid) <= 0.02 * np.abs(increments).max())
 
 
+def _same_outputs(out: Path, ref: Path) -> None:
+    """The metrics (and bed quantities) of run directory ``out`` are those of ``ref`` bit
+    for bit, and its snapshot files hold the same snapshots, each once, at the same
+    positions."""
+    import h5py
+
+    got, want = read_metrics(out / "metrics.zarr"), read_metrics(ref / "metrics.zarr")
+    for name in ("time", *VARIABLES, *BED_VARIABLES):
+        assert np.array_equal(got[name], want[name], equal_nan=True), name
+    for name in ("particles.h5", "snapshots.h5"):
+        with h5py.File(out / name) as a, h5py.File(ref / name) as b:
+            assert sorted(a["snapshots"]) == sorted(b["snapshots"])
+            for key in a["snapshots"]:
+                assert np.array_equal(a["snapshots"][key]["pos"][()],
+                                      b["snapshots"][key]["pos"][()])
+
+
 @pytest.mark.mpi
 def test_killed_run_resumes_to_the_uninterrupted_metrics(work):
     root, env = work
@@ -200,23 +231,56 @@ def test_killed_run_resumes_to_the_uninterrupted_metrics(work):
     proc = segsim("run", "case.toml", "--ranks", "1", "--out", "resumed", "--resume",
                   cwd=root, env=env)
     assert proc.returncode == 0, proc.stderr
-    got, want = read_metrics(out / "metrics.zarr"), read_metrics(root / "ref" / "metrics.zarr")
-    for name in ("time", *VARIABLES, *BED_VARIABLES):
-        assert np.array_equal(got[name], want[name], equal_nan=True), name
+    _same_outputs(out, root / "ref")
     summary = json.loads((out / "summary.json").read_text())
     assert summary["resumed_from"]["time_s"] == pytest.approx(0.018, abs=5e-4)
     import h5py
 
-    for name in ("particles.h5", "snapshots.h5"):    # each snapshot once, as uninterrupted
-        with h5py.File(out / name) as a, h5py.File(root / "ref" / name) as b:
-            assert sorted(a["snapshots"]) == sorted(b["snapshots"])
-            for key in a["snapshots"]:
-                assert np.array_equal(a["snapshots"][key]["pos"][()],
-                                      b["snapshots"][key]["pos"][()])
     with h5py.File(out / "snapshots.h5") as a, h5py.File(root / "ref" / "snapshots.h5") as b:
         last = sorted(a["snapshots"])[-1]
         assert np.array_equal(a[f"snapshots/{last}/liquid/velocity"][()],
                               b[f"snapshots/{last}/liquid/velocity"][()])
+
+
+@pytest.mark.mpi
+def test_a_finished_run_extended_equals_the_longer_run(work):
+    """Run to t/T = 0.2, then ``--resume --set run.periods=0.3``: the run continues from the
+    checkpoint it kept at its end and ends with the metrics and snapshots of the run made
+    to 0.3 at once (``ref``), bit for bit (its end, 36 ms, is a checkpoint time of the
+    longer run too, so both rebuild their lists there). A --resume whose --set changes
+    another field, or gives no later end, is refused naming it, and changes nothing."""
+    root, env = work
+    out = root / "extended"
+    quick = ("--ranks", "1", "--out", "extended", "--set", "output.figures=False")
+    proc = segsim("run", "case.toml", *quick, "--set", "run.periods=0.2", cwd=root, env=env)
+    assert proc.returncode == 0, proc.stderr
+    assert (out / "summary.json").is_file() and (out / "checkpoint.h5").is_file()
+    assert read_metrics(out / "metrics.zarr")["time"].size == 5
+    before = {p.name: p.stat().st_mtime_ns for p in out.iterdir()}
+    proc = segsim("run", "case.toml", *quick, "--resume", "--set", "run.periods=0.3",
+                  "--set", "drive.u0=0.2", cwd=root, env=env)
+    assert proc.returncode == 2
+    assert "--resume: --set drive.u0=0.2 makes the case another than the one checkpointed" \
+        in proc.stderr and "(differs in drive.u0)" in proc.stderr, proc.stderr
+    assert "resume with the case file" not in proc.stderr    # the file is not to blame
+    proc = segsim("run", "case.toml", *quick, "--resume", "--set", "run.periods=0.2",
+                  cwd=root, env=env)
+    assert proc.returncode == 2 and "the run finished at t/T = 0.2: give a later end" in \
+        proc.stderr, proc.stderr
+    assert {p.name: p.stat().st_mtime_ns for p in out.iterdir()} == before
+
+    proc = segsim("run", "case.toml", *quick, "--resume", "--set", "run.periods=0.3",
+                  cwd=root, env=env)
+    assert proc.returncode == 0, proc.stderr
+    assert "extending the finished run of case 'tiny_flow' from its end at t = 0.036" in \
+        proc.stderr
+    _same_outputs(out, root / "ref")
+    got = read_metrics(out / "metrics.zarr")
+    assert got["attrs"]["complete"] is True and got["attrs"]["case"]["run"]["periods"] == 0.3
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["resumed_from"]["time_s"] == pytest.approx(0.036, abs=1e-12)
+    assert summary["periods"] == pytest.approx(0.3, abs=1e-12)
+    assert "periods = 0.3" in (out / "case.toml").read_text()
 
 
 @pytest.mark.mpi
@@ -235,7 +299,7 @@ def test_second_run_reuses_the_settled_bed_and_a_bad_case_names_the_field(work):
 
 
 # Test-only fault injection: one liquid velocity turns NaN at the end of the 30th coupled
-# step (t = 30 x 0.465 ms = 14.0 ms), as a blow-up would.
+# step (t = 30 x 0.45 ms = 13.5 ms), as a blow-up would.
 BLOW_UP = """
 import numpy as np
 
@@ -269,7 +333,7 @@ def test_a_blow_up_stops_the_run_at_once_naming_phase_quantity_and_time(work, tm
     assert report["status"] == "failed" and report["error_type"] == "BlowUp"
     # found by the health check of that very step (it runs every 10 steps)
     assert report["message"].startswith("liquid: velocity is no longer finite at t = ")
-    assert report["step"] == 30 and report["time_s"] == pytest.approx(30 * 0.4652e-3,
-                                                                       rel=1e-3)
+    assert report["step"] == 30 and report["time_s"] == pytest.approx(30 * 0.45e-3,
+                                                                       rel=1e-12)
     assert "liquid: velocity is no longer finite" in proc.stderr
     assert not (tmp_path / "blown" / "summary.json").exists()

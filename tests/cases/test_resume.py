@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import shutil
 import signal
 import subprocess
@@ -126,7 +127,8 @@ def fresh_copy(work: Path, name: str, to: str) -> Path:
 
 
 def check_finished(out: Path, ranks_resumed_from: int) -> None:
-    assert sorted(p.name for p in out.iterdir()) == ["case.toml", "particles.h5",
+    # a run to a set end keeps the checkpoint at its end, to be extended from
+    assert sorted(p.name for p in out.iterdir()) == ["case.toml", CHECKPOINT, "particles.h5",
                                                      "summary.json"]
     times = snapshot_times(out / "particles.h5")
     assert len(times) == len(TIMES) and np.all(np.diff(times) > 0)   # once each, in order
@@ -201,13 +203,15 @@ def test_without_resume_an_unfinished_run_is_not_replaced(work):
 
 @pytest.mark.mpi
 def test_resume_errors_exit_2_and_write_nothing(work):
-    # no checkpoint: a directory that does not exist, and a finished run
+    # no checkpoint: a directory that does not exist; a finished run given no later end
     proc = segsim_run("case.toml", "--out", "nothing-here", "--resume", cwd=work)
     assert proc.returncode == 2 and "no checkpoint to resume from" in proc.stderr
     assert not (work / "nothing-here").exists()
     before = files(work / "ref1")
     proc = segsim_run("case.toml", "--out", "ref1", "--resume", cwd=work)
-    assert proc.returncode == 2 and "no checkpoint" in proc.stderr
+    assert proc.returncode == 2 and re.search(   # the DEM step's nearest to 0.06 s
+        r"the run finished at t = 0\.06\d* s: give a later end to extend it \(--set "
+        r"run\.end_time=\.\.\.\)", proc.stderr), proc.stderr
     assert files(work / "ref1") == before
     # the checkpoint of another case
     out = fresh_copy(work, "killed1", "othercase")
@@ -249,7 +253,8 @@ def test_resume_with_a_missing_short_or_truncated_partial_file_exits_2(work):
 @pytest.mark.mpi
 def test_resume_with_another_time_step_exits_2(work):
     # As if the checkpoint came from a segsim whose default dt differed: the case file
-    # (default dt, same hash) now gives another step. Found by the worker, before it writes.
+    # (default dt, same hash) now gives another step. Found by check_resume, before anything
+    # is written.
     out = fresh_copy(work, "killed1", "otherdt")
     with h5py.File(out / CHECKPOINT, "r+") as f:
         dt = float(f.attrs["dt"])

@@ -12,6 +12,7 @@ import zipfile
 import numpy as np
 import pytest
 
+from solver.cases.schema import default_ranks
 from solver.io.metrics import read_metrics
 from tests.cases.tiny_case import tiny_case
 from tests.service.conftest import wait_for
@@ -62,9 +63,23 @@ def test_a_case_runs_once_and_its_metrics_are_the_store(make_client, tmp_path):
     cid = r.json()["id"]
     again = client.post("/cases", json=tiny_case(output={"figures": True}))
     assert again.status_code == 200 and again.json()["id"] == cid
-    wait_for(lambda: _state(client, cid) in ("finished", "failed"), 240, "the case")
+    views = []
+
+    def ended() -> bool:
+        views.append(client.get(f"/cases/{cid}").json())
+        return views[-1]["state"] in ("finished", "failed")
+
+    wait_for(ended, 240, "the case", every=0.1)
+    # the module's bed cache is empty: the case shows its bed being settled, with how far
+    # the settle is (then it runs), not "queued" throughout
+    settling = [v for v in views if v["state"] == "settling"]
+    assert settling, [v["state"] for v in views]
+    assert all(set(v["progress"]) == {"state", "time_s", "target_time_s", "eta_s"}
+               for v in settling)
+    assert any(v["progress"]["target_time_s"] == 0.3 for v in settling)   # bed.max_time
     view = client.get(f"/cases/{cid}").json()
     assert view["state"] == "finished", view
+    assert view["ranks"] == default_ranks()   # what segsim run takes (no SEGSIM_RANKS)
     case_dir = tmp_path / "data" / "cases" / cid
     assert (case_dir / "run.log").read_text().count("$ ") == 1   # one run for both posts
     store = read_metrics(case_dir / "out" / "metrics.zarr")
@@ -272,3 +287,23 @@ def test_a_restarted_service_keeps_its_cases_and_resumes_the_interrupted(tmp_pat
         summary = json.loads((out / "summary.json").read_text())
         assert summary["resumed_from"] is not None
         assert client.post(f"/cases/{long}/resume").status_code == 409
+
+
+def test_a_case_no_worker_can_hold_is_422_naming_run_ranks(tmp_path):
+    """A case runs on the ranks segsim run takes (2 capped at the cores here); when the
+    cluster's largest worker has fewer MPI slots, it is refused naming run.ranks rather
+    than queued for ever. (The service's view of the cluster is set by hand: no cluster.)"""
+    from service.jobs import Rejected, Service
+    from service.settings import Settings
+
+    service = Service(Settings(data=tmp_path / "data"))
+    service._cluster_view = {**service._cluster_view, "workers": 1, "most_slots": 1.0}
+    if default_ranks() > 1:
+        with pytest.raises(Rejected) as err:
+            service.submit_case(tiny_case())
+        assert err.value.status == 422 and err.value.problems[0][0] == "run.ranks"
+        assert "no worker of the cluster has more than 1 MPI_SLOTS" in str(err.value)
+    assert service._case(tiny_case(run={"ranks": 1}), "request").ranks == 1
+    service._cluster_view = {**service._cluster_view, "most_slots": 4.0}
+    assert service._case(tiny_case(), "request").ranks == default_ranks()
+    assert not (tmp_path / "data" / "cases").exists()          # nothing was queued
