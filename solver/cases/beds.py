@@ -48,8 +48,10 @@ def bed_identity(spec: CaseSpec) -> dict[str, Any]:
     return {
         "species": data["species"], "geometry": data["geometry"], "contact": data["contact"],
         "seed": spec.run.seed, "dt": spec.run.dt,
-        # how the bed is settled; not how long the run then holds it (hold_time)
-        "bed": (spec.bed or BedSection()).model_dump(mode="json", exclude={"hold_time"}),
+        # how the bed is settled; not how long the run then holds it (hold_time) nor
+        # which of its grains the run fixes (fixed_depth)
+        "bed": (spec.bed or BedSection()).model_dump(mode="json",
+                                                      exclude={"hold_time", "fixed_depth"}),
         "liquid_density": (spec.liquid or LiquidSection()).density,
         "segsim_version": solver.__version__,
         "source": source_digest(*BED_SOURCE),
@@ -96,6 +98,53 @@ def settle_bed(spec: CaseSpec, grid: PeriodicGrid,
         f[name] = np.zeros_like(f[name])
     order = np.argsort(f["gid"], kind="stable")
     return DemState(0.0, 0, {k: v[order] for k, v in f.items()})
+
+
+def surface_height(state: DemState, spec: CaseSpec, grid: PeriodicGrid) -> float:
+    """The bed surface's height h (m above the pipe bottom) of ``state``: the metrics'
+    ``bed_height`` (the mean of the surface profile seen from above, docs/bed-quantities.md)
+    of these grains."""
+    from solver.diagnostics import bed as bq
+    from solver.diagnostics import segregation as seg
+    from solver.grid.walls import periodic_extent
+
+    f = state.fields
+    x0, length = periodic_extent(grid)
+    pos = np.array(f["pos"], dtype=float)
+    pos[:, 0] = np.mod(pos[:, 0] - x0, length)   # as the metrics see them
+    d = np.array([s.diameter for s in spec.species])
+    profile = seg.segregation_metrics(pos, f["species"], d, 0.5 * spec.geometry.pipe_diameter,
+                                      length)["surface_height"]
+    return bq.bed_surface_height(profile)
+
+
+def fix_base(state: DemState, spec: CaseSpec, grid: PeriodicGrid) -> tuple[DemState, float]:
+    """``state`` with its base fixed (``bed.fixed_depth``): every grain whose centre lies
+    more than ``fixed_depth`` below the bed surface (:func:`surface_height`) marked in the
+    field ``fixed`` and set at rest; the others unmarked. Returns (the new state, the
+    height z_b (m above the pipe bottom) below which grains are fixed).
+
+    The depth is taken from the surface rather than as a height above the pipe bottom
+    because it is the thickness of the layer left free that the mobile bed's behaviour
+    depends on, and a settled bed's surface height varies with its packing. A bed held
+    (``bed.hold_time``) does not move until its release, so fixing it at t = 0 fixes the
+    grains that lie below that depth at the release.
+    """
+    from solver.dem.particles import DemState
+
+    depth = (spec.bed or BedSection()).fixed_depth
+    fields = dict(state.fields)
+    n = state.n_particles
+    if depth <= 0.0:
+        fields["fixed"] = np.zeros(n, dtype=np.int64)
+        return DemState(state.time, state.step_count, fields), float("-inf")
+    cut = surface_height(state, spec, grid) - depth
+    z_b = fields["pos"][:, 2] + 0.5 * spec.geometry.pipe_diameter
+    fixed = z_b < cut
+    fields["fixed"] = fixed.astype(np.int64)
+    for name in ("vel", "vel_c", "omega", "omega_c"):
+        fields[name] = np.where(fixed[:, None], 0.0, fields[name])
+    return DemState(state.time, state.step_count, fields), float(cut)
 
 
 def settled_bed(spec: CaseSpec, grid: PeriodicGrid, comm: Communicator | None = None,

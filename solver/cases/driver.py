@@ -231,6 +231,12 @@ class OscillatingFlow(CaseKind):
             progress.close()
         rank0_print(comm, f"segsim: settled bed {'from the cache' if cached else 'made'} "
                           f"({beds.cache_dir()})")
+        if bed is not None and spec.bed is not None and spec.bed.fixed_depth > 0.0:
+            bed, cut = beds.fix_base(bed, spec, grid)
+            print(f"segsim: {int(bed.fields['fixed'].sum())} of {bed.n_particles} grains "
+                  f"fixed (centres below {1e3 * cut:.2f} mm above the pipe bottom, "
+                  f"bed.fixed_depth = {1e3 * spec.bed.fixed_depth:g} mm)", file=sys.stderr,
+                  flush=True)
         return comm.bcast(bed, root=0)
 
     def build(self, spec, grid, comm):

@@ -193,6 +193,10 @@ class BedSection(_Section):
     hold_time: Annotated[float, Field(ge=0.0, allow_inf_nan=False)] = Field(
         0.0, description="hold the settled bed in place, at rest, from t = 0 for this long "
                          "(s): a fixed porous bed the liquid spins up over; released after")
+    fixed_depth: Annotated[float, Field(ge=0.0, allow_inf_nan=False)] = Field(
+        0.0, description="fix for the whole run every grain whose centre lies more than this "
+                         "far (m) below the settled bed's surface: a rough fixed base the "
+                         "bed above cannot slide on; 0: none")
 
 
 class ForcesSection(_Section):

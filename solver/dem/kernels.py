@@ -749,7 +749,7 @@ def wall_pass(n_own, pos, vel_c, omega_c, radius, species, force, torque, plane_
 # --------------------------------------------------------------------------- the step
 @njit(cache=True, fastmath=True, error_model="numpy")
 def step(n_own, n_ghost, pos, vel, vel_c, omega, omega_c, force, torque, force_out, ext_force,
-         ext_torque, radius, species, mass_s, inv_mass_s, inv_inertia_s, law, gravity, dt,
+         ext_torque, radius, species, fixed, mass_s, inv_mass_s, inv_inertia_s, law, gravity, dt,
          nbr_start, nbr_j, nbr_hist, plane_start, plane, wall_start, wall_tri, tri_pts,
          tri_nrm, tri_vert, edge_nbr_dir, vert_start, vert_dir, slot_n, slot_hist, pos_ref,
          energy, scratch_f, scratch_i):
@@ -767,6 +767,9 @@ def step(n_own, n_ghost, pos, vel, vel_c, omega, omega_c, force, torque, force_o
         v_{n+1/2} = v_{n-1/2} + Δt F_n / m,   x_{n+1} = x_n + Δt v_{n+1/2}
         v_c <- v_{n+1/2} + Δt/2 F_n / m       (contact velocity of the next step)
     and the same for ω with the torque and I.
+    A grain with ``fixed[i]`` != 0 is summed like any other (its pairs act on its
+    partners, ``force_out`` holds its force) but not integrated: it keeps its position,
+    and its velocities and spins are set to zero.
 
     ``energy`` (4,) receives, at level n: translational and rotational kinetic energy
     (m v_{n-1/2}·v_{n+1/2} / 2), gravitational potential -m g·x, elastic energy.
@@ -884,6 +887,15 @@ def step(n_own, n_ghost, pos, vel, vel_c, omega, omega_c, force, torque, force_o
         ax, ay, az = fx * inv_m, fy * inv_m, fz * inv_m
         bx, by, bz = tx * inv_i, ty * inv_i, tz * inv_i
         pe_g -= m * (gx * px + gy * py + gz * pz)
+        if fixed[i] != 0:
+            # a fixed base grain: at rest where it is, whatever its load; zeroed here too
+            # so that a grain fixed in motion does not act through its dashpots as moving
+            for a in range(3):
+                vel[i, a] = 0.0
+                vel_c[i, a] = 0.0
+                omega[i, a] = 0.0
+                omega_c[i, a] = 0.0
+            continue
         # Kinetic energy at level n as m v_{n-1/2}·v_{n+1/2} / 2: for linear contact forces
         # this makes the total the exactly conserved invariant of leapfrog, so the energy
         # check measures drift, not the O(Δt²) wobble of v_n within a contact.
@@ -1018,8 +1030,8 @@ def count_points_in_spheres(xs, ys, zs, pos, radius, cell_start, cell_items, ori
 @njit(cache=False)
 def run_serial(n_steps, half_skin2, ghost_src, ghost_shift,
                n_own, n_ghost, pos, vel, vel_c, omega, omega_c, force, torque, force_out,
-               ext_force, ext_torque, radius, species, mass_s, inv_mass_s, inv_inertia_s,
-               law, gravity, dt,
+               ext_force, ext_torque, radius, species, fixed, mass_s, inv_mass_s,
+               inv_inertia_s, law, gravity, dt,
                nbr_start, nbr_j, nbr_hist, plane_start, plane, wall_start, wall_tri, tri_pts,
                tri_nrm, tri_vert, edge_nbr_dir, vert_start, vert_dir, slot_n, slot_hist,
                pos_ref, energy, scratch_f, scratch_i):
@@ -1032,8 +1044,8 @@ def run_serial(n_steps, half_skin2, ghost_src, ghost_shift,
     for s in range(n_steps):
         copy_local_ghosts(n_own, ghost_src, ghost_shift, pos, vel_c, omega_c)
         disp2 = step(n_own, n_ghost, pos, vel, vel_c, omega, omega_c, force, torque, force_out,
-                     ext_force, ext_torque, radius, species, mass_s, inv_mass_s, inv_inertia_s,
-                     law, gravity, dt, nbr_start, nbr_j, nbr_hist,
+                     ext_force, ext_torque, radius, species, fixed, mass_s, inv_mass_s,
+                     inv_inertia_s, law, gravity, dt, nbr_start, nbr_j, nbr_hist,
                      plane_start, plane, wall_start, wall_tri, tri_pts, tri_nrm, tri_vert,
                      edge_nbr_dir, vert_start, vert_dir, slot_n, slot_hist, pos_ref, energy,
                      scratch_f, scratch_i)

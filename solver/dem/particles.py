@@ -44,10 +44,13 @@ FIELDS: dict[str, tuple[type, tuple[int, ...]]] = {
     "partner_n": (np.int64, ()),
     "partner_gid": (np.int64, (MAX_PARTNERS,)),
     "fluid_cell": (np.int64, ()),
+    # 1: the grain is fixed (bed.fixed_depth): the step leaves it in place and at rest
+    "fixed": (np.int64, ()),
 }
-#: Fields set anew before anything reads them (the coupling sets them at every force
-#: update): a state saved before they existed restores with zeros.
-RESET_FIELDS = ("added_mass_force",)
+#: Fields a state saved before they existed restores with zeros: set anew before anything
+#: reads them (the coupling sets added_mass_force at every force update), or zero meant
+#: what such a state had (no grain fixed).
+RESET_FIELDS = ("added_mass_force", "fixed")
 SCRATCH_FIELDS = {"force": (3,), "torque": (3,), "pos_ref": (3,)}
 GHOST_FLOAT = ("pos", "vel_c", "omega_c", "radius")
 GHOST_INT = ("species", "gid")

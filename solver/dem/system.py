@@ -287,7 +287,7 @@ class DemSystem(GhostsAndMigration):
     def _kernel_args(self) -> tuple:
         p, t, w = self.p, self.tables, self.walls
         return (p.n_own, p.n_ghost, p.pos, p.vel, p.vel_c, p.omega, p.omega_c, p.force, p.torque,
-                p.force_out, p.ext_force, p.ext_torque, p.radius, p.species, self.mass_s,
+                p.force_out, p.ext_force, p.ext_torque, p.radius, p.species, p.fixed, self.mass_s,
                 self.inv_mass_s, self.inv_inertia_s, t.law, self.gravity, self.dt,
                 self.nbr_start, self.nbr_j, self.nbr_hist,
                 self.wall_plane_start, self.wall_plane, self.wall_start, self.wall_tri,

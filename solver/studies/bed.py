@@ -98,25 +98,24 @@ def bisect(failed, lo: float, hi: float, steps: int) -> tuple[float, float, list
     return 0.5 * (lo + hi), 0.5 * (hi - lo), tried
 
 
+def segment_area(radius: float, height: float) -> float:
+    """Area (m²) of the circular segment of ``radius`` below a chord ``height`` above the
+    circle's bottom."""
+    return (radius**2 * math.acos((radius - height) / radius)
+            - (radius - height) * math.sqrt(max(2 * radius * height - height**2, 0.0)))
+
+
 def _bed_porosity(state, spec, grid) -> tuple[float, float]:
     """(n, h): the settled bed's bulk porosity 1 − V_solid / (L A_segment(h)), h its
     surface height above the pipe bottom (docs/bed-quantities.md)."""
-    from solver.diagnostics import bed as bq
-    from solver.diagnostics import segregation as seg
+    from solver.cases.beds import surface_height
     from solver.grid.walls import periodic_extent
 
-    f = state.fields
+    _, length = periodic_extent(grid)
+    h = surface_height(state, spec, grid)
     d = np.array([s.diameter for s in spec.species])
-    x0, length = periodic_extent(grid)
-    pos = f["pos"].copy()
-    pos[:, 0] = (pos[:, 0] - x0) % length
-    radius = 0.5 * spec.geometry.pipe_diameter
-    profile = seg.segregation_metrics(pos, f["species"], d, radius, length)["surface_height"]
-    h = bq.bed_surface_height(profile)
-    segment = radius**2 * math.acos((radius - h) / radius) \
-        - (radius - h) * math.sqrt(max(2 * radius * h - h * h, 0.0))
-    solid = float(np.sum(np.pi / 6 * d[f["species"]] ** 3))
-    return 1.0 - solid / (length * segment), h
+    solid = float(np.sum(np.pi / 6 * d[state.fields["species"]] ** 3))
+    return 1.0 - solid / (length * segment_area(0.5 * spec.geometry.pipe_diameter, h)), h
 
 
 def tilt_peak_slip(spec, grid, state, beta: float, hold: float, every: float = 2e-3

@@ -41,7 +41,7 @@ from typing import Any
 import numpy as np
 
 from solver.reference import GRAVITY, PIPE_DIAMETER
-from solver.studies.bed import reference_in_pipe, run_case_data
+from solver.studies.bed import reference_in_pipe, run_case_data, segment_area
 from solver.validation import sediment as sed
 from solver.validation.registry import Measurement, validation_case
 
@@ -61,13 +61,6 @@ RAMP_START = 0.02
 #: The ramps (m/s² at the end) by diameter: past the model's onset of motion, before its
 #: bed fails as a block on the pipe wall (docs/validation-bed.md).
 RAMP_END = {0.002: 0.25, 0.003: 0.3}
-
-
-def segment_area(radius: float, height: float) -> float:
-    """Area (m²) of the circular segment of ``radius`` below a chord ``height`` above the
-    circle's bottom."""
-    return (radius**2 * math.acos((radius - height) / radius)
-            - (radius - height) * math.sqrt(max(2 * radius * height - height**2, 0.0)))
 
 
 def single_size_bed(diameter: float, pipe_length: float, changes: dict[str, Any],
