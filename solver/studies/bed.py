@@ -41,7 +41,7 @@ from typing import Any
 
 import numpy as np
 
-from solver.reference import GRAVITY, PIPE_LENGTH
+from solver.reference import GRAVITY, PIPE_DIAMETER, PIPE_LENGTH
 from solver.validation.registry import Measurement, validation_case
 from solver.validation.sediment import SLEATH_PLUG, sleath_plug_threshold
 
@@ -103,6 +103,75 @@ def segment_area(radius: float, height: float) -> float:
     circle's bottom."""
     return (radius**2 * math.acos((radius - height) / radius)
             - (radius - height) * math.sqrt(max(2 * radius * height - height**2, 0.0)))
+
+
+#: The solid fraction of the settled random packing a bed's grain count is taken at.
+PACKING = 0.60
+
+
+def single_size_bed(diameter: float, pipe_length: float, depth: float, source: str,
+                    changes: dict[str, Any]) -> dict[str, Any]:
+    """The reference case in a pipe ``pipe_length`` long with a bed of grains of one
+    ``diameter`` (m) ``depth`` (m) deep (count = ``PACKING`` × segment volume / grain
+    volume), then ``changes`` (dotted names); validated, errors naming ``source``."""
+    from solver.cases.schema import apply_overrides
+
+    data = reference_in_pipe(pipe_length, source=source)
+    grain = dict(data["species"][0])
+    volume = math.pi / 6.0 * diameter**3
+    count = round(PACKING * segment_area(0.5 * PIPE_DIAMETER, depth) * pipe_length / volume)
+    grain.update(name="S" if diameter < 0.0025 else "L", diameter=diameter, count=count)
+    data["species"] = [grain]
+    data["case"]["description"] = (
+        f"{count} grains of {1e3 * diameter:g} mm (density {grain['density']:g} kg/m³), "
+        f"{1e3 * depth:g} mm deep, in the {1e3 * PIPE_DIAMETER:g} x {1e3 * pipe_length:g} "
+        f"mm pipe: the {source} case's bed")
+    return apply_overrides(data, {**changes, "case.description":
+                                  data["case"]["description"]}, source)
+
+
+def surface_stress(m: dict[str, np.ndarray], gradient: np.ndarray, porosity: float,
+                   rho_f: float, radius: float) -> np.ndarray:
+    """τ_s(t) (Pa), the bed surface's shear stress: estimate (a) (``bed_shear_stress``,
+    the drag and lift on every grain over the plan area) less the mean gradient's load
+    ρf G n A_seg/W on the pore liquid, which reaches the grains as drag through the whole
+    depth (n the bed's porosity, A_seg/W its mean depth); ``gradient`` G(t) (m/s²) at the
+    metrics' times ``m["time"]``, ``radius`` the pipe's (m). Shape (time,)."""
+    h = m["bed_height"]
+    seg = np.array([segment_area(radius, float(x)) for x in h])
+    return m["bed_shear_stress"] - rho_f * gradient * porosity * seg / m["bed_width"]
+
+
+def steady_series(data: dict[str, Any], m: dict[str, np.ndarray], source: str
+                  ) -> dict[str, Any]:
+    """What a steady-drive run of a bed of one size (the case ``data``, its metrics
+    ``m``) measured, as time series on the metrics' times (s):
+
+    ``gradient`` G(t) (m/s², the drive's ramp or constant), ``tau_s`` the surface stress
+    (:func:`surface_stress`, Pa) and ``theta`` = τ_s / ((ρs − ρf) g d), ``qstar`` the
+    species' q* (``bedload_flux_star``); beside them ``spec`` (the parsed case),
+    ``species`` (its one species), ``rho_f`` (kg/m³), ``viscosity`` (m²/s), ``porosity``
+    (the bed's, over the segment below its surface at t = 0) and ``bed_height`` (m, at
+    t = 0)."""
+    from solver.cases.schema import LiquidSection, parse_case
+
+    spec = parse_case(data, source)
+    sp = spec.species[0]
+    liquid = spec.liquid or LiquidSection()
+    t = m["time"]
+    ramp = spec.drive.mean_gradient_ramp
+    gradient = (np.interp(t, *np.array(ramp).T) if ramp
+                else np.full(t.shape, spec.drive.mean_gradient))
+    h0 = float(m["bed_height"][0])
+    radius = 0.5 * spec.geometry.pipe_diameter
+    solid = sp.count * math.pi / 6.0 * sp.diameter**3
+    porosity = 1.0 - solid / (spec.geometry.pipe_length * segment_area(radius, h0))
+    tau_s = surface_stress(m, gradient, porosity, liquid.density, radius)
+    theta = tau_s / ((sp.density - liquid.density) * GRAVITY * sp.diameter)
+    return {"spec": spec, "species": sp, "rho_f": liquid.density,
+            "viscosity": liquid.viscosity, "porosity": porosity, "bed_height": h0,
+            "time": t, "gradient": gradient, "tau_s": tau_s, "theta": theta,
+            "qstar": m["bedload_flux_star"][:, 0]}
 
 
 def _bed_porosity(state, spec, grid) -> tuple[float, float]:

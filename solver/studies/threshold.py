@@ -40,15 +40,17 @@ from typing import Any
 
 import numpy as np
 
-from solver.reference import GRAVITY, PIPE_DIAMETER
-from solver.studies.bed import reference_in_pipe, run_case_data, segment_area
+from solver.reference import GRAVITY
+from solver.studies.bed import (
+    run_case_data,
+    single_size_bed,
+    steady_series,
+)
 from solver.validation import sediment as sed
 from solver.validation.registry import Measurement, validation_case
 
 #: The bed's depth (m): 4 d of 2 mm grains, 2.7 d of 3 mm (the reference bed is as deep).
 BED_DEPTH = 0.008
-#: The solid fraction of the settled random packing the grain count is taken at.
-PACKING = 0.60
 #: q* above which the bed counts as transporting.
 REFERENCE_FLUX = 1e-3
 #: Window of the means the threshold is read from (s).
@@ -61,36 +63,6 @@ RAMP_START = 0.02
 #: The ramps (m/s² at the end) by diameter: past the model's onset of motion, before its
 #: bed fails as a block on the pipe wall (docs/validation-bed.md).
 RAMP_END = {0.002: 0.25, 0.003: 0.3}
-
-
-def single_size_bed(diameter: float, pipe_length: float, changes: dict[str, Any],
-                    depth: float = BED_DEPTH) -> dict[str, Any]:
-    """The reference case in a pipe ``pipe_length`` long with a bed of grains of one
-    ``diameter`` (m) ``depth`` deep (count = ``PACKING`` × segment volume / grain volume),
-    then ``changes``."""
-    from solver.cases.schema import apply_overrides
-
-    data = reference_in_pipe(pipe_length, source="threshold")
-    grain = dict(data["species"][0])
-    volume = math.pi / 6.0 * diameter**3
-    count = round(PACKING * segment_area(0.5 * PIPE_DIAMETER, depth) * pipe_length / volume)
-    grain.update(name="S" if diameter < 0.0025 else "L", diameter=diameter, count=count)
-    data["species"] = [grain]
-    data["case"]["description"] = (
-        f"{count} grains of {1e3 * diameter:g} mm (density {grain['density']:g} kg/m³), "
-        f"{1e3 * depth:g} mm deep, in the {1e3 * PIPE_DIAMETER:g} x {1e3 * pipe_length:g} "
-        "mm pipe: the threshold case's bed")
-    return apply_overrides(data, {**changes, "case.description":
-                                  data["case"]["description"]}, "threshold")
-
-
-def surface_stress(m: dict[str, np.ndarray], gradient: np.ndarray, porosity: float,
-                   rho_f: float, radius: float) -> np.ndarray:
-    """τ_s(t) (Pa): estimate (a) less the mean gradient's load ρf G n A_seg/W on the pore
-    liquid (module docstring); ``gradient`` G(t) at the metrics' times (m/s²)."""
-    h = m["bed_height"]
-    seg = np.array([segment_area(radius, float(x)) for x in h])
-    return m["bed_shear_stress"] - rho_f * gradient * porosity * seg / m["bed_width"]
 
 
 def flux_threshold(time: np.ndarray, theta: np.ndarray, qstar: np.ndarray,
@@ -129,7 +101,7 @@ def threshold(pipe_length: float, diameters: tuple, ramp_time: float, hold: floa
         out = Path(workdir) if workdir else Path(tmp)
         for d in diameters:
             ramp = [[0.0, RAMP_START], [ramp_time, RAMP_END[d]]]
-            data = single_size_bed(d, pipe_length, {
+            data = single_size_bed(d, pipe_length, BED_DEPTH, "threshold", {
                 "geometry.n_cross": n_cross, "geometry.first_cell": 0.003 * 12 / n_cross,
                 "coupling.bandwidth": bandwidth, "output.figures": False,
                 "drive.u0": 0.0, "drive.mean_gradient_ramp": ramp, "bed.hold_time": hold,
@@ -147,27 +119,15 @@ def threshold_measurements(data: dict[str, Any], m: dict[str, np.ndarray]
                            ) -> list[Measurement]:
     """The two measurements of one size's run (the case ``data``, its metrics ``m``):
     θ_c / θ_c,SW within ``THRESHOLD_RANGE``, and θ at the release below half θ_c,SW."""
-    from solver.cases.schema import LiquidSection, parse_case
-
-    spec = parse_case(data, "threshold")
-    sp = spec.species[0]
-    d = sp.diameter
-    liquid = spec.liquid or LiquidSection()
-    rho_f = liquid.density
+    run = steady_series(data, m, "threshold")
+    spec, sp, t, theta, qstar = run["spec"], run["species"], run["time"], run["theta"], \
+        run["qstar"]
+    d, rho_f, porosity, h0 = sp.diameter, run["rho_f"], run["porosity"], run["bed_height"]
     ramp = spec.drive.mean_gradient_ramp
     hold = spec.bed.hold_time
-    t = m["time"]
-    gradient = np.interp(t, *np.array(ramp).T)
-    h0 = float(m["bed_height"][0])
-    radius = 0.5 * spec.geometry.pipe_diameter
-    solid = sp.count * math.pi / 6.0 * d**3
-    porosity = 1.0 - solid / (spec.geometry.pipe_length * segment_area(radius, h0))
-    tau_s = surface_stress(m, gradient, porosity, rho_f, radius)
-    theta = tau_s / ((sp.density - rho_f) * GRAVITY * d)
-    qstar = m["bedload_flux_star"][:, 0]
     theta_c, t_c = flux_threshold(t, theta, qstar)
     expected = float(sed.soulsby_whitehouse_critical_shields(
-        sed.dimensionless_grain_size(d, sp.density / rho_f, liquid.viscosity, GRAVITY)))
+        sed.dimensionless_grain_size(d, sp.density / rho_f, run["viscosity"], GRAVITY)))
     released = float(np.nanmax(theta[t <= hold + 1e-9]))
     params = {"diameter_m": d, "theta_c": theta_c, "soulsby_whitehouse_theta_c": expected,
               "particles": sp.count, "porosity": porosity, "bed_height_m": h0,

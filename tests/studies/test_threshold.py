@@ -9,13 +9,8 @@ import pytest
 from helpers import Range, check_case
 
 from solver import studies
-from solver.studies.threshold import (
-    BED_DEPTH,
-    flux_threshold,
-    segment_area,
-    single_size_bed,
-    surface_stress,
-)
+from solver.studies.bed import segment_area, single_size_bed, surface_stress
+from solver.studies.threshold import BED_DEPTH, flux_threshold
 
 
 def test_segment_area_against_the_half_and_the_whole_circle():
@@ -30,7 +25,7 @@ def test_segment_area_against_the_half_and_the_whole_circle():
 def test_single_size_beds_hold_the_counts_of_the_design():
     """docs/validation-bed.md: 2,614 grains of 2 mm or 775 of 3 mm in 90 mm; half here."""
     for d, count in ((0.002, 1307), (0.003, 387)):
-        data = single_size_bed(d, 0.045, {})
+        data = single_size_bed(d, 0.045, BED_DEPTH, "threshold", {})
         (sp,) = data["species"]
         assert sp["diameter"] == d and abs(sp["count"] - count) <= 1
         assert data["geometry"]["pipe_length"] == 0.045
@@ -77,7 +72,7 @@ def test_the_measurements_of_one_run():
     from solver.validation import sediment as sd
 
     ramp = [[0.0, 0.02], [12.0, 0.3]]
-    data = single_size_bed(0.003, 0.045, {
+    data = single_size_bed(0.003, 0.045, BED_DEPTH, "threshold", {
         "drive.u0": 0.0, "drive.mean_gradient_ramp": ramp, "bed.hold_time": 1.0,
         "run.periods": None, "run.end_time": 12.0, "run.metrics_interval": 0.05,
         "run.snapshot_interval": 1.0, "run.checkpoint_interval": 2.0})
