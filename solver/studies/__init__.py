@@ -12,7 +12,8 @@ from __future__ import annotations
 import importlib
 
 #: Modules whose import registers the whole-case validation cases.
-MODULES = ("solver.studies.bed", "solver.studies.threshold", "solver.studies.wave_friction")
+MODULES = ("solver.studies.bed", "solver.studies.threshold", "solver.studies.wave_friction",
+           "solver.studies.bedload")
 
 
 def load() -> None:
