@@ -212,19 +212,25 @@ def tilt_peak_slip(spec, grid, state, beta: float, hold: float, every: float = 2
     return peak
 
 
-def run_case_data(data: dict[str, Any], out: Path, name: str, ranks: int
-                  ) -> dict[str, np.ndarray]:
+def run_case_data(data: dict[str, Any], out: Path, name: str, ranks: int,
+                  reuse: bool = False) -> dict[str, np.ndarray]:
     """Run the case ``data`` (a case dict) as ``out/name.toml`` into ``out/name`` on
     ``ranks`` ranks; its metrics (:func:`solver.io.metrics.read_metrics`). Raises
-    RuntimeError naming the run directory if the run fails."""
+    RuntimeError naming the run directory if the run fails. ``reuse``: a finished run of
+    the same case already there (``out/name.toml`` the same text, ``out/name/summary.json``
+    written) is read instead of run again, so that a kept run can be measured anew."""
     from solver.cases.run import run_case_file
     from solver.cases.schema import dump_toml
     from solver.io.metrics import read_metrics
 
     out.mkdir(parents=True, exist_ok=True)
     path = out / f"{name}.toml"
-    path.write_text(dump_toml(data), encoding="utf-8")
+    text = dump_toml(data)
     run_dir = out / name
+    if (reuse and path.is_file() and path.read_text(encoding="utf-8") == text
+            and (run_dir / "summary.json").is_file()):
+        return read_metrics(run_dir / "metrics.zarr")
+    path.write_text(text, encoding="utf-8")
     code = run_case_file(path, ranks=ranks, out=run_dir)
     if code != 0:
         raise RuntimeError(f"the run {name} failed (exit {code}); see {run_dir}")

@@ -16,7 +16,10 @@ and the numbers plotted are printed as JSON:
   at k_s = 2.5 d̄; ``--exploratory`` adds the runs of docs/scripts/wave_friction.py (the
   reference grid and kernel, the free bed);
 - threshold.png (``threshold``): q* against θ along each size's ramp, with Wong–Parker's
-  and Meyer-Peter–Müller's laws, Soulsby–Whitehouse's θ_c and the model's threshold.
+  and Meyer-Peter–Müller's laws, Soulsby–Whitehouse's θ_c and the model's threshold;
+- bedload.png (``bedload``): q* against θ_s at each steady level, with Wong–Parker's law
+  and the check's factor-2 band about it, Meyer-Peter–Müller's and the fitted power law;
+  the results of a run on a refined grid (another n_cross), given too, as open squares.
 """
 
 from __future__ import annotations
@@ -175,6 +178,71 @@ def threshold_figure(results: list[dict], out: Path) -> dict:
     return shown
 
 
+def bedload_figure(results: list[dict], out: Path) -> dict:
+    """q* against θ_s at the steady levels of each size (and of a refined grid, if its
+    results are given too), with Wong–Parker's law and its factor-2 band, Meyer-Peter–
+    Müller's, and the power law fitted to the model's points."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    from solver.validation import sediment as sed
+
+    runs = {}
+    for r in results:
+        p = r["params"]
+        if p["quantity"].startswith("points_"):
+            runs[(p["diameter_m"], p["n_cross"])] = p
+    fig, ax = plt.subplots(figsize=(6.4, 4.6))
+    theta = np.geomspace(0.05, 1.0, 200)
+    wp = sed.wong_parker_flux(theta)
+    lo_c, hi_c = sed.WONG_PARKER[1], 1.0
+    ax.fill_between(theta, wp / 2, wp * 2, color="k", alpha=0.08, lw=0,
+                    label="Wong & Parker ÷ 2 … × 2 (the check)")
+    ax.loglog(theta, wp, color="k", lw=1.0, label="Wong & Parker (2006)")
+    ax.loglog(theta, sed.meyer_peter_muller_flux(theta), color="k", lw=1.0, ls="--",
+              label="Meyer-Peter & Müller (1948)")
+    shown = {}
+    coarse = min((k[1] for k in runs), default=0)
+    colours = {0.003: "tab:blue", 0.002: "tab:orange"}
+    for (d, n), p in sorted(runs.items()):
+        x = np.array([v["theta"] for v in p["levels"]])
+        y = np.array([v["qstar"] for v in p["levels"]])
+        colour = colours.get(d, "tab:green")
+        label = f"model, {1e3 * d:g} mm, n_cross {n}"
+        if n == coarse:
+            ax.loglog(x[y > 0], y[y > 0], "o", color=colour, label=label)
+            m, a = p["exponent"], p["coefficient"]
+            if np.isfinite(m):
+                fit = np.geomspace(max(x.min(), lo_c * 1.2), min(x.max(), hi_c), 50)
+                ax.loglog(fit, a * (fit - lo_c) ** m, ":", color=colour,
+                          label=f"fit {a:.2g} (θ − 0.0495)^{m:.2f}")
+        else:
+            ax.loglog(x[y > 0], y[y > 0], "s", mfc="none", color=colour,
+                      label=label + " (near-bed cells halved)")
+        shown[f"{1e3 * d:g} mm, n_cross {n}"] = {
+            "theta": x.tolist(), "qstar": y.tolist(), "exponent": p["exponent"],
+            "ratio_to_wong_parker": [v["ratio_to_wong_parker"] for v in p["levels"]]}
+    lo, hi = next(iter(runs.values()))["theta_range"] if runs else (0.1, 0.8)
+    for v in (lo, hi):
+        ax.axvline(v, color="tab:grey", lw=0.8, ls="-.")
+    ax.set_xlim(0.05, 1.0)
+    ax.set_ylim(1e-4, 10.0)
+    ax.set_xlabel("Shields number θ_s (surface stress)")
+    ax.set_ylabel("dimensionless bedload flux q*")
+    average = next(iter(runs.values()))["average_s"] if runs else 1.0
+    ax.set_title(f"steady levels over a fixed base: means over each level's last "
+                 f"{average:g} s", fontsize=9)
+    ax.legend(fontsize=7.5, loc="lower right")
+    fig.tight_layout()
+    out.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out / "bedload.png", dpi=120)
+    plt.close(fig)
+    return shown
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m solver.studies.bed_figures",
                                  description=__doc__.split("\n\n")[0])
@@ -197,9 +265,12 @@ def main(argv: list[str] | None = None) -> int:
     if "threshold" in cases:
         printed["threshold"] = threshold_figure(
             [r for r in results if r["name"] == "threshold"], args.out)
+    if "bedload" in cases:
+        printed["bedload"] = bedload_figure(
+            [r for r in results if r["name"] == "bedload"], args.out)
     if not printed:
-        print(f"no plug-flow, wave-friction or threshold measurements in {args.results}",
-              file=sys.stderr)
+        print(f"no plug-flow, wave-friction, threshold or bedload measurements in "
+              f"{args.results}", file=sys.stderr)
         return 2
     print(json.dumps(printed, indent=1))
     return 0

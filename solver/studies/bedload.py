@@ -192,6 +192,13 @@ def midplane_liquid(xyz: np.ndarray, liquid: dict[str, np.ndarray], radius: floa
             "k": liquid["k"][:-1, j, k].mean(axis=0).tolist()}
 
 
+def _finite_mean(values: list[float]) -> float:
+    """The mean of the finite ``values``; NaN if none (a band with no grain)."""
+    v = np.asarray(values, dtype=float)
+    v = v[np.isfinite(v)]
+    return float(v.mean()) if v.size else math.nan
+
+
 def grain_drag(grid, nodes_fields: dict[str, np.ndarray], pos: np.ndarray, vel: np.ndarray,
                diameter: np.ndarray, rho_f: float, mu: float) -> tuple[np.ndarray, np.ndarray]:
     """The drag on each grain (n, 3) N and the liquid velocity at its centre (n, 3) m/s,
@@ -285,7 +292,7 @@ def run_details(run_dir: Path, data: dict[str, Any], plateaus: list[tuple[float,
             levels.append({
                 "snapshots": len(picks),
                 "mobile_profile": [
-                    {**rows[0], "u_x_m_s": float(np.nanmean([r["u_x_m_s"] for r in rows])),
+                    {**rows[0], "u_x_m_s": _finite_mean([r["u_x_m_s"] for r in rows]),
                      "grains": float(np.mean([r["grains"] for r in rows]))}
                     for rows in zip(*profiles, strict=True)],
                 "drag_by_band": [{**rows[0], "stress_Pa": float(np.mean(
@@ -346,9 +353,7 @@ def bedload_measurements(data: dict[str, Any], m: dict[str, np.ndarray],
               "first_cell_m": spec.geometry.first_cell,
               "bandwidth_m": spec.coupling.bandwidth, "levels": levels,
               "exponent": exponent, "coefficient": coefficient, "factor": FACTOR,
-              "theta_range": THETA_RANGE,
-              "series": {"time": t, **{k: series[k] for k in ("theta", "qstar",
-                                                                "theta_balance")}}}
+              "theta_range": THETA_RANGE}
     if details is not None:
         params.update({k: v for k, v in details.items() if k != "levels"})
     out = []
@@ -357,7 +362,11 @@ def bedload_measurements(data: dict[str, Any], m: dict[str, np.ndarray],
         out.append(Measurement(f"wong_parker_{tag}_level{r['level']}", ratio, 1.0,
                                FACTOR - 1.0, {"theta": r["theta"], **params},
                                passed_override=1.0 / FACTOR <= ratio <= FACTOR))
-    out.append(Measurement(f"points_{tag}", len(checked), MIN_POINTS, 0.0, params,
+    # the time series once, with the count of points (each line of --json carries params)
+    series_out = {"time": t, **{k: series[k] for k in ("theta", "qstar", "theta_balance",
+                                                        "accel_share")}}
+    out.append(Measurement(f"points_{tag}", len(checked), MIN_POINTS, 0.0,
+                           {**params, "series": series_out},
                            passed_override=len(checked) >= MIN_POINTS))
     e_lo, e_hi = EXPONENT_RANGE
     out.append(Measurement(f"exponent_{tag}", exponent, 0.5 * (e_lo + e_hi),
@@ -398,11 +407,11 @@ def bedload_case(diameter: float, pipe_length: float, depth: float, fixed_depth:
 @validation_case("bedload", diameters=(0.003,), pipe_length=0.045, depth=BED_DEPTH,
                  fixed_depth=FIXED_DEPTH, thetas=THETA_TARGETS, hold=3.0, first=2.0,
                  each=2.5, ramp=0.2, average=1.0, n_cross=16, bandwidth=0.004, ranks=2,
-                 workdir="")
+                 workdir="", reuse=False)
 def bedload(diameters: tuple, pipe_length: float, depth: float, fixed_depth: float,
             thetas: tuple, hold: float, first: float, each: float, ramp: float,
-            average: float, n_cross: int, bandwidth: float, ranks: int, workdir: str
-            ) -> list[Measurement]:
+            average: float, n_cross: int, bandwidth: float, ranks: int, workdir: str,
+            reuse: bool) -> list[Measurement]:
     """q* of a bed of one size at steady levels of θ 0.1–0.8 against Wong–Parker.
 
     Per diameter (m): the bed ``depth`` (m) deep with its base below ``fixed_depth``
@@ -410,7 +419,9 @@ def bedload(diameters: tuple, pipe_length: float, depth: float, fixed_depth: flo
     ``hold`` + ``first`` s with the bed held for ``hold``, the others ``ramp`` + ``each``
     s), means over each level's last ``average`` s; :func:`bedload_measurements`. On
     ``n_cross`` section cells (first cell 3 mm × 12 / n_cross) with the kernel
-    ``bandwidth`` (m), on ``ranks`` ranks; the runs kept in ``workdir`` if given.
+    ``bandwidth`` (m), on ``ranks`` ranks; the runs kept in ``workdir`` if given, and
+    with ``reuse`` a finished run of the same case there measured again instead of run
+    (:func:`~solver.studies.bed.run_case_data`).
     """
     out_ms: list[Measurement] = []
     with tempfile.TemporaryDirectory(prefix="segsim-bedload-") as tmp:
@@ -420,7 +431,7 @@ def bedload(diameters: tuple, pipe_length: float, depth: float, fixed_depth: flo
                                                      thetas, hold, first, each, ramp,
                                                      n_cross, bandwidth)
             name = f"bedload_d{1e3 * d:g}mm_n{n_cross}"
-            m = run_case_data(data, out, name, ranks)
+            m = run_case_data(data, out, name, ranks, reuse)
             details = run_details(out / name, data, plateaus, average,
                                   float(m["bed_height"][0]))
             design = [{"design_theta": th, "design_gradient": g}

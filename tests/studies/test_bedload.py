@@ -148,3 +148,29 @@ def test_bedload_full():
     pins.update(points_d3mm=Range(bl.MIN_POINTS, math.inf),
                 exponent_d3mm=Range(*bl.EXPONENT_RANGE), fixed_base_d3mm=Range(0.0, 0.0))
     check_measurements(ms, pins)
+
+
+def test_a_kept_run_of_the_same_case_is_measured_again_not_run(tmp_path, monkeypatch):
+    """``reuse``: the finished run in the work directory is read when its case file is the
+    same text; a changed case runs anew."""
+    import solver.cases.run as run_mod
+    import solver.io.metrics as metrics_mod
+    from solver.cases.schema import dump_toml
+    from solver.studies.bed import run_case_data
+
+    data, _, _ = bl.bedload_case(0.003, 0.045, bl.BED_DEPTH, bl.FIXED_DEPTH,
+                                 bl.THETA_TARGETS, 3.0, 2.0, 2.5, 0.2, 16, 0.004)
+    runs, reads = [], []
+    monkeypatch.setattr(run_mod, "run_case_file", lambda path, ranks, out: runs.append(out)
+                        or 0)
+    monkeypatch.setattr(metrics_mod, "read_metrics", lambda path: reads.append(path) or {})
+    (tmp_path / "case.toml").write_text(dump_toml(data), encoding="utf-8")
+    (tmp_path / "case").mkdir()
+    (tmp_path / "case" / "summary.json").write_text("{}")
+    run_case_data(data, tmp_path, "case", 2, reuse=True)
+    assert runs == [] and reads == [tmp_path / "case" / "metrics.zarr"]
+    run_case_data(data, tmp_path, "case", 2)                 # without reuse: run
+    assert runs == [tmp_path / "case"]
+    data["run"]["end_time"] = 1.0
+    run_case_data(data, tmp_path, "case", 2, reuse=True)     # another case: run
+    assert len(runs) == 2
