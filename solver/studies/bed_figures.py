@@ -30,6 +30,17 @@ import sys
 from pathlib import Path
 
 
+def _save(fig, out: Path, name: str, tight: bool = False) -> None:
+    """Write ``fig`` as ``out/name`` (120 dpi; ``tight``: cropped to what is drawn, for a
+    legend below the axes) and close it."""
+    import matplotlib.pyplot as plt
+
+    fig.tight_layout()
+    out.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out / name, dpi=120, **({"bbox_inches": "tight"} if tight else {}))
+    plt.close(fig)
+
+
 def plug_flow_figure(results: list[dict], out: Path) -> dict:
     import matplotlib
 
@@ -58,10 +69,7 @@ def plug_flow_figure(results: list[dict], out: Path) -> dict:
                  f"{m['expected']:.3f})", fontsize=10)
     ax.legend(fontsize=8, loc="lower right")
     ax.set_xlim(0.0, 0.45)
-    fig.tight_layout()
-    out.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out / "plug_flow.png", dpi=120)
-    plt.close(fig)
+    _save(fig, out, "plug_flow.png")
     return {"tilts_sleath_equivalent": tilts, "runs": runs, "onset": m["measured"],
             "predicted": m["expected"], "porosity": p["porosity"], "beta_c": p["beta_c"]}
 
@@ -116,10 +124,7 @@ def wave_friction_figure(results: list[dict], out: Path, exploratory: dict | Non
     ax.legend(fontsize=7.5, loc="upper center", bbox_to_anchor=(0.5, -0.16), ncol=1)
     ax.set_xlim(0.35, 0.65)
     ax.set_ylim(0.0, None)
-    fig.tight_layout()
-    out.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out / "wave_friction.png", dpi=120, bbox_inches="tight")
-    plt.close(fig)
+    _save(fig, out, "wave_friction.png", tight=True)
     return {"case": [(r["u0"], r["tau_balance_peak_Pa"], r["ratio_to_swart"]) for r in runs],
             "refined": [(r["u0"], r["n_cross"], r["tau_balance_peak_Pa"]) for r in fine],
             "exploratory": shown}
@@ -171,10 +176,7 @@ def threshold_figure(results: list[dict], out: Path) -> dict:
     ax.set_title("steady flow, ramped drive: dotted Soulsby–Whitehouse θ_c, solid the "
                  "model's", fontsize=9)
     ax.legend(fontsize=7.5, loc="upper left")
-    fig.tight_layout()
-    out.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out / "threshold.png", dpi=120)
-    plt.close(fig)
+    _save(fig, out, "threshold.png")
     return shown
 
 
@@ -236,10 +238,7 @@ def bedload_figure(results: list[dict], out: Path) -> dict:
     ax.set_title(f"steady levels over a fixed base: means over each level's last "
                  f"{average:g} s", fontsize=9)
     ax.legend(fontsize=7.5, loc="lower right")
-    fig.tight_layout()
-    out.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out / "bedload.png", dpi=120)
-    plt.close(fig)
+    _save(fig, out, "bedload.png")
     return shown
 
 
