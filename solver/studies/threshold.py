@@ -41,11 +41,7 @@ from typing import Any
 import numpy as np
 
 from solver.reference import GRAVITY
-from solver.studies.bed import (
-    run_case_data,
-    single_size_bed,
-    steady_series,
-)
+from solver.studies.bed import run_case_data, single_size_bed, steady_series
 from solver.validation import sediment as sed
 from solver.validation.registry import Measurement, validation_case
 
