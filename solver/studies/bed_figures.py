@@ -1,6 +1,6 @@
 """Figures of the bed's validation cases:
 ``python -m solver.studies.bed_figures RESULTS.jsonl [RESULTS.jsonl ...] [--out DIR]
-[--exploratory WAVE.json]``.
+[--exploratory WAVE.json] [--unfixed LEVELS.json]``.
 
 Each RESULTS.jsonl is what ``segsim validate NAME --json`` printed (one measurement a
 line); a figure is drawn for each case found in them, into DIR (default docs/figures),
@@ -19,7 +19,8 @@ and the numbers plotted are printed as JSON:
   and Meyer-Peter–Müller's laws, Soulsby–Whitehouse's θ_c and the model's threshold;
 - bedload.png (``bedload``): q* against θ_s at each steady level, with Wong–Parker's law
   and the check's factor-2 band about it, Meyer-Peter–Müller's and the fitted power law;
-  the results of a run on a refined grid (another n_cross), given too, as open squares.
+  the results of a run on a refined grid (another n_cross), given too, as open squares;
+  ``--unfixed`` adds the steady levels of a bed without a fixed base.
 """
 
 from __future__ import annotations
@@ -180,10 +181,11 @@ def threshold_figure(results: list[dict], out: Path) -> dict:
     return shown
 
 
-def bedload_figure(results: list[dict], out: Path) -> dict:
+def bedload_figure(results: list[dict], out: Path, unfixed: dict | None = None) -> dict:
     """q* against θ_s at the steady levels of each size (and of a refined grid, if its
     results are given too), with Wong–Parker's law and its factor-2 band, Meyer-Peter–
-    Müller's, and the power law fitted to the model's points."""
+    Müller's, and the power law fitted to the model's points; ``unfixed``: the steady
+    levels of the 7.8 mm bed without a fixed base (docs/data/steady_levels_3mm.json)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -227,6 +229,11 @@ def bedload_figure(results: list[dict], out: Path) -> dict:
         shown[f"{1e3 * d:g} mm, n_cross {n}"] = {
             "theta": x.tolist(), "qstar": y.tolist(), "exponent": p["exponent"],
             "ratio_to_wong_parker": [v["ratio_to_wong_parker"] for v in p["levels"]]}
+    if unfixed:
+        pts = [(v["theta_s"], v["qstar"]) for v in unfixed["levels"] if v["qstar"] > 0]
+        ax.loglog(*zip(*pts, strict=True), "x", color="tab:grey",
+                  label="3 mm, 7.8 mm deep, no fixed base (slides from θ ≈ 0.25)")
+        shown["no fixed base"] = pts
     lo, hi = next(iter(runs.values()))["theta_range"] if runs else (0.1, 0.8)
     for v in (lo, hi):
         ax.axvline(v, color="tab:grey", lw=0.8, ls="-.")
@@ -249,6 +256,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--out", type=Path, default=Path("docs/figures"))
     ap.add_argument("--exploratory", type=Path, default=None,
                     help="docs/data/wave_friction.json (the wave-friction figure's extras)")
+    ap.add_argument("--unfixed", type=Path, default=None,
+                    help="docs/data/steady_levels_3mm.json (the bedload figure's bed "
+                         "without a fixed base)")
     args = ap.parse_args(argv)
     results = [json.loads(line) for path in args.results
                for line in path.read_text().splitlines() if line]
@@ -265,8 +275,9 @@ def main(argv: list[str] | None = None) -> int:
         printed["threshold"] = threshold_figure(
             [r for r in results if r["name"] == "threshold"], args.out)
     if "bedload" in cases:
+        extra = json.loads(args.unfixed.read_text()) if args.unfixed else None
         printed["bedload"] = bedload_figure(
-            [r for r in results if r["name"] == "bedload"], args.out)
+            [r for r in results if r["name"] == "bedload"], args.out, extra)
     if not printed:
         print(f"no plug-flow, wave-friction, threshold or bedload measurements in "
               f"{args.results}", file=sys.stderr)
