@@ -244,7 +244,7 @@ def bedload_figure(results: list[dict], out: Path, unfixed: dict | None = None) 
     average = next(iter(runs.values()))["average_s"] if runs else 1.0
     ax.set_title(f"steady levels over a fixed base: means over each level's last "
                  f"{average:g} s", fontsize=9)
-    ax.legend(fontsize=7.5, loc="lower right")
+    ax.legend(fontsize=7, loc="upper left")
     _save(fig, out, "bedload.png")
     return shown
 

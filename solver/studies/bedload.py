@@ -232,7 +232,8 @@ def run_details(run_dir: Path, data: dict[str, Any], plateaus: list[tuple[float,
                 average: float, bed_height: float) -> dict[str, Any]:
     """What the run's snapshots say about the grains and the liquid near them (module
     docstring), per level from the snapshots in its last ``average`` s: the mobile
-    grains' mean axial velocity by height band, the drag (recomputed, :func:`grain_drag`)
+    grains' mean axial velocity by height band (and the lowest band's over the fastest
+    band's), the drag (recomputed, :func:`grain_drag`)
     by height band as a stress over the plan area, the top grains' (centres above
     h − d/2) mean drag over their submerged weight and the liquid velocity at their
     centres, the mid-plane liquid of the level's last snapshot; and whether the fixed
@@ -289,12 +290,17 @@ def run_details(run_dir: Path, data: dict[str, Any], plateaus: list[tuple[float,
                 tops.append((int(top.sum()), float(drag[top, 0].mean() / weight),
                              float(u[top, 0].mean()), float(vel[top, 0].mean())))
                 mid = midplane_liquid(xyz, node, radius)
+            profile = [{**rows[0], "u_x_m_s": _finite_mean([r["u_x_m_s"] for r in rows]),
+                        "grains": float(np.mean([r["grains"] for r in rows]))}
+                       for rows in zip(*profiles, strict=True)]
+            speeds = [r["u_x_m_s"] for r in profile if math.isfinite(r["u_x_m_s"])]
             levels.append({
                 "snapshots": len(picks),
-                "mobile_profile": [
-                    {**rows[0], "u_x_m_s": _finite_mean([r["u_x_m_s"] for r in rows]),
-                     "grains": float(np.mean([r["grains"] for r in rows]))}
-                    for rows in zip(*profiles, strict=True)],
+                "mobile_profile": profile,
+                # does the motion reach the fixed base: the lowest band's speed over the
+                # fastest band's
+                "base_band_over_fastest": (profile[0]["u_x_m_s"] / max(speeds)
+                                           if speeds and max(speeds) > 0 else math.nan),
                 "drag_by_band": [{**rows[0], "stress_Pa": float(np.mean(
                     [r["stress_Pa"] for r in rows]))} for rows in zip(*drags, strict=True)],
                 "top_grains": float(np.mean([x[0] for x in tops])) if tops else math.nan,
@@ -351,27 +357,32 @@ def bedload_measurements(data: dict[str, Any], m: dict[str, np.ndarray],
               "hold_s": spec.bed.hold_time, "ramp": spec.drive.mean_gradient_ramp,
               "average_s": average, "n_cross": spec.geometry.n_cross,
               "first_cell_m": spec.geometry.first_cell,
-              "bandwidth_m": spec.coupling.bandwidth, "levels": levels,
+              "bandwidth_m": spec.coupling.bandwidth,
               "exponent": exponent, "coefficient": coefficient, "factor": FACTOR,
               "theta_range": THETA_RANGE}
     if details is not None:
         params.update({k: v for k, v in details.items() if k != "levels"})
+    # every line of --json carries its params: the levels' profiles and the time series
+    # go with the count of points alone, the other measurements get the levels' numbers
+    numbers = [{k: v for k, v in r.items() if not isinstance(v, list | dict)}
+               for r in levels]
     out = []
-    for r in checked:
+    for r, row in zip(levels, numbers, strict=True):
+        if not lo <= r["theta"] <= hi:
+            continue
         ratio = r["ratio_to_wong_parker"]
         out.append(Measurement(f"wong_parker_{tag}_level{r['level']}", ratio, 1.0,
-                               FACTOR - 1.0, {"theta": r["theta"], **params},
+                               FACTOR - 1.0, {**params, "theta": r["theta"], "level": row},
                                passed_override=1.0 / FACTOR <= ratio <= FACTOR))
-    # the time series once, with the count of points (each line of --json carries params)
     series_out = {"time": t, **{k: series[k] for k in ("theta", "qstar", "theta_balance",
                                                         "accel_share")}}
     out.append(Measurement(f"points_{tag}", len(checked), MIN_POINTS, 0.0,
-                           {**params, "series": series_out},
+                           {**params, "levels": levels, "series": series_out},
                            passed_override=len(checked) >= MIN_POINTS))
     e_lo, e_hi = EXPONENT_RANGE
     out.append(Measurement(f"exponent_{tag}", exponent, 0.5 * (e_lo + e_hi),
-                           0.5 * (e_hi - e_lo), params, absolute=True,
-                           passed_override=e_lo <= exponent <= e_hi))
+                           0.5 * (e_hi - e_lo), {**params, "levels": numbers},
+                           absolute=True, passed_override=e_lo <= exponent <= e_hi))
     if details is not None:
         moved = details["fixed_max_displacement_m"]
         out.append(Measurement(f"fixed_base_{tag}", moved, 0.0, 0.0, params, absolute=True,

@@ -12,12 +12,15 @@ def test_the_figures_come_from_the_shipped_results(tmp_path, capsys):
     code = bed_figures.main([str(DATA / "plug_flow.jsonl"),
                              str(DATA / "wave_friction_case.jsonl"),
                              str(DATA / "threshold_case.jsonl"),
+                             str(DATA / "bedload_case.jsonl"),
                              "--exploratory", str(DATA / "wave_friction.json"),
+                             "--unfixed", str(DATA / "steady_levels_3mm.json"),
                              "--out", str(tmp_path)])
     assert code == 0
     assert (tmp_path / "plug_flow.png").stat().st_size > 10_000
     assert (tmp_path / "wave_friction.png").stat().st_size > 10_000
     assert (tmp_path / "threshold.png").stat().st_size > 10_000
+    assert (tmp_path / "bedload.png").stat().st_size > 10_000
     printed = json.loads(capsys.readouterr().out)
     # what is drawn is what the case measured
     case = [json.loads(line) for line in (DATA / "wave_friction_case.jsonl").read_text()
@@ -32,6 +35,13 @@ def test_the_figures_come_from_the_shipped_results(tmp_path, capsys):
             size = f"{1e3 * m['params']['diameter_m']:g} mm"
             assert printed["threshold"][size]["theta_c"] == m["params"]["theta_c"]
             assert printed["threshold"][size]["ratio"] == m["measured"]
+    # the bedload points drawn are the levels the case measured
+    for line in (DATA / "bedload_case.jsonl").read_text().splitlines():
+        m = json.loads(line)
+        if m["params"]["quantity"] == "points_d3mm":
+            drawn = printed["bedload"][f"3 mm, n_cross {m['params']['n_cross']}"]
+            assert drawn["theta"] == [v["theta"] for v in m["params"]["levels"]]
+            assert drawn["exponent"] == m["params"]["exponent"]
 
 
 def test_no_known_case_is_an_error(tmp_path):
