@@ -41,7 +41,7 @@ from typing import Any
 
 import numpy as np
 
-from solver.reference import GRAVITY, PIPE_LENGTH
+from solver.reference import GRAVITY, PIPE_DIAMETER, PIPE_LENGTH
 from solver.validation.registry import Measurement, validation_case
 from solver.validation.sediment import SLEATH_PLUG, sleath_plug_threshold
 
@@ -98,25 +98,93 @@ def bisect(failed, lo: float, hi: float, steps: int) -> tuple[float, float, list
     return 0.5 * (lo + hi), 0.5 * (hi - lo), tried
 
 
+def segment_area(radius: float, height: float) -> float:
+    """Area (m²) of the circular segment of ``radius`` below a chord ``height`` above the
+    circle's bottom."""
+    return (radius**2 * math.acos((radius - height) / radius)
+            - (radius - height) * math.sqrt(max(2 * radius * height - height**2, 0.0)))
+
+
+#: The solid fraction of the settled random packing a bed's grain count is taken at.
+PACKING = 0.60
+
+
+def single_size_bed(diameter: float, pipe_length: float, depth: float, source: str,
+                    changes: dict[str, Any]) -> dict[str, Any]:
+    """The reference case in a pipe ``pipe_length`` long with a bed of grains of one
+    ``diameter`` (m) ``depth`` (m) deep (count = ``PACKING`` × segment volume / grain
+    volume), then ``changes`` (dotted names); validated, errors naming ``source``."""
+    from solver.cases.schema import apply_overrides
+
+    data = reference_in_pipe(pipe_length, source=source)
+    grain = dict(data["species"][0])
+    volume = math.pi / 6.0 * diameter**3
+    count = round(PACKING * segment_area(0.5 * PIPE_DIAMETER, depth) * pipe_length / volume)
+    grain.update(name="S" if diameter < 0.0025 else "L", diameter=diameter, count=count)
+    data["species"] = [grain]
+    data["case"]["description"] = (
+        f"{count} grains of {1e3 * diameter:g} mm (density {grain['density']:g} kg/m³), "
+        f"{1e3 * depth:g} mm deep, in the {1e3 * PIPE_DIAMETER:g} x {1e3 * pipe_length:g} "
+        f"mm pipe: the {source} case's bed")
+    return apply_overrides(data, {**changes, "case.description":
+                                  data["case"]["description"]}, source)
+
+
+def surface_stress(m: dict[str, np.ndarray], gradient: np.ndarray, porosity: float,
+                   rho_f: float, radius: float) -> np.ndarray:
+    """τ_s(t) (Pa), the bed surface's shear stress: estimate (a) (``bed_shear_stress``,
+    the drag and lift on every grain over the plan area) less the mean gradient's load
+    ρf G n A_seg/W on the pore liquid, which reaches the grains as drag through the whole
+    depth (n the bed's porosity, A_seg/W its mean depth); ``gradient`` G(t) (m/s²) at the
+    metrics' times ``m["time"]``, ``radius`` the pipe's (m). Shape (time,)."""
+    h = m["bed_height"]
+    seg = np.array([segment_area(radius, float(x)) for x in h])
+    return m["bed_shear_stress"] - rho_f * gradient * porosity * seg / m["bed_width"]
+
+
+def steady_series(data: dict[str, Any], m: dict[str, np.ndarray], source: str
+                  ) -> dict[str, Any]:
+    """What a steady-drive run of a bed of one size (the case ``data``, its metrics
+    ``m``) measured, as time series on the metrics' times (s):
+
+    ``gradient`` G(t) (m/s², the drive's ramp or constant), ``tau_s`` the surface stress
+    (:func:`surface_stress`, Pa) and ``theta`` = τ_s / ((ρs − ρf) g d), ``qstar`` the
+    species' q* (``bedload_flux_star``); beside them ``spec`` (the parsed case),
+    ``species`` (its one species), ``rho_f`` (kg/m³), ``viscosity`` (m²/s), ``porosity``
+    (the bed's, over the segment below its surface at t = 0) and ``bed_height`` (m, at
+    t = 0)."""
+    from solver.cases.schema import LiquidSection, parse_case
+
+    spec = parse_case(data, source)
+    sp = spec.species[0]
+    liquid = spec.liquid or LiquidSection()
+    t = m["time"]
+    ramp = spec.drive.mean_gradient_ramp
+    gradient = (np.interp(t, *np.array(ramp).T) if ramp
+                else np.full(t.shape, spec.drive.mean_gradient))
+    h0 = float(m["bed_height"][0])
+    radius = 0.5 * spec.geometry.pipe_diameter
+    solid = sp.count * math.pi / 6.0 * sp.diameter**3
+    porosity = 1.0 - solid / (spec.geometry.pipe_length * segment_area(radius, h0))
+    tau_s = surface_stress(m, gradient, porosity, liquid.density, radius)
+    theta = tau_s / ((sp.density - liquid.density) * GRAVITY * sp.diameter)
+    return {"spec": spec, "species": sp, "rho_f": liquid.density,
+            "viscosity": liquid.viscosity, "porosity": porosity, "bed_height": h0,
+            "time": t, "gradient": gradient, "tau_s": tau_s, "theta": theta,
+            "qstar": m["bedload_flux_star"][:, 0]}
+
+
 def _bed_porosity(state, spec, grid) -> tuple[float, float]:
     """(n, h): the settled bed's bulk porosity 1 − V_solid / (L A_segment(h)), h its
     surface height above the pipe bottom (docs/bed-quantities.md)."""
-    from solver.diagnostics import bed as bq
-    from solver.diagnostics import segregation as seg
+    from solver.cases.beds import surface_height
     from solver.grid.walls import periodic_extent
 
-    f = state.fields
+    _, length = periodic_extent(grid)
+    h = surface_height(state, spec, grid)
     d = np.array([s.diameter for s in spec.species])
-    x0, length = periodic_extent(grid)
-    pos = f["pos"].copy()
-    pos[:, 0] = (pos[:, 0] - x0) % length
-    radius = 0.5 * spec.geometry.pipe_diameter
-    profile = seg.segregation_metrics(pos, f["species"], d, radius, length)["surface_height"]
-    h = bq.bed_surface_height(profile)
-    segment = radius**2 * math.acos((radius - h) / radius) \
-        - (radius - h) * math.sqrt(max(2 * radius * h - h * h, 0.0))
-    solid = float(np.sum(np.pi / 6 * d[f["species"]] ** 3))
-    return 1.0 - solid / (length * segment), h
+    solid = float(np.sum(np.pi / 6 * d[state.fields["species"]] ** 3))
+    return 1.0 - solid / (length * segment_area(0.5 * spec.geometry.pipe_diameter, h)), h
 
 
 def tilt_peak_slip(spec, grid, state, beta: float, hold: float, every: float = 2e-3
@@ -144,19 +212,25 @@ def tilt_peak_slip(spec, grid, state, beta: float, hold: float, every: float = 2
     return peak
 
 
-def run_case_data(data: dict[str, Any], out: Path, name: str, ranks: int
-                  ) -> dict[str, np.ndarray]:
+def run_case_data(data: dict[str, Any], out: Path, name: str, ranks: int,
+                  reuse: bool = False) -> dict[str, np.ndarray]:
     """Run the case ``data`` (a case dict) as ``out/name.toml`` into ``out/name`` on
     ``ranks`` ranks; its metrics (:func:`solver.io.metrics.read_metrics`). Raises
-    RuntimeError naming the run directory if the run fails."""
+    RuntimeError naming the run directory if the run fails. ``reuse``: a finished run of
+    the same case already there (``out/name.toml`` the same text, ``out/name/summary.json``
+    written) is read instead of run again, so that a kept run can be measured anew."""
     from solver.cases.run import run_case_file
     from solver.cases.schema import dump_toml
     from solver.io.metrics import read_metrics
 
     out.mkdir(parents=True, exist_ok=True)
     path = out / f"{name}.toml"
-    path.write_text(dump_toml(data), encoding="utf-8")
+    text = dump_toml(data)
     run_dir = out / name
+    if (reuse and path.is_file() and path.read_text(encoding="utf-8") == text
+            and (run_dir / "summary.json").is_file()):
+        return read_metrics(run_dir / "metrics.zarr")
+    path.write_text(text, encoding="utf-8")
     code = run_case_file(path, ranks=ranks, out=run_dir)
     if code != 0:
         raise RuntimeError(f"the run {name} failed (exit {code}); see {run_dir}")

@@ -1,6 +1,6 @@
 """Figures of the bed's validation cases:
 ``python -m solver.studies.bed_figures RESULTS.jsonl [RESULTS.jsonl ...] [--out DIR]
-[--exploratory WAVE.json]``.
+[--exploratory WAVE.json] [--unfixed LEVELS.json]``.
 
 Each RESULTS.jsonl is what ``segsim validate NAME --json`` printed (one measurement a
 line); a figure is drawn for each case found in them, into DIR (default docs/figures),
@@ -16,7 +16,11 @@ and the numbers plotted are printed as JSON:
   at k_s = 2.5 d̄; ``--exploratory`` adds the runs of docs/scripts/wave_friction.py (the
   reference grid and kernel, the free bed);
 - threshold.png (``threshold``): q* against θ along each size's ramp, with Wong–Parker's
-  and Meyer-Peter–Müller's laws, Soulsby–Whitehouse's θ_c and the model's threshold.
+  and Meyer-Peter–Müller's laws, Soulsby–Whitehouse's θ_c and the model's threshold;
+- bedload.png (``bedload``): q* against θ_s at each steady level, with Wong–Parker's law
+  and the check's factor-2 band about it, Meyer-Peter–Müller's and the fitted power law;
+  the results of a run on a refined grid (another n_cross), given too, as open squares;
+  ``--unfixed`` adds the steady levels of a bed without a fixed base.
 """
 
 from __future__ import annotations
@@ -25,6 +29,17 @@ import argparse
 import json
 import sys
 from pathlib import Path
+
+
+def _save(fig, out: Path, name: str, tight: bool = False) -> None:
+    """Write ``fig`` as ``out/name`` (120 dpi; ``tight``: cropped to what is drawn, for a
+    legend below the axes) and close it."""
+    import matplotlib.pyplot as plt
+
+    fig.tight_layout()
+    out.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out / name, dpi=120, **({"bbox_inches": "tight"} if tight else {}))
+    plt.close(fig)
 
 
 def plug_flow_figure(results: list[dict], out: Path) -> dict:
@@ -55,10 +70,7 @@ def plug_flow_figure(results: list[dict], out: Path) -> dict:
                  f"{m['expected']:.3f})", fontsize=10)
     ax.legend(fontsize=8, loc="lower right")
     ax.set_xlim(0.0, 0.45)
-    fig.tight_layout()
-    out.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out / "plug_flow.png", dpi=120)
-    plt.close(fig)
+    _save(fig, out, "plug_flow.png")
     return {"tilts_sleath_equivalent": tilts, "runs": runs, "onset": m["measured"],
             "predicted": m["expected"], "porosity": p["porosity"], "beta_c": p["beta_c"]}
 
@@ -113,10 +125,7 @@ def wave_friction_figure(results: list[dict], out: Path, exploratory: dict | Non
     ax.legend(fontsize=7.5, loc="upper center", bbox_to_anchor=(0.5, -0.16), ncol=1)
     ax.set_xlim(0.35, 0.65)
     ax.set_ylim(0.0, None)
-    fig.tight_layout()
-    out.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out / "wave_friction.png", dpi=120, bbox_inches="tight")
-    plt.close(fig)
+    _save(fig, out, "wave_friction.png", tight=True)
     return {"case": [(r["u0"], r["tau_balance_peak_Pa"], r["ratio_to_swart"]) for r in runs],
             "refined": [(r["u0"], r["n_cross"], r["tau_balance_peak_Pa"]) for r in fine],
             "exploratory": shown}
@@ -168,10 +177,75 @@ def threshold_figure(results: list[dict], out: Path) -> dict:
     ax.set_title("steady flow, ramped drive: dotted Soulsby–Whitehouse θ_c, solid the "
                  "model's", fontsize=9)
     ax.legend(fontsize=7.5, loc="upper left")
-    fig.tight_layout()
-    out.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out / "threshold.png", dpi=120)
-    plt.close(fig)
+    _save(fig, out, "threshold.png")
+    return shown
+
+
+def bedload_figure(results: list[dict], out: Path, unfixed: dict | None = None) -> dict:
+    """q* against θ_s at the steady levels of each size (and of a refined grid, if its
+    results are given too), with Wong–Parker's law and its factor-2 band, Meyer-Peter–
+    Müller's, and the power law fitted to the model's points; ``unfixed``: the steady
+    levels of the 7.8 mm bed without a fixed base (docs/data/steady_levels_3mm.json)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    from solver.validation import sediment as sed
+
+    runs = {}
+    for r in results:
+        p = r["params"]
+        if p["quantity"].startswith("points_"):
+            runs[(p["diameter_m"], p["n_cross"])] = p
+    fig, ax = plt.subplots(figsize=(6.4, 4.6))
+    theta = np.geomspace(0.05, 1.0, 200)
+    wp = sed.wong_parker_flux(theta)
+    lo_c, hi_c = sed.WONG_PARKER[1], 1.0
+    ax.fill_between(theta, wp / 2, wp * 2, color="k", alpha=0.08, lw=0,
+                    label="Wong & Parker ÷ 2 … × 2 (the check)")
+    ax.loglog(theta, wp, color="k", lw=1.0, label="Wong & Parker (2006)")
+    ax.loglog(theta, sed.meyer_peter_muller_flux(theta), color="k", lw=1.0, ls="--",
+              label="Meyer-Peter & Müller (1948)")
+    shown = {}
+    coarse = min((k[1] for k in runs), default=0)
+    colours = {0.003: "tab:blue", 0.002: "tab:orange"}
+    for (d, n), p in sorted(runs.items()):
+        x = np.array([v["theta"] for v in p["levels"]])
+        y = np.array([v["qstar"] for v in p["levels"]])
+        colour = colours.get(d, "tab:green")
+        label = f"model, {1e3 * d:g} mm, n_cross {n}"
+        if n == coarse:
+            ax.loglog(x[y > 0], y[y > 0], "o", color=colour, label=label)
+            m, a = p["exponent"], p["coefficient"]
+            if np.isfinite(m):
+                fit = np.geomspace(max(x.min(), lo_c * 1.2), min(x.max(), hi_c), 50)
+                ax.loglog(fit, a * (fit - lo_c) ** m, ":", color=colour,
+                          label=f"fit {a:.2g} (θ − 0.0495)^{m:.2f}")
+        else:
+            ax.loglog(x[y > 0], y[y > 0], "s", mfc="none", color=colour,
+                      label=label + " (near-bed cells halved)")
+        shown[f"{1e3 * d:g} mm, n_cross {n}"] = {
+            "theta": x.tolist(), "qstar": y.tolist(), "exponent": p["exponent"],
+            "ratio_to_wong_parker": [v["ratio_to_wong_parker"] for v in p["levels"]]}
+    if unfixed:
+        pts = [(v["theta_s"], v["qstar"]) for v in unfixed["levels"] if v["qstar"] > 0]
+        ax.loglog(*zip(*pts, strict=True), "x", color="tab:grey",
+                  label="3 mm, 7.8 mm deep, no fixed base (slides from θ ≈ 0.25)")
+        shown["no fixed base"] = pts
+    lo, hi = next(iter(runs.values()))["theta_range"] if runs else (0.1, 0.8)
+    for v in (lo, hi):
+        ax.axvline(v, color="tab:grey", lw=0.8, ls="-.")
+    ax.set_xlim(0.05, 1.0)
+    ax.set_ylim(1e-4, 10.0)
+    ax.set_xlabel("Shields number θ_s (surface stress)")
+    ax.set_ylabel("dimensionless bedload flux q*")
+    average = next(iter(runs.values()))["average_s"] if runs else 1.0
+    ax.set_title(f"steady levels over a fixed base: means over each level's last "
+                 f"{average:g} s", fontsize=9)
+    ax.legend(fontsize=7, loc="upper left")
+    _save(fig, out, "bedload.png")
     return shown
 
 
@@ -182,6 +256,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--out", type=Path, default=Path("docs/figures"))
     ap.add_argument("--exploratory", type=Path, default=None,
                     help="docs/data/wave_friction.json (the wave-friction figure's extras)")
+    ap.add_argument("--unfixed", type=Path, default=None,
+                    help="docs/data/steady_levels_3mm.json (the bedload figure's bed "
+                         "without a fixed base)")
     args = ap.parse_args(argv)
     results = [json.loads(line) for path in args.results
                for line in path.read_text().splitlines() if line]
@@ -197,9 +274,13 @@ def main(argv: list[str] | None = None) -> int:
     if "threshold" in cases:
         printed["threshold"] = threshold_figure(
             [r for r in results if r["name"] == "threshold"], args.out)
+    if "bedload" in cases:
+        extra = json.loads(args.unfixed.read_text()) if args.unfixed else None
+        printed["bedload"] = bedload_figure(
+            [r for r in results if r["name"] == "bedload"], args.out, extra)
     if not printed:
-        print(f"no plug-flow, wave-friction or threshold measurements in {args.results}",
-              file=sys.stderr)
+        print(f"no plug-flow, wave-friction, threshold or bedload measurements in "
+              f"{args.results}", file=sys.stderr)
         return 2
     print(json.dumps(printed, indent=1))
     return 0
