@@ -78,16 +78,18 @@ class GeometrySection(_Section):
     """``[geometry]``: the pipe (axis along x, horizontal; z up), periodic at both ends, and
     its boundary-fitted grid, whose wall cell faces are the DEM's walls."""
 
-    pipe_diameter: PositiveFloat = Field(reference.PIPE_DIAMETER, description="inner diameter (m)")
+    pipe_diameter: PositiveFloat = Field(reference.PIPE_DIAMETER, le=10.0,
+                                         description="inner diameter (m)")
     pipe_length: PositiveFloat = Field(reference.PIPE_LENGTH,
-                                       description="length along the axis (m)")
+                                       description="length along the axis (m)", le=100.0)
     n_cross: Annotated[int, Field(ge=4, le=256)] = Field(
         N_CROSS, description="grid cells along each side of the section (4 n_cross wall faces "
                              "around the circumference)")
     n_axial: Annotated[int, Field(ge=4, le=4096)] = Field(
         N_AXIAL, description="grid cells along the axis")
     first_cell: PositiveFloat | None = Field(
-        FIRST_CELL, description="wall-normal height of the first grid cell (m); none: uniform")
+        FIRST_CELL, description="wall-normal height of the first grid cell (m); none: uniform",
+        le=1.0)
 
 
 #: Fields that existed once, with what replaced them (named in the error message).
@@ -103,8 +105,10 @@ class SpeciesSection(_Section):
     """One ``[[species]]`` entry: a particle size class."""
 
     name: Name
-    diameter: PositiveFloat = Field(description="sphere diameter (m)")
-    density: PositiveFloat = Field(description="particle density (kg/m³)")
+    diameter: PositiveFloat = Field(description="sphere diameter (m)", le=1.0)
+    # le: beyond any solid, but a held bed's grains may be 100 times denser than quartz
+    # (solver.studies.wave_friction)
+    density: PositiveFloat = Field(description="particle density (kg/m³)", le=1e6)
     count: Annotated[int, Field(ge=0, le=10_000_000)] = Field(
         description="number of particles of this species")
 
@@ -112,14 +116,14 @@ class SpeciesSection(_Section):
 class ContactSection(_Section):
     """``[contact]``: linear spring-dashpot with Coulomb friction (docs/model.md §3)."""
 
-    k_n: PositiveFloat = Field(description="normal spring stiffness (N/m)")
+    k_n: PositiveFloat = Field(description="normal spring stiffness (N/m)", le=1e10)
     restitution: Restitution = Field(description="normal restitution, particle-particle")
-    friction: NonNegativeFloat = Field(description="Coulomb friction μ, particle-particle")
+    friction: NonNegativeFloat = Field(description="Coulomb friction μ, particle-particle", le=10.0)
     restitution_wall: Restitution | None = Field(
         None, description="normal restitution, particle-wall (default: restitution)")
     friction_wall: NonNegativeFloat | None = Field(
-        None, description="Coulomb friction, particle-wall (default: friction)")
-    k_t_ratio: NonNegativeFloat = Field(2.0 / 7.0, description="k_t / k_n")
+        None, description="Coulomb friction, particle-wall (default: friction)", le=10.0)
+    k_t_ratio: NonNegativeFloat = Field(2.0 / 7.0, description="k_t / k_n", le=10.0)
 
 
 #: Each output's interval (s) and its alternative per drive period, by field name.
@@ -132,32 +136,34 @@ class RunSection(_Section):
 
     ranks: Annotated[int, Field(ge=1, le=1024)] | None = Field(
         None, description="MPI ranks (default: 2, capped at the machine's core count)")
-    end_time: PositiveFloat | None = Field(None, description="run for this long (s)")
+    end_time: PositiveFloat | None = Field(None, description="run for this long (s)", le=1e4)
     periods: PositiveFloat | None = Field(
-        None, description="oscillating-flow: run for this many drive periods (t/T)")
+        None, description="oscillating-flow: run for this many drive periods (t/T)", le=1e5)
     settle: bool = Field(False, description="dem-settling: run until the bed is at rest")
     max_time: PositiveFloat | None = Field(
-        None, description="with settle: give up after this long (s); default 2.0")
+        None, description="with settle: give up after this long (s); default 2.0", le=1e4)
     ke_per_particle: PositiveFloat | None = Field(
         None, description="with settle: 'at rest' threshold on the mean kinetic energy per "
-                          "particle (J); default 1e-6 m g d of the lightest species")
-    snapshot_interval: PositiveFloat = Field(0.02, description="time between snapshots (s)")
+                          "particle (J); default 1e-6 m g d of the lightest species", le=1.0)
+    snapshot_interval: PositiveFloat = Field(0.02, description="time between snapshots (s)", le=1e4)
     metrics_interval: PositiveFloat | None = Field(
         None, description="oscillating-flow: time between segregation metrics (s); "
-                          "default T/20, or snapshot_interval for a steady drive")
+                          "default T/20, or snapshot_interval for a steady drive", le=1e4)
     checkpoint_interval: PositiveFloat = Field(
-        0.05, description="time between checkpoints (s) that --resume continues from")
+        0.05, description="time between checkpoints (s) that --resume continues from", le=1e4)
     metrics_per_period: PositiveFloat | None = Field(
         None, description="instead of metrics_interval: metrics this many times a drive "
-                          "period, so that they follow the period when it changes")
+                          "period, so that they follow the period when it changes", le=1e5)
     snapshots_per_period: PositiveFloat | None = Field(
-        None, description="instead of snapshot_interval: snapshots this many times a period")
+        None, description="instead of snapshot_interval: snapshots this many times a period",
+        le=1e5)
     checkpoints_per_period: PositiveFloat | None = Field(
         None, description="instead of checkpoint_interval: checkpoints this many times a "
-                          "period")
-    dt: PositiveFloat | None = Field(None, description="DEM time step (s); default t_c/20")
+                          "period", le=1e5)
+    dt: PositiveFloat | None = Field(None, description="DEM time step (s); default t_c/20", le=1.0)
     seed: Annotated[int, Field(ge=0)] = Field(
-        0, description="random seed of the insertion (and of the turbulent dispersion)")
+        0, description="random seed of the insertion (and of the turbulent dispersion)",
+        le=2**63 - 1)   # TOML's integers are 64-bit
 
     @model_validator(mode="after")
     def _one_stop_criterion(self) -> RunSection:
@@ -187,13 +193,13 @@ class BedSection(_Section):
     """``[bed]``: how an oscillating-flow case's initial bed is made: random insertion
     (``run.seed``), then settling under gravity less buoyancy, DEM only, until at rest."""
 
-    max_time: PositiveFloat = Field(1.0, description="give up settling after this long (s)")
+    max_time: PositiveFloat = Field(1.0, description="give up settling after this long (s)", le=1e4)
     ke_per_particle: PositiveFloat | None = Field(
         None, description="'at rest' threshold on the mean kinetic energy per particle (J); "
-                          "default 1e-6 m g d of the lightest species")
+                          "default 1e-6 m g d of the lightest species", le=1.0)
     hold_time: Annotated[float, Field(ge=0.0, allow_inf_nan=False)] = Field(
         0.0, description="hold the settled bed in place, at rest, from t = 0 for this long "
-                         "(s): a fixed porous bed the liquid spins up over; released after")
+                         "(s): a fixed porous bed the liquid spins up over; released after", le=1e4)
 
 
 class ForcesSection(_Section):
@@ -215,7 +221,7 @@ class CouplingSection(_Section):
         50, description="DEM steps per liquid step, n_sub")
     force_updates: Annotated[int, Field(ge=1, le=100_000)] = Field(
         5, description="fluid-force evaluations per liquid step (must divide substeps)")
-    bandwidth: PositiveFloat = Field(6e-3, description="smoothing-kernel bandwidth b (m)")
+    bandwidth: PositiveFloat = Field(6e-3, description="smoothing-kernel bandwidth b (m)", le=1.0)
     turbulence_damping: bool = Field(
         False, description="k-epsilon with the grains' drag on the fluctuations: k and ε "
                            "drained at 2β/(ρf Φ), β Gidaspow's for the mix's Sauter-mean d")
@@ -243,16 +249,16 @@ class CouplingSection(_Section):
 class LiquidSection(_Section):
     """``[liquid]``: the liquid phase of an oscillating-flow case (docs/model.md §2)."""
 
-    density: PositiveFloat = Field(reference.WATER_DENSITY, description="ρf (kg/m³)")
+    density: PositiveFloat = Field(reference.WATER_DENSITY, description="ρf (kg/m³)", le=30_000.0)
     viscosity: PositiveFloat = Field(reference.WATER_VISCOSITY,
-                                     description="kinematic viscosity ν (m²/s)")
+                                     description="kinematic viscosity ν (m²/s)", le=1.0)
     turbulence: Literal["k-epsilon", "laminar"] = Field(
         "k-epsilon", description="k-epsilon (standard, log-law wall functions) or laminar")
     turbulence_intensity: Annotated[float, Field(gt=0.0, le=1.0, allow_inf_nan=False)] = Field(
         0.05, description="initial k = 1.5 (I U)² of the liquid at rest (k-epsilon); U the "
                           "larger of U0 and the steady bulk velocity under drive.mean_gradient")
     mixing_length: PositiveFloat | None = Field(
-        None, description="initial ε = C_μ^¾ k^1.5 / ℓ (m); default 0.07 pipe diameters")
+        None, description="initial ε = C_μ^¾ k^1.5 / ℓ (m); default 0.07 pipe diameters", le=10.0)
 
 
 #: Upper bound of ``drive.mean_gradient`` (m/s²): a mean pressure gradient of the
@@ -269,9 +275,10 @@ class DriveSection(_Section):
     oscillation (U0 > 0), a steady mean gradient G, or both."""
 
     u0: NonNegativeFloat = Field(0.15, description="bulk-velocity amplitude U0 of a plug flow "
-                                                   "(m/s); 0: no oscillation")
+                                                   "(m/s); 0: no oscillation", le=10.0)
     period: PositiveFloat = Field(0.18, description="oscillation period T (s); unused by a "
-                                                    "steady drive (u0 = 0, mean_gradient > 0)")
+                                                    "steady drive (u0 = 0, mean_gradient > 0)",
+                                                    le=1e4)
     mean_gradient: Annotated[float, Field(ge=0.0, le=MAX_MEAN_GRADIENT,
                                           allow_inf_nan=False)] = Field(
         0.0, description="steady part G of the body force per unit mass (m/s²), the mean "
@@ -444,6 +451,8 @@ def check_case(spec: CaseSpec, ranks: int | None = None) -> list[tuple[str, str]
             problems.append((f"species[{i}].diameter",
                              f"{s.diameter:g} m is not smaller than the pipe diameter "
                              f"{spec.geometry.pipe_diameter:g} m"))
+    if problems:   # what follows (packing, slabs) would only restate a grain that cannot fit
+        return problems
     if spec.n_particles == 0:
         problems.append(("species", "every count is 0: there is nothing to simulate"))
     v_solid = sum(s.count * math.pi / 6.0 * s.diameter**3 for s in spec.species)
@@ -505,7 +514,119 @@ def check_case(spec: CaseSpec, ranks: int | None = None) -> list[tuple[str, str]
     if spec.run.dt is not None and not problems and spec.run.dt > spec.snapshot_interval:
         problems.append(("run.dt", f"{spec.run.dt:g} s is longer than snapshot_interval "
                                    f"{spec.snapshot_interval:g} s"))
+    if not problems:
+        problems += check_bounds(spec)
     return problems
+
+
+#: What a case may cost before it is refused as beyond reason (:func:`check_bounds`): DEM
+#: steps (the reference case takes 4.3e5, its 5.6 periods and the bed's settle), memory
+#: (bytes, all ranks together) and snapshot output (bytes).
+MAX_DEM_STEPS = 1e9
+MAX_MEMORY_BYTES = 64e9
+MAX_OUTPUT_BYTES = 1e12
+#: The estimates' constants, rounded up from what a run holds: a grain's fields in the DEM
+#: (solver.dem.particles.FIELDS, 1.6 kB), its Verlet list and the insertion's 200 tries of
+#: it (4.8 kB); a grid cell of the liquid, with the sparse LU factors of its section
+#: (measured 4.5-5.5 kB at 32-48 cells across); the process before any of it; a grain and
+#: a cell in one snapshot (measured 92 B and 140 B in the reference case's files).
+_GRAIN_BYTES, _CELL_BYTES, _BASE_BYTES = 8e3, 6e3, 0.3e9
+_SNAPSHOT_GRAIN_BYTES, _SNAPSHOT_CELL_BYTES = 100.0, 150.0
+
+
+def check_bounds(spec: CaseSpec) -> list[tuple[str, str]]:
+    """A case whose estimated DEM step count, memory or snapshot output is beyond reason
+    (``MAX_DEM_STEPS``, ``MAX_MEMORY_BYTES``, ``MAX_OUTPUT_BYTES``), as (field, message)
+    pairs that say the estimate.
+
+    The DEM step is the solver's default, t_c/20 of the stiffest pair (two of the lightest
+    grains, or one of them on the wall; ``solver.dem.contact.default_time_step``), unless
+    ``run.dt`` sets it; the simulated time is the run's and, for an oscillating-flow case,
+    its bed's settle (``bed.max_time``). Everything here is Python floats of fields pydantic
+    has bounded, multiplied rather than raised to powers, so that nothing overflows: a
+    tiny grain's mass may underflow to 0, which makes the step 0 and the count infinite.
+    Called by :func:`check_case` once its other checks pass (the run's length needs a
+    valid stop criterion).
+    """
+    from solver.dem.contact import damping_ratio
+
+    problems: list[tuple[str, str]] = []
+    r, c = spec.run, spec.contact
+    lightest = min(range(len(spec.species)),
+                   key=lambda i: spec.species[i].density * spec.species[i].diameter ** 3)
+    g = spec.species[lightest]
+    mass = g.density * math.pi / 6.0 * g.diameter * g.diameter * g.diameter
+    e_wall = c.restitution_wall if c.restitution_wall is not None else c.restitution
+    t_c = min(math.pi * math.sqrt(m_eff / c.k_n) / math.sqrt(1.0 - damping_ratio(e) ** 2)
+              for m_eff, e in ((0.5 * mass, c.restitution), (mass, e_wall)))
+    dt = r.dt if r.dt is not None else t_c / 20.0
+    bed_time = (spec.bed or BedSection()).max_time if spec.coupled else 0.0
+    run_time = spec.target_time
+    steps = (bed_time + run_time) / dt if dt > 0.0 else math.inf
+    stop = ("run.periods" if r.periods is not None else "run.end_time" if r.end_time is not None
+            else "run.max_time")
+    if steps > MAX_DEM_STEPS:
+        how = ("run.dt" if r.dt is not None else
+               f"t_c/20 of two {g.name} grains ({g.diameter:.3g} m, {mass:.3g} kg) at "
+               f"contact.k_n = {c.k_n:g} N/m")
+        when = (f"{run_time:.4g} s of run after {bed_time:.4g} s of bed settle"
+                if spec.coupled else f"{run_time:.4g} s")
+        # the field that moved furthest from the reference case's (k_n 5000 N/m, 2 mm
+        # grains, a step of 4.65 µs, 2.0 s), by its share of the count's logarithm
+        time_field = "bed.max_time" if bed_time > run_time else stop
+        step = {"run.dt": math.log(4.65e-6 / dt)} if r.dt is not None else {
+            "contact.k_n": 0.5 * math.log(c.k_n / 5000.0),
+            f"species[{lightest}].diameter": 1.5 * math.log(0.002 / g.diameter),
+            f"species[{lightest}].density": 0.5 * math.log(reference.GRAIN_DENSITY / g.density)}
+        field = _furthest({**step, time_field: math.log((bed_time + run_time) / 2.0)})
+        problems.append((field, f"about {steps:.3g} DEM steps, a step of {dt:.3g} s ({how}) "
+                                f"over {when}: beyond the {MAX_DEM_STEPS:.0e} a case may take; "
+                                "a softer contact, heavier grains or a shorter run need fewer"))
+    n = spec.n_particles
+    cells = spec.geometry.n_cross * spec.geometry.n_cross * spec.geometry.n_axial
+    smallest = min(range(len(spec.species)), key=lambda i: spec.species[i].diameter)
+    d_min = spec.species[smallest].diameter
+    d_max = max(s.diameter for s in spec.species)
+    pipe = spec.geometry.pipe_diameter
+    # the insertion's bins, 2 r_max wide, each with room for 0.7405 of its volume in the
+    # smallest grains and 6 more (solver.dem.insertion), 8 bytes a slot
+    v_min = math.pi / 6.0 * d_min * d_min * d_min
+    bins = spec.geometry.pipe_length * pipe * pipe / (d_max * d_max * d_max)
+    insertion = (bins * (0.7405 * d_max * d_max * d_max / v_min + 7.0) * 8.0
+                 if v_min > 0.0 else math.inf)
+    parts = {"species": n * _GRAIN_BYTES, "geometry": insertion,
+             "geometry.n_axial": cells * _CELL_BYTES if spec.coupled else 0.0}
+    memory = _BASE_BYTES + sum(parts.values())
+    if memory > MAX_MEMORY_BYTES:
+        field = max(parts, key=parts.__getitem__)
+        if field == "geometry":   # the pipe's volume over the smallest grain's
+            field = _furthest({
+                "geometry.pipe_length": math.log(spec.geometry.pipe_length
+                                                 / reference.PIPE_LENGTH),
+                "geometry.pipe_diameter": 2.0 * math.log(pipe / reference.PIPE_DIAMETER),
+                f"species[{smallest}].diameter": 3.0 * math.log(0.002 / d_min)})
+        problems.append((field, f"about {memory / 1e9:.3g} GB of memory ({n} grains "
+                                f"{parts['species'] / 1e9:.3g} GB, their insertion into the "
+                                f"pipe {insertion / 1e9:.3g} GB, {cells} grid cells "
+                                f"{parts['geometry.n_axial'] / 1e9:.3g} GB): beyond the "
+                                f"{MAX_MEMORY_BYTES / 1e9:.0f} GB a case may take"))
+    snapshots = min(run_time / spec.snapshot_interval, steps) + 1.0
+    output = snapshots * (n * _SNAPSHOT_GRAIN_BYTES
+                          + (cells * _SNAPSHOT_CELL_BYTES if spec.coupled else 0.0))
+    if output > MAX_OUTPUT_BYTES:
+        field = ("run.snapshots_per_period" if r.snapshots_per_period is not None
+                 else "run.snapshot_interval")
+        problems.append((field, f"about {snapshots:.3g} snapshots of {n} grains"
+                                f"{f' and {cells} cells' if spec.coupled else ''}, "
+                                f"{output / 1e9:.3g} GB: beyond the "
+                                f"{MAX_OUTPUT_BYTES / 1e9:.0f} GB a case may write"))
+    return problems
+
+
+def _furthest(logs: dict[str, float]) -> str:
+    """The key of the largest value: the field whose change from the reference case (the
+    logarithm of its factor on the estimate) raised an estimate the most."""
+    return max(logs, key=logs.__getitem__)
 
 
 # ---------------------------------------------------------------------- messages

@@ -169,9 +169,10 @@ _kernels.run_serial = _flagged
 
 @pytest.mark.mpi
 @pytest.mark.parametrize("sets", [
-    # rank 0 inside one compiled call that never returns (a DEM step of ~1e-19 s): only
-    # rank 1, waiting in the broadcast of the outcome, can act, and aborts them both
-    ["contact.k_n=1e30"],
+    # rank 0 inside the compiled calls of the stiffest contact a case may have (a DEM
+    # step of 3e-9 s, 1e8 steps of settle): rank 1, waiting in the broadcast of the
+    # outcome, can act, and aborts them both
+    ["contact.k_n=1e10"],
     # rank 0 between its kinetic-energy checks, a bed that never comes to rest
     ["bed.ke_per_particle=1e-300", "bed.max_time=1000.0"],
 ], ids=["stuck-in-a-compiled-call", "never-at-rest"])
