@@ -222,7 +222,9 @@ def run_case_task(case_toml: str, case_dir: str, cache_root: str, ranks: int,
         result["wall_s"] = time.perf_counter() - t0
         if code == EXIT_OK:
             return {**result, **finished_result(d)}
-        if code in EXIT_INTERRUPTED:
+        # -SIGTERM: the signal came before segsim run's handlers were set (a cancel just
+        # as it started), and it stopped the same way, having written nothing to resume
+        if code in EXIT_INTERRUPTED or code == -signal.SIGTERM:
             asked = (d / STOP).read_text().strip() if (d / STOP).is_file() else None
             if asked is None:
                 raise TaskInterrupted(f"{d}: the run stopped on a signal (exit {code}); "
