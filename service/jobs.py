@@ -37,7 +37,16 @@ from typing import Any
 import numpy as np
 
 from service.settings import Settings
-from solver.cases.schema import CaseError, dump_toml, parse_case
+from solver.cases.schema import (
+    CADENCES,
+    BedSection,
+    CaseError,
+    CaseSpec,
+    apply_overrides,
+    dump_toml,
+    parse_case,
+    read_case_data,
+)
 from solver.io import snapshots as snap
 from solver.io.rundir import RunDirectory
 from solver.io.sweeps import STORE, open_sweep
@@ -66,6 +75,63 @@ class Rejected(Exception):
         self.status, self.problems = status, list(problems or [])
 
 
+def shipped() -> list[str]:
+    """The names of the cases shipped with segsim (a ``base`` may name one)."""
+    from solver.cli import shipped_cases
+
+    return shipped_cases()
+
+
+#: What :func:`apply_overrides` says of a bad key: "<source>: --set <key>: <why>".
+_BAD_KEY = re.compile(r"^request: --set (?P<key>\S+?): (?P<msg>.*)$", re.S)
+
+
+def case_from_base(body: dict[str, Any]) -> dict[str, Any]:
+    """The case a ``{"base": ..., "set": {...}}`` body stands for: ``base`` a shipped
+    case's name or a whole case, with the ``set`` fields (dotted names, the override
+    language of ``segsim run --set`` and of sweep files) set on it. Not yet validated
+    (:meth:`Service._case` does that, naming the fields); raises :class:`Rejected` 422 for
+    an unknown base, a ``set`` that is not a table or a malformed key, naming
+    ``base``, ``set`` or ``set.<key>``."""
+    extra = sorted(set(body) - {"base", "set"})
+    if extra:
+        raise Rejected(422, f"{extra[0]}: unknown field beside base and set",
+                       [(k, "unknown field beside base and set (a whole case goes in "
+                            "base)") for k in extra])
+    base, sets = body["base"], body.get("set", {})
+    if isinstance(base, str):
+        if base not in shipped():
+            raise Rejected(422, f"base: no shipped case {base!r}", [
+                ("base", f"no shipped case {base!r}; shipped: {', '.join(shipped())} (or "
+                         "give the whole case)")])
+        from solver.cases.run import resolve_case_path
+
+        base = read_case_data(resolve_case_path(base))
+    elif not isinstance(base, dict):
+        raise Rejected(422, "base: must be a shipped case's name or a case",
+                       [("base", f"must be a shipped case's name or a case (got {base!r})")])
+    if not isinstance(sets, dict):
+        raise Rejected(422, "set: must be a table",
+                       [("set", f"must be a table of dotted fields (got {sets!r})")])
+    try:
+        return apply_overrides(base, sets, "request")
+    except CaseError as exc:
+        m = _BAD_KEY.match(str(exc))
+        where, msg = (f"set.{m['key']}", m["msg"]) if m else ("set", str(exc))
+        raise Rejected(422, f"{where}: {msg}", [(where, msg)]) from None
+
+
+def case_file_data(spec: CaseSpec) -> dict[str, Any]:
+    """The normalised case (every field, defaults filled in) as the case file its run
+    gets: one that validates again, so an output's interval is left out where its
+    per-period spelling is set (a file may give only one of the two)."""
+    data = spec.model_dump(mode="json", exclude_none=True)
+    for interval, per_period in CADENCES.items():
+        if per_period in data["run"]:
+            data["run"].pop(interval, None)
+    return data
+
+
 def _now() -> str:
     return _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds")
 
@@ -76,35 +142,51 @@ def valid_id(job_id: str) -> bool:
 
 
 class JobStore:
-    """The job records in ``DATA/jobs``, one JSON file each, under one lock. The service
-    is their only writer, so the count of jobs by state is also kept in memory
-    (:meth:`counts`, for ``/health``)."""
+    """The job records in ``DATA/jobs``, one JSON file each, and their index in memory.
+
+    The service is the records' only writer, so the files are read once, at start, and
+    every read after that is answered from memory (oldest first, as submitted): listing,
+    filtering and counting thousands of jobs touch no file. A write replaces the file
+    atomically and then the index, under one lock.
+    """
 
     def __init__(self, data: Path):
         self.root = data / "jobs"
         self.root.mkdir(parents=True, exist_ok=True)
         self.lock = threading.RLock()
-        self._states = {r["id"]: r.get("state", "?") for r in self.all()}
+        loaded = []
+        for p in self.root.glob("*.json"):
+            try:
+                loaded.append(json.loads(p.read_text(encoding="utf-8")))
+            except (OSError, ValueError):   # a record damaged outside the service: skip it
+                log.warning("unreadable job record %s", p)
+        self._records: dict[str, dict[str, Any]] = {
+            r["id"]: r for r in sorted(loaded, key=lambda r: (r.get("submitted") or "",
+                                                              r["id"]))}
 
     def get(self, job_id: str) -> dict[str, Any] | None:
-        if not valid_id(job_id):
-            return None
-        try:
-            return json.loads((self.root / f"{job_id}.json").read_text(encoding="utf-8"))
-        except (OSError, ValueError):
-            return None
+        """A copy of the record of ``job_id`` (None: no such job)."""
+        with self.lock:
+            record = self._records.get(job_id)
+            return dict(record) if record is not None else None
 
     def put(self, record: dict[str, Any]) -> dict[str, Any]:
         with self.lock:
             record["updated"] = _now()
             snap.write_json_atomic(self.root / f"{record['id']}.json", record)
-            self._states[record["id"]] = record.get("state", "?")
+            self._records[record["id"]] = dict(record)   # a new id goes last: the newest
         return record
 
     def counts(self) -> dict[str, int]:
-        """The number of jobs in each state, from memory."""
+        """The number of jobs in each state."""
         with self.lock:
-            return dict(Counter(self._states.values()))
+            return dict(Counter(r.get("state", "?") for r in self._records.values()))
+
+    def active(self) -> int:
+        """Cases queued or running, a sweep's counting one each."""
+        with self.lock:
+            return sum(r.get("n_cases", 1) for r in self._records.values()
+                       if r.get("state") in ACTIVE)
 
     def update(self, job_id: str, **fields: Any) -> dict[str, Any] | None:
         with self.lock:
@@ -114,14 +196,10 @@ class JobStore:
             record.update(fields)
             return self.put(record)
 
-    def all(self) -> list[dict[str, Any]]:
-        out = []
-        for p in sorted(self.root.glob("*.json")):
-            try:
-                out.append(json.loads(p.read_text(encoding="utf-8")))
-            except (OSError, ValueError):   # being replaced right now: skip it this time
-                continue
-        return sorted(out, key=lambda r: r.get("submitted", ""))
+    def all(self, kind: str | None = None) -> list[dict[str, Any]]:
+        """Copies of the records (of ``kind``), oldest first."""
+        with self.lock:
+            return [dict(r) for r in self._records.values() if kind in (None, r["kind"])]
 
 
 class Service:
@@ -138,6 +216,7 @@ class Service:
         self._futures: dict[str, Any] = {}
         self._beds: dict[str, Any] = {}
         self._threads: dict[str, threading.Thread] = {}
+        self._sweep_cases: dict[str, list[str]] = {}   # a started sweep's case ids
         self._lock = threading.RLock()
         self._stopping = False
         self._stopped = threading.Event()
@@ -181,7 +260,7 @@ class Service:
             self._cluster.close()
 
     # -- limits ---------------------------------------------------------------------------
-    def _limits(self, spec) -> list[tuple[str, str]]:
+    def _limits(self, spec, ranks: int) -> list[tuple[str, str]]:
         s, problems = self.settings, []
         if spec.case.kind != "oscillating-flow":
             problems.append(("case.kind", "this service runs oscillating-flow cases (it "
@@ -199,17 +278,19 @@ class Service:
             field = "run.periods" if spec.run.periods is not None else "run.end_time"
             problems.append((field, f"{spec.target_time:g} s of simulated time; this "
                                     f"service's limit is {s.max_simulated_s:g} s"))
+        if spec.coupled and (spec.bed or BedSection()).max_time > s.max_simulated_s:
+            # the bed's settle is simulated time too, and a bed that never comes to rest
+            # settles for all of it
+            problems.append(("bed.max_time", f"{(spec.bed or BedSection()).max_time:g} s of "
+                                             f"bed settle; this service's limit is "
+                                             f"{s.max_simulated_s:g} s"))
+        if ranks > s.max_ranks:
+            problems.append(("run.ranks", f"{ranks} ranks; this service runs a case on at "
+                                          f"most {s.max_ranks}"))
         return problems
 
-    def _active(self) -> int:
-        n = 0
-        for r in self.jobs.all():
-            if r.get("state") in ACTIVE:
-                n += r.get("n_cases", 1)
-        return n
-
     def _admit(self, n_new: int) -> None:
-        if self._active() + n_new > self.settings.max_queued:
+        if self.jobs.active() + n_new > self.settings.max_queued:
             raise Rejected(429, f"the queue is full ({self.settings.max_queued} cases "
                                 "queued or running); try again later")
 
@@ -219,31 +300,28 @@ class Service:
             spec = parse_case(data, source)
         except CaseError as exc:
             raise Rejected(422, str(exc), exc.problems) from None
-        problems = self._limits(spec)
+        ranks = spec.run.ranks or self.settings.ranks
+        problems = self._limits(spec, ranks)
         if problems:
             raise Rejected(422, "; ".join(f"{f}: {m}" for f, m in problems), problems)
-        ranks = spec.run.ranks or self.settings.ranks
-        # the normalised spec (defaults filled in), as the case file the run gets
-        return SweepCase.of(spec, spec.model_dump(mode="json", exclude_none=True),
-                            ranks), ranks
+        return SweepCase.of(spec, case_file_data(spec), ranks), ranks
 
-    def submit_case(self, data: dict[str, Any]) -> tuple[dict[str, Any], bool]:
-        """Validate and queue a case (TOML-shaped dict). Returns (its record, True if it
-        was queued now; False if the same case was submitted before)."""
-        case, ranks = self._case(data, "request")
+    def submit_case(self, body: dict[str, Any]) -> tuple[dict[str, Any], bool]:
+        """Validate and queue a case: a whole case (TOML-shaped dict), or a base and fields
+        set on it (:func:`case_from_base`). Returns (its record, True if it was queued
+        now; False if the same case was submitted before)."""
+        case, ranks = self._case(case_from_base(body) if "base" in body else body,
+                                 "request")
         with self._lock:
             record = self.jobs.get(case.case_id)
             if record is not None:
                 return record, False
-            if T.case_state(self.places.case_dir(case.case_id)) == "finished":
-                record = {"id": case.case_id, "kind": "case", "state": "finished",
-                          "name": case.spec.case.name, "ranks": ranks, "reason": None,
-                          "submitted": _now(), "spec": case.data}
-                return self.jobs.put(record), False
-            self._admit(1)
             record = {"id": case.case_id, "kind": "case", "state": "queued",
                       "name": case.spec.case.name, "ranks": ranks, "reason": None,
                       "submitted": _now(), "spec": case.data}
+            if T.case_state(self.places.case_dir(case.case_id)) == "finished":
+                return self.jobs.put({**record, "state": "finished"}), False
+            self._admit(1)
             self.jobs.put(record)
             self._launch(case, ranks)
             return record, True
@@ -312,11 +390,12 @@ class Service:
         if record is None:
             if d is None or not (d / T.CASE).is_file():
                 raise Rejected(404, f"no case {cid}")
-            record = {"id": cid, "kind": "case", "state": T.case_state(d),
+            state = T.case_state(d)   # a case a sweep runs: its files say how far it got
+            record = {"id": cid, "kind": "case",
+                      "state": "queued" if state == "pending" else state,
                       "reason": None, "submitted": None, "from_sweep": True}
         view = {k: v for k, v in record.items() if k != "spec"}
-        if record["state"] in ACTIVE and T.is_running(d):
-            view["state"] = "running"
+        view["state"] = self._live_state(record)
         if view["state"] == "running":
             try:
                 p = json.loads(T.run_dir(d).progress.read_text(encoding="utf-8"))
@@ -334,6 +413,30 @@ class Service:
         view["figures"] = {f: f"/cases/{cid}/figures/{f}.png" for f in figures}
         return view
 
+    def _live_state(self, record: dict[str, Any]) -> str:
+        """A record's state as its view says it: an active case whose run holds its lock
+        is running."""
+        if record["kind"] == "case" and record["state"] in ACTIVE and \
+                T.is_running(self.places.case_dir(record["id"])):
+            return "running"
+        return record["state"]
+
+    def list_views(self, kind: str, states: list[str] | None = None, offset: int = 0,
+                   limit: int = 100, newest_first: bool = False
+                   ) -> tuple[int, list[dict[str, Any]]]:
+        """(how many jobs of ``kind`` are in ``states`` (all: None), the views of
+        ``limit`` of them from ``offset``), oldest first unless ``newest_first``. From the
+        index in memory: only the jobs shown are looked at on disk (and the active ones,
+        whose state the files tell, when filtering by state)."""
+        records = self.jobs.all(kind)
+        if newest_first:
+            records.reverse()
+        if states is not None:
+            wanted = set(states)
+            records = [r for r in records if self._live_state(r) in wanted]
+        view = self.case_view if kind == "case" else self.sweep_view
+        return len(records), [view(r["id"]) for r in records[offset:offset + limit]]
+
     def case_out(self, cid: str) -> RunDirectory:
         """The output directory of a known case (raises Rejected 404)."""
         if not valid_id(cid) or not (self.places.case_dir(cid) / T.CASE).is_file():
@@ -342,31 +445,54 @@ class Service:
 
     # -- sweeps ---------------------------------------------------------------------------
     def _sweep(self, raw: dict[str, Any]) -> Sweep:
+        """The validated sweep of a request body (shaped like a sweep file): its base a
+        shipped case (``sweep.base``) or the case itself (``base_case``, kept in
+        ``DATA/bases`` once the sweep is valid: a refused sweep writes nothing)."""
         raw = dict(raw)
         inline = raw.pop("base_case", None)
+        section = raw.get("sweep")
+        written = None
         if inline is not None:
+            if not isinstance(inline, dict):
+                raise Rejected(422, "base_case: must be a case",
+                               [("base_case", f"must be a case (got {inline!r})")])
             try:
-                parse_case(inline, "request: base_case")
+                spec = parse_case(inline, "request: base_case")
             except CaseError as exc:
                 raise Rejected(422, str(exc), [(f"base_case.{f}", m)
                                                for f, m in exc.problems]) from None
-            text = dump_toml(inline)
+            text = dump_toml(case_file_data(spec))
             path = self.data / "bases" / f"{hashlib.sha256(text.encode()).hexdigest()[:16]}.toml"
-            path.parent.mkdir(exist_ok=True)
-            snap.write_text_atomic(path, text)
-            raw["sweep"] = {**raw.get("sweep", {}), "base": str(path)}
+            if isinstance(section, dict):   # else parse_sweep names the section
+                raw["sweep"] = {**section, "base": str(path)}
+            if not path.is_file():
+                path.parent.mkdir(exist_ok=True)
+                snap.write_text_atomic(path, text)
+                written = path
+        elif isinstance(section, dict) and isinstance(section.get("base"), str) and \
+                section["base"] not in shipped():
+            # a path would read the server's files: only shipped names, or the case inline
+            raise Rejected(422, "sweep.base: not a shipped case", [
+                ("sweep.base", f"no shipped case {section['base']!r}; shipped: "
+                               f"{', '.join(shipped())} (or give the case as base_case)")])
         try:
             sweep = parse_sweep(raw, "request", text=json.dumps(raw, indent=1))
+            for case in sweep.cases:
+                problems = self._limits(case.spec, sweep.ranks)
+                if problems:
+                    label = ", ".join(f"{k} = {v!r}" for k, v in case.values.items())
+                    raise Rejected(422, f"case {label}: " + "; ".join(
+                        f"{f}: {m}" for f, m in problems), problems)
         except CaseError as exc:
+            if written is not None:
+                written.unlink(missing_ok=True)
             lines = str(exc).splitlines()
             raise Rejected(422, str(exc), exc.problems or [
                 ("sweep", ln.removeprefix("request: ")) for ln in lines]) from None
-        for case in sweep.cases:
-            problems = self._limits(case.spec)
-            if problems:
-                label = ", ".join(f"{k} = {v!r}" for k, v in case.values.items())
-                raise Rejected(422, f"case {label}: " + "; ".join(
-                    f"{f}: {m}" for f, m in problems), problems)
+        except Rejected:
+            if written is not None:
+                written.unlink(missing_ok=True)
+            raise
         return sweep
 
     def submit_sweep(self, raw: dict[str, Any]) -> tuple[dict[str, Any], bool]:
@@ -394,7 +520,8 @@ class Service:
                                    progress=False, places=self.places)
                 if self._stopping:   # left active on disk: interrupted at the next start
                     return
-                state = "finished" if result.ok else (
+                cancelled = (self.jobs.get(sid) or {}).get("cancel_requested")
+                state = "finished" if result.ok else "cancelled" if cancelled else (
                     "interrupted" if result.interrupted else "failed")
                 bad = {k: v for k, v in result.counts.items() if k != "finished"}
                 self.jobs.update(sid, state=state, wall_s=result.wall_s,
@@ -405,6 +532,7 @@ class Service:
                 log.exception("sweep %s", sid)
                 self.jobs.update(sid, state="failed", reason=f"{type(exc).__name__}: {exc}")
 
+        self._sweep_cases[sweep.sweep_id] = [c.case_id for c in sweep.cases]
         t = threading.Thread(target=work, daemon=True, name=f"sweep-{sweep.sweep_id}")
         self._threads[sweep.sweep_id] = t
         t.start()
@@ -413,9 +541,30 @@ class Service:
         with self._lock:
             record = self._resumable(sid, "sweep")
             sweep = self._sweep(record["spec"])
-            record = self.jobs.update(sid, state="queued", reason=None)
+            record = self.jobs.update(sid, state="queued", reason=None,
+                                      cancel_requested=False)
             self._start_sweep(sweep)
             return record
+
+    def cancel_sweep(self, sid: str) -> dict[str, Any]:
+        """Cancel every active case of a queued or running sweep: the running ones stop at
+        their next check (resumable), the others when their task starts. A case that was
+        also submitted on its own and is still active is left running: it is not only
+        the sweep's."""
+        with self._lock:
+            record = self.jobs.get(sid)
+            if record is None or record["kind"] != "sweep":
+                raise Rejected(404, f"no sweep {sid}")
+            if record["state"] not in ACTIVE:
+                raise Rejected(409, f"sweep {sid} is {record['state']}")
+            for cid in self._sweep_cases.get(sid, []):
+                own = self.jobs.get(cid)
+                if own is not None and own["kind"] == "case" and own["state"] in ACTIVE:
+                    continue
+                d = self.places.case_dir(cid)
+                if T.case_state(d) != "finished":
+                    T.request_stop(d, "cancel")
+            return self.jobs.update(sid, cancel_requested=True, reason="cancel requested")
 
     def sweep_dir(self, sid: str) -> Path:
         record = self.jobs.get(sid)
