@@ -328,6 +328,9 @@ def parse_sweep(raw: dict[str, Any], source: str = "<sweep>", base_dir: Path | N
 
 
 def _product(axes: list[AxisSection], source: str):
+    n = math.prod(len(ax.values) for ax in axes)
+    if n > MAX_CASES:   # before the product is made: 16 axes of 4096 values would not fit
+        raise CaseError(f"{source}: axis: {n} cases; at most {MAX_CASES} per sweep")
     names = [ax.name or _dimension_name(ax.field) for ax in axes]
     for i, ax in enumerate(axes):
         if ax.name is None and names.count(names[i]) > 1:

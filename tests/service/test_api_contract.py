@@ -233,3 +233,13 @@ def test_a_sweep_body_reads_no_server_file_and_a_refused_one_writes_nothing(make
     not_a_table = {"sweep": ["s"], "base_case": tiny_case(),
                    "axis": [{"field": "drive.u0", "values": [0.1]}]}
     assert client.post("/sweeps", json=not_a_table).status_code == 422
+
+
+def test_a_sweep_too_large_is_refused_before_its_product_is_made(make_client):
+    """16 axes of 2 values: 65536 cases, refused by their count (the product of 16 axes of
+    4096 values would never have been built)."""
+    client = make_client()
+    body = {"sweep": {"name": "huge", "base": "oscillating_pipe"},
+            "axis": [{"field": f"run.f{i}", "values": [1, 2]} for i in range(16)]}
+    r = client.post("/sweeps", json=body)
+    assert r.status_code == 422 and "65536 cases; at most 4096 per sweep" in r.text, r.text
