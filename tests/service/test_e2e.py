@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import os
 import shutil
-import socket
 import statistics
 import subprocess
 import sys
@@ -23,48 +22,9 @@ import pytest
 
 from solver.io.metrics import VARIABLES, read_metrics
 from tests.cases.tiny_case import tiny_case
-from tests.dask_processes import Cluster, start, stop
-from tests.service.conftest import wait_for
+from tests.service.conftest import MAX_QUEUED, wait_for
 
 pytestmark = pytest.mark.mpi
-
-MAX_QUEUED = 12
-
-
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-@pytest.fixture(scope="module")
-def server(tmp_path_factory):
-    """(base URL, data directory, the cluster): one scheduler, one worker of 2 slots, and
-    ``segsim serve`` on a free loopback port."""
-    d = tmp_path_factory.mktemp("e2e")
-    cluster = Cluster(d)
-    cluster.worker("w", 2)
-    port = _free_port()
-    env = {**os.environ, "SEGSIM_MAX_QUEUED": str(MAX_QUEUED)}
-    serve = start([sys.executable, "-m", "solver.cli", "serve", "--port", str(port),
-                   "--scheduler", cluster.address, "--data", str(d / "data")],
-                  d / "serve.log", env=env)
-    url = f"http://127.0.0.1:{port}"
-
-    def up() -> bool:
-        try:
-            h = httpx.get(f"{url}/health", timeout=2).json()
-            return h["status"] == "ok"
-        except (httpx.HTTPError, ValueError):
-            assert serve.poll() is None, (d / "serve.log").read_text()
-            return False
-
-    try:
-        wait_for(up, 90, "the service to come up", every=0.3)
-        yield url, d / "data", cluster
-    finally:
-        stop([serve])
-        cluster.close()
 
 
 def _finished(url: str, path: str, timeout: float = 300) -> dict:
@@ -157,7 +117,8 @@ def test_fifty_concurrent_submissions(server):
     accepted = {a.json()["id"] for a in answers if a.status_code in (200, 202)}
     assert 1 <= len(accepted) <= MAX_QUEUED
     assert codes.count(202) == len(accepted)           # each accepted case queued once
-    listed = {c["id"] for c in httpx.get(f"{url}/cases", timeout=30).json()}
+    listed = {c["id"] for c in httpx.get(f"{url}/cases", params={"limit": 1000},
+                                         timeout=30).json()}
     assert accepted <= listed                           # none lost
     for a, b in zip(answers[:25], answers[25:], strict=True):
         if a.status_code != 429 and b.status_code != 429:
