@@ -27,6 +27,7 @@ import datetime as _dt
 import hashlib
 import json
 import logging
+import os
 import re
 import shutil
 import threading
@@ -48,7 +49,7 @@ from solver.cases.schema import (
     read_case_data,
 )
 from solver.io import snapshots as snap
-from solver.io.rundir import RunDirectory
+from solver.io.rundir import FIGURES, METRICS, RunDirectory
 from solver.io.sweeps import STORE, open_sweep
 from solver.sweep import parse_sweep, run_sweep
 from solver.sweep import tasks as T
@@ -163,6 +164,8 @@ class JobStore:
         self._records: dict[str, dict[str, Any]] = {
             r["id"]: r for r in sorted(loaded, key=lambda r: (r.get("submitted") or "",
                                                               r["id"]))}
+        # id -> (kind, state), in the same order: what a listing filters on, compact
+        self._index = {i: (r["kind"], r.get("state", "?")) for i, r in self._records.items()}
 
     def get(self, job_id: str) -> dict[str, Any] | None:
         """A copy of the record of ``job_id`` (None: no such job)."""
@@ -175,12 +178,13 @@ class JobStore:
             record["updated"] = _now()
             snap.write_json_atomic(self.root / f"{record['id']}.json", record)
             self._records[record["id"]] = dict(record)   # a new id goes last: the newest
+            self._index[record["id"]] = (record["kind"], record.get("state", "?"))
         return record
 
     def counts(self) -> dict[str, int]:
         """The number of jobs in each state."""
         with self.lock:
-            return dict(Counter(r.get("state", "?") for r in self._records.values()))
+            return dict(Counter(state for _, state in self._index.values()))
 
     def active(self) -> int:
         """Cases queued or running, a sweep's counting one each."""
@@ -201,6 +205,14 @@ class JobStore:
         with self.lock:
             return [dict(r) for r in self._records.values() if kind in (None, r["kind"])]
 
+    def select(self, kind: str, states: set[str] | None = None) -> list[tuple[str, str]]:
+        """(id, state) of the jobs of ``kind`` (in ``states``, or active: the caller
+        tells a running case from a queued one), oldest first; nothing copied, so that a
+        listing of thousands costs microseconds a record."""
+        with self.lock:
+            return [(i, state) for i, (k, state) in self._index.items()
+                    if k == kind and (states is None or state in states or state in ACTIVE)]
+
 
 class Service:
     """The jobs and the Dask cluster behind the HTTP API (one per app)."""
@@ -217,6 +229,7 @@ class Service:
         self._beds: dict[str, Any] = {}
         self._threads: dict[str, threading.Thread] = {}
         self._sweep_cases: dict[str, list[str]] = {}   # a started sweep's case ids
+        self._finished_views: dict[str, dict[str, Any]] = {}   # case_view's, kept
         self._lock = threading.RLock()
         self._stopping = False
         self._stopped = threading.Event()
@@ -384,8 +397,14 @@ class Service:
 
     def case_view(self, cid: str) -> dict[str, Any]:
         """A case's record with its live state: t/T, steps per second and ETA while it
-        runs, the links of its outputs."""
+        runs, the links of its outputs. A finished case's is kept: its outputs no longer
+        change (a finished case is never run again), so a listing of thousands of them
+        looks at no file."""
         record = self.jobs.get(cid)
+        if record is not None and record["state"] == "finished":
+            kept = self._finished_views.get(cid)
+            if kept is not None and kept["updated"] == record.get("updated"):
+                return dict(kept)
         d = self.places.case_dir(cid) if valid_id(cid) else None
         if record is None:
             if d is None or not (d / T.CASE).is_file():
@@ -403,14 +422,20 @@ class Service:
                                                           "steps_per_s", "eta_s")}
             except (OSError, ValueError):
                 view["progress"] = None
-        out = T.run_dir(d)
+        # plain os.path on strings: a listing looks at a hundred of these at a time
+        out = os.path.join(d, T.OUT)
         view["links"] = {"self": f"/cases/{cid}"}
-        if out.metrics.is_dir():
+        if os.path.isdir(os.path.join(out, METRICS)):
             view["links"]["metrics"] = f"/cases/{cid}/metrics"
             view["links"]["metrics.zarr.zip"] = f"/cases/{cid}/metrics.zarr.zip"
-        figures = sorted(p.stem for p in out.figures.glob("*.png")) \
-            if out.figures.is_dir() else []
+        try:
+            figures = sorted(f[:-4] for f in os.listdir(os.path.join(out, FIGURES))
+                             if f.endswith(".png"))
+        except OSError:   # none drawn (yet)
+            figures = []
         view["figures"] = {f: f"/cases/{cid}/figures/{f}.png" for f in figures}
+        if view["state"] == "finished" and not view.get("from_sweep"):
+            self._finished_views[cid] = dict(view)
         return view
 
     def _live_state(self, record: dict[str, Any]) -> str:
@@ -428,14 +453,15 @@ class Service:
         ``limit`` of them from ``offset``), oldest first unless ``newest_first``. From the
         index in memory: only the jobs shown are looked at on disk (and the active ones,
         whose state the files tell, when filtering by state)."""
-        records = self.jobs.all(kind)
+        wanted = set(states) if states is not None else None
+        jobs = self.jobs.select(kind, wanted)
         if newest_first:
-            records.reverse()
-        if states is not None:
-            wanted = set(states)
-            records = [r for r in records if self._live_state(r) in wanted]
+            jobs.reverse()
+        if wanted is not None:
+            jobs = [(i, s) for i, s in jobs if self._live_state(
+                {"id": i, "kind": kind, "state": s}) in wanted]
         view = self.case_view if kind == "case" else self.sweep_view
-        return len(records), [view(r["id"]) for r in records[offset:offset + limit]]
+        return len(jobs), [view(i) for i, _ in jobs[offset:offset + limit]]
 
     def case_out(self, cid: str) -> RunDirectory:
         """The output directory of a known case (raises Rejected 404)."""
