@@ -127,10 +127,10 @@ def submit(args: argparse.Namespace) -> int:
     from pathlib import Path
 
     from service.client import read_toml, sweep_body
-    from solver.cli import UsageError, _parse_sets
+    from solver.cases.overrides import UsageError, parse_sets
 
     try:
-        sets = _parse_sets(args.set)
+        sets = parse_sets(args.set)
     except UsageError as exc:
         print(f"segsim submit: {exc}", file=sys.stderr)
         return EXIT_REFUSED

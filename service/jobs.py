@@ -78,7 +78,7 @@ class Rejected(Exception):
 
 def shipped() -> list[str]:
     """The names of the cases shipped with segsim (a ``base`` may name one)."""
-    from solver.cli import shipped_cases
+    from solver.cases.overrides import shipped_cases
 
     return shipped_cases()
 

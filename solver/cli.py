@@ -11,37 +11,12 @@ store (the message names the path).
 from __future__ import annotations
 
 import argparse
-import ast
 import json
 import sys
 from typing import Any
 
-
-def _parse_value(text: str) -> Any:
-    """``--set`` values: Python literals (1, 2.5, True, [1, 2]), the case file's TOML
-    booleans ``true`` / ``false``, or else plain strings."""
-    if text in ("true", "false"):
-        return text == "true"
-    try:
-        return ast.literal_eval(text)
-    except (ValueError, SyntaxError):
-        return text
-
-
-class UsageError(ValueError):
-    """Bad command-line input: printed as ``segsim: <message>``, exit 2."""
-
-
-def _parse_sets(items: list[str]) -> dict[str, Any]:
-    """``--set KEY=VALUE`` items as {key: value}; raises :class:`UsageError` on a malformed
-    one (no ``=``, no key)."""
-    out = {}
-    for item in items:
-        key, sep, value = item.partition("=")
-        if not sep or not key.strip():
-            raise UsageError(f"--set {item}: expected KEY=VALUE (e.g. --set steps=20000)")
-        out[key.strip()] = _parse_value(value.strip())
-    return out
+from solver.cases.overrides import UsageError, shipped_cases
+from solver.cases.overrides import parse_sets as _parse_sets
 
 
 def _validate_overrides(overrides: dict[str, Any], names: list[str], cases: dict[str, Any]
@@ -228,14 +203,6 @@ HELP = """segsim: CFD-DEM simulation of size segregation in a particle bed under
 liquid flow. `segsim run oscillating_pipe` runs the reference case; `segsim COMMAND
 --help` tells more of each command; docs/cli.md has the exit codes and every file a
 run writes."""
-
-
-def shipped_cases() -> list[str]:
-    """The names of the case files shipped with segsim (``segsim run NAME`` finds them)."""
-    from importlib import resources
-
-    return sorted(f.name.removesuffix(".toml") for f in resources.files("solver.cases").iterdir()
-                  if f.name.endswith(".toml"))
 
 
 def _scalar(value: Any) -> bool:

@@ -387,7 +387,7 @@ def test_the_graph_sees_every_kind_of_import():
     assert "solver.plot" in graph["solver.cli"]                    # lazy, in cmd_plot
     assert "solver.dem.system" in graph["solver.coupling.sides"]     # under TYPE_CHECKING
     assert graph["service.jobs"]["solver.sweep"][0].via is None     # from solver.sweep import
-    assert graph["service.app"]["solver.cases"][0].via == "solver.cases.schema"  # its __init__
+    assert graph["service.models"]["solver.cases"][0].via == "solver.cases.schema"  # its __init__
     assert "solver.reference" in graph["solver.grid.pipe"]       # from solver import reference
     assert "solver" not in graph["solver.grid.pipe"]             # has run before grid.pipe
     assert "solver.sweep" not in graph["solver.sweep.runner"]    # from solver.sweep import store

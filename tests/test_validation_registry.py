@@ -193,8 +193,10 @@ def test_check_parameter_types():
 
 
 def test_set_values_are_python_literals_or_the_case_file_s_booleans():
-    assert cli._parse_value("0.25") == 0.25 and cli._parse_value("[1, 2]") == [1, 2]
-    assert cli._parse_value("True") is True and cli._parse_value("false") is False
-    assert cli._parse_value("true") is True
-    assert cli._parse_value("k-epsilon") == "k-epsilon"      # not a literal: a string
-    assert cli._parse_value("None") is None
+    from solver.cases.overrides import parse_value
+
+    assert parse_value("0.25") == 0.25 and parse_value("[1, 2]") == [1, 2]
+    assert parse_value("True") is True and parse_value("false") is False
+    assert parse_value("true") is True
+    assert parse_value("k-epsilon") == "k-epsilon"      # not a literal: a string
+    assert parse_value("None") is None
