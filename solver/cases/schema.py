@@ -543,10 +543,11 @@ def check_bounds(spec: CaseSpec) -> list[tuple[str, str]]:
     grains, or one of them on the wall; ``solver.dem.contact.default_time_step``), unless
     ``run.dt`` sets it; the simulated time is the run's and, for an oscillating-flow case,
     its bed's settle (``bed.max_time``). Everything here is Python floats of fields pydantic
-    has bounded, multiplied rather than raised to powers, so that nothing overflows: a
-    tiny grain's mass may underflow to 0, which makes the step 0 and the count infinite.
-    Called by :func:`check_case` once its other checks pass (the run's length needs a
-    valid stop criterion).
+    has bounded above, so that nothing overflows (a product may reach inf, which is then
+    refused); a tiny grain's mass may underflow to 0, which makes the step 0 and the count
+    infinite. A refusal names the field that moved furthest from the reference case's, by
+    its share of the estimate's logarithm. Called by :func:`check_case` once its other
+    checks pass (the run's length needs a valid stop criterion).
     """
     from solver.dem.contact import damping_ratio
 
@@ -571,14 +572,14 @@ def check_bounds(spec: CaseSpec) -> list[tuple[str, str]]:
                f"contact.k_n = {c.k_n:g} N/m")
         when = (f"{run_time:.4g} s of run after {bed_time:.4g} s of bed settle"
                 if spec.coupled else f"{run_time:.4g} s")
-        # the field that moved furthest from the reference case's (k_n 5000 N/m, 2 mm
-        # grains, a step of 4.65 µs, 2.0 s), by its share of the count's logarithm
+        # the reference case's: k_n 5000 N/m, 2 mm grains, a step of 4.65 µs, 2.0 s
         time_field = "bed.max_time" if bed_time > run_time else stop
         step = {"run.dt": math.log(4.65e-6 / dt)} if r.dt is not None else {
             "contact.k_n": 0.5 * math.log(c.k_n / 5000.0),
             f"species[{lightest}].diameter": 1.5 * math.log(0.002 / g.diameter),
             f"species[{lightest}].density": 0.5 * math.log(reference.GRAIN_DENSITY / g.density)}
-        field = _furthest({**step, time_field: math.log((bed_time + run_time) / 2.0)})
+        logs = {**step, time_field: math.log((bed_time + run_time) / 2.0)}
+        field = max(logs, key=logs.__getitem__)
         problems.append((field, f"about {steps:.3g} DEM steps, a step of {dt:.3g} s ({how}) "
                                 f"over {when}: beyond the {MAX_DEM_STEPS:.0e} a case may take; "
                                 "a softer contact, heavier grains or a shorter run need fewer"))
@@ -600,11 +601,11 @@ def check_bounds(spec: CaseSpec) -> list[tuple[str, str]]:
     if memory > MAX_MEMORY_BYTES:
         field = max(parts, key=parts.__getitem__)
         if field == "geometry":   # the pipe's volume over the smallest grain's
-            field = _furthest({
-                "geometry.pipe_length": math.log(spec.geometry.pipe_length
-                                                 / reference.PIPE_LENGTH),
-                "geometry.pipe_diameter": 2.0 * math.log(pipe / reference.PIPE_DIAMETER),
-                f"species[{smallest}].diameter": 3.0 * math.log(0.002 / d_min)})
+            logs = {"geometry.pipe_length": math.log(spec.geometry.pipe_length
+                                                     / reference.PIPE_LENGTH),
+                    "geometry.pipe_diameter": 2.0 * math.log(pipe / reference.PIPE_DIAMETER),
+                    f"species[{smallest}].diameter": 3.0 * math.log(0.002 / d_min)}
+            field = max(logs, key=logs.__getitem__)
         problems.append((field, f"about {memory / 1e9:.3g} GB of memory ({n} grains "
                                 f"{parts['species'] / 1e9:.3g} GB, their insertion into the "
                                 f"pipe {insertion / 1e9:.3g} GB, {cells} grid cells "
@@ -621,12 +622,6 @@ def check_bounds(spec: CaseSpec) -> list[tuple[str, str]]:
                                 f"{output / 1e9:.3g} GB: beyond the "
                                 f"{MAX_OUTPUT_BYTES / 1e9:.0f} GB a case may write"))
     return problems
-
-
-def _furthest(logs: dict[str, float]) -> str:
-    """The key of the largest value: the field whose change from the reference case (the
-    logarithm of its factor on the estimate) raised an estimate the most."""
-    return max(logs, key=logs.__getitem__)
 
 
 # ---------------------------------------------------------------------- messages
