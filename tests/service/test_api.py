@@ -74,7 +74,8 @@ def test_a_case_runs_once_and_its_metrics_are_the_store(make_client, tmp_path):
     # the settle is (then it runs), not "queued" throughout
     settling = [v for v in views if v["state"] == "settling"]
     assert settling, [v["state"] for v in views]
-    assert all(set(v["progress"]) == {"state", "time_s", "target_time_s", "eta_s"}
+    # the settle's progress (the typed answer carries a run's fields too, null)
+    assert all(v["progress"]["time_s"] is not None and v["progress"]["t_over_T"] is None
                for v in settling)
     assert any(v["progress"]["target_time_s"] == 0.3 for v in settling)   # bed.max_time
     view = client.get(f"/cases/{cid}").json()
