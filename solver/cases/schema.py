@@ -232,6 +232,10 @@ class CouplingSection(_Section):
     turbulence_damping: bool = Field(
         False, description="k-epsilon with the grains' drag on the fluctuations: k and ε "
                            "drained at 2β/(ρf Φ), β Gidaspow's for the mix's Sauter-mean d")
+    turbulence_pore_limit: bool = Field(
+        False, description="k-epsilon whose eddies do not reach into the bed: the "
+                           "turbulence length scale limited to κ d_h/2, d_h the pores' "
+                           "hydraulic diameter (2/3) d Φ/(1 − Φ) for the mix's Sauter-mean d")
     turbulent_dispersion: bool = Field(
         False, description="the grains see the k-epsilon liquid's velocity fluctuation "
                            "beside its mean: a random walk of variance 2k/3 per component "
@@ -509,11 +513,13 @@ def check_case(spec: CaseSpec, ranks: int | None = None) -> list[tuple[str, str]
         problems.append((where, f"{who} cut the {spec.geometry.pipe_length:g} m pipe "
                                 f"into slabs {width:.4g} m wide, less than twice the contact "
                                 f"range ({need:.4g} m): {advice}"))
-    if (spec.coupling is not None and spec.coupling.turbulent_dispersion
-            and (spec.liquid or LiquidSection()).turbulence != "k-epsilon"):
-        problems.append(("coupling.turbulent_dispersion",
-                         "needs a turbulent liquid (liquid.turbulence = \"k-epsilon\"): "
-                         "the fluctuation's variance and time come from k and ε"))
+    if spec.coupling is not None and (spec.liquid or LiquidSection()).turbulence != "k-epsilon":
+        for field, why in (("turbulent_dispersion", "the fluctuation's variance and time come "
+                                                    "from k and ε"),
+                           ("turbulence_pore_limit", "it limits k-epsilon's length scale")):
+            if getattr(spec.coupling, field):
+                problems.append((f"coupling.{field}", "needs a turbulent liquid "
+                                 f"(liquid.turbulence = \"k-epsilon\"): {why}"))
     if spec.case.kind == "dem-settling":
         for name in ("liquid", "drive", "coupling", "bed"):
             if getattr(spec, name) is not None:
@@ -1169,5 +1175,7 @@ def to_coupling(spec: CaseSpec):
                           magnus=f.magnus, torque=f.torque, hold_until=hold,
                           turbulence_damping_diameter=sauter_diameter(spec)
                           if c.turbulence_damping else 0.0,
+                          turbulence_pore_diameter=sauter_diameter(spec)
+                          if c.turbulence_pore_limit else 0.0,
                           turbulent_dispersion=c.turbulent_dispersion,
                           dispersion_seed=spec.run.seed)

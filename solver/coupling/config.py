@@ -40,6 +40,9 @@ class CouplingConfig:
     turbulence_damping_diameter : m; > 0: the grains drain the liquid's k and ε at the
         rate 2β/(ρf Φ) (``forces.fluctuation_damping_rate``, β Gidaspow's for grains of
         this diameter at the node's Φ and |u|); 0: k–ε without particle terms.
+    turbulence_pore_diameter : m; > 0: the liquid's turbulence length scale is limited to
+        the pores' between grains of this diameter (``forces.pore_length_scale``): k–ε's
+        eddies do not reach into the bed; 0: no limit.
     hold_until : s; before it the particles are held in place, at rest (a fixed porous
         bed the liquid flows through and over, its drag on the liquid as on any grains at
         rest); 0: never held.
@@ -65,6 +68,7 @@ class CouplingConfig:
     time_coupling: str = "sequential"
     hold_until: float = 0.0
     turbulence_damping_diameter: float = 0.0
+    turbulence_pore_diameter: float = 0.0
     turbulent_dispersion: bool = False
     dispersion_lifetime: float = LIFETIME_CONSTANT
     dispersion_seed: int = 0

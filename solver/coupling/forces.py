@@ -136,3 +136,28 @@ def fluctuation_damping_rate(liquid_fraction: np.ndarray, speed: np.ndarray, d: 
             o[n] = 0.0
         else:
             o[n] = 2.0 * gidaspow_beta(phi[n], d, rho_f, mu, u[n]) / (rho_f * phi[n])
+
+
+#: The pore's hydraulic diameter d_h = PORE_HYDRAULIC Φ/(1 − Φ) d (Kozeny's, 4 × the pore
+#: volume over the grains' surface: 4 Φ / (6 (1 − Φ) / d)).
+PORE_HYDRAULIC = 2.0 / 3.0
+
+
+@njit(cache=True)
+def pore_length_scale(liquid_fraction: np.ndarray, d: float, kappa: float, out: np.ndarray
+                      ) -> None:
+    """The largest turbulence length scale (m) the pores between grains of diameter ``d``
+    (m) admit, per node of ``liquid_fraction`` (flat arrays of one shape): κ d_h / 2 with
+    d_h = (2/3) d Φ/(1 − Φ) the pores' hydraulic diameter, as a wall-bounded flow's
+    length scale is κ times the distance to the wall and no point of a pore lies farther
+    than about d_h / 2 from a grain. inf in clear liquid (Φ = 1). For 3 mm grains it is
+    0.27 mm in a random packing (Φ ≈ 0.4), 0.96 mm at Φ = 0.7 and 3.7 mm at Φ = 0.9, while
+    a log layer's κ z is 1.2 mm one grain diameter above the bed: it acts inside the bed.
+    """
+    phi = liquid_fraction.reshape(liquid_fraction.size)
+    o = out.reshape(out.size)
+    for n in range(phi.size):
+        if phi[n] >= 1.0:
+            o[n] = np.inf
+        else:
+            o[n] = 0.5 * kappa * PORE_HYDRAULIC * d * phi[n] / (1.0 - phi[n])

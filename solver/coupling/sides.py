@@ -22,7 +22,7 @@ import numpy as np
 from solver.coupling.config import LAGGED, TIME_COUPLINGS
 from solver.coupling.deposition import Deposition
 from solver.coupling.dispersion import advance_fluctuation
-from solver.coupling.forces import fluctuation_damping_rate, fluid_forces
+from solver.coupling.forces import fluctuation_damping_rate, fluid_forces, pore_length_scale
 from solver.coupling.sampling import (
     DISSIPATION,
     LIQUID_FRACTION,
@@ -257,6 +257,16 @@ class LiquidSide:
                 return rate
 
             liquid.turbulence_damping = damping
+        d_pore = config.turbulence_pore_diameter
+        if d_pore > 0.0 and liquid.turbulent and config.two_way:
+            kappa = liquid.cfg.kepsilon.kappa
+
+            def pore_limit(phi: np.ndarray) -> np.ndarray:
+                length = np.empty_like(phi)
+                pore_length_scale(phi, d_pore, kappa, length)
+                return length
+
+            liquid.turbulence_length_limit = pore_limit
 
     def liquid_fraction(self, solid: np.ndarray) -> np.ndarray:
         """Φ (NI, nj, nk), halo filled, from owned solid volumes; counts over-packing."""

@@ -36,6 +36,7 @@ from .pressure import PressureConfig, PressureSolver
 from .turbulence import (
     KEpsilonConstants,
     eddy_viscosity,
+    limit_length_scale,
     source_update,
     source_update_damped,
     strain_rate_sq,
@@ -180,6 +181,10 @@ class FluidSolver:
         #: (Φ, |u|) -> the rate D (1/s, the fields' shape) at which grains drain k and ε;
         #: set by the coupling (``coupling.turbulence_damping``), None: no such sink
         self.turbulence_damping: Callable[[np.ndarray, np.ndarray], np.ndarray] | None = None
+        #: Φ -> the largest turbulence length scale (m, the fields' shape; inf: none) the
+        #: liquid's pores admit; set by the coupling (``coupling.turbulence_pore_limit``),
+        #: None: no limit
+        self.turbulence_length_limit: Callable[[np.ndarray], np.ndarray] | None = None
         self._uc_prev: np.ndarray | None = None
         self.turbulent = self.cfg.turbulence == "k-epsilon"
         self.walls = WallFunctions(grid, self.cfg.nu, c) if self.turbulent else None
@@ -638,6 +643,9 @@ class FluidSolver:
             source_update_damped(knew, enew, k_old, e_old, prod, dt, c.c1, c.c2, c.k_min,
                                  c.eps_min, self.turbulence_damping(self.liquid_fraction,
                                                                     speed))
+        if self.turbulence_length_limit is not None:
+            limit_length_scale(knew, enew, self.turbulence_length_limit(self.liquid_fraction),
+                               c.c_mu)
         enew[isp] = np.maximum(c.c_mu**0.75 * knew[isp]**1.5
                                / (c.kappa * self.walls.ymin[isp]), c.eps_min)
         del eps_w, nu_eff, liquid_fraction_face

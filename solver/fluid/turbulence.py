@@ -91,6 +91,22 @@ def source_update(k: np.ndarray, eps: np.ndarray, k_old: np.ndarray, eps_old: np
 
 
 @njit(cache=True)
+def limit_length_scale(k: np.ndarray, eps: np.ndarray, max_length: np.ndarray, c_mu: float
+                       ) -> None:
+    """Raise ``eps`` in place so that the turbulence length scale C_μ^¾ k^{3/2} / ε
+    nowhere exceeds ``max_length`` (m; all arrays of one shape, inf: no limit): the eddies
+    of a node cannot be larger than the space it leaves them (the pores of a bed). The
+    wall function sets ε from the wall distance in the same way."""
+    kf = k.reshape(k.size)
+    ef = eps.reshape(eps.size)
+    lf = max_length.reshape(max_length.size)
+    c = c_mu**0.75
+    for n in range(kf.size):
+        if lf[n] < np.inf:
+            ef[n] = max(ef[n], c * kf[n] ** 1.5 / lf[n])
+
+
+@njit(cache=True)
 def source_update_damped(k: np.ndarray, eps: np.ndarray, k_old: np.ndarray,
                          eps_old: np.ndarray, prod: np.ndarray, dt: float, c1: float,
                          c2: float, k_min: float, eps_min: float,

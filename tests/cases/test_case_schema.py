@@ -284,6 +284,12 @@ def test_coupling_section_defaults_are_the_solvers_and_switches_convert():
     data.setdefault("run", {})["seed"] = 7
     cfg = to_coupling(CaseSpec.model_validate(data))
     assert cfg.turbulent_dispersion and cfg.dispersion_seed == 7
+    assert cfg.turbulence_pore_diameter == 0.0
+    data["coupling"]["turbulence_pore_limit"] = True
+    spec = CaseSpec.model_validate(data)
+    from solver.cases.schema import sauter_diameter
+
+    assert to_coupling(spec).turbulence_pore_diameter == sauter_diameter(spec) > 0.0
     # every other switch is a force term of [coupling.forces]
     switches = ({f.name for f in fields(CouplingConfig) if f.type in ("bool", bool)}
                 - {"two_way", "turbulent_dispersion"})
@@ -302,6 +308,19 @@ def test_bad_coupling_fields_are_named(coupling, expected):
     data = base()
     data["coupling"] = coupling
     assert f"case.toml: {expected}" in error_of(data)
+
+
+@pytest.mark.parametrize("field", ["turbulent_dispersion", "turbulence_pore_limit"])
+def test_the_options_made_of_k_and_epsilon_need_a_turbulent_liquid(field):
+    from solver.cases.schema import read_case_data
+
+    data = read_case_data(resources.files("solver.cases") / "oscillating_pipe.toml")
+    data["coupling"][field] = True
+    assert data["liquid"]["turbulence"] == "k-epsilon"
+    assert getattr(parse_case(data, "case.toml").coupling, field)
+    data["liquid"]["turbulence"] = "laminar"
+    assert (f"coupling.{field}: needs a turbulent liquid (liquid.turbulence = "
+            '"k-epsilon")') in error_of(data)
 
 
 def test_coupling_needs_a_liquid():
