@@ -358,6 +358,8 @@ def bedload_measurements(data: dict[str, Any], m: dict[str, np.ndarray],
               "average_s": average, "n_cross": spec.geometry.n_cross,
               "first_cell_m": spec.geometry.first_cell,
               "bandwidth_m": spec.coupling.bandwidth,
+              "turbulent_dispersion": spec.coupling.turbulent_dispersion,
+              "turbulence_pore_limit": spec.coupling.turbulence_pore_limit,
               "exponent": exponent, "coefficient": coefficient, "factor": FACTOR,
               "theta_range": THETA_RANGE}
     if details is not None:
@@ -392,8 +394,12 @@ def bedload_measurements(data: dict[str, Any], m: dict[str, np.ndarray],
 
 def bedload_case(diameter: float, pipe_length: float, depth: float, fixed_depth: float,
                  thetas: tuple, hold: float, first: float, each: float, ramp: float,
-                 n_cross: int, bandwidth: float) -> tuple[dict[str, Any], list, list]:
-    """The case of one size: (its data, the levels' G (m/s²), their plateaus (s))."""
+                 n_cross: int, bandwidth: float, dispersion: bool = False,
+                 pore_limit: bool = False) -> tuple[dict[str, Any], list, list]:
+    """The case of one size: (its data, the levels' G (m/s²), their plateaus (s));
+    ``dispersion``: the grains see the liquid's velocity fluctuation
+    (``coupling.turbulent_dispersion``); ``pore_limit``: k–ε's eddies do not reach into
+    the bed (``coupling.turbulence_pore_limit``)."""
     from solver.cases.schema import LiquidSection
 
     liquid = LiquidSection()
@@ -405,6 +411,8 @@ def bedload_case(diameter: float, pipe_length: float, depth: float, fixed_depth:
     data = single_size_bed(diameter, pipe_length, depth, "bedload", {
         "geometry.n_cross": n_cross, "geometry.first_cell": 0.003 * 12 / n_cross,
         "coupling.bandwidth": bandwidth, "output.figures": False,
+        "coupling.turbulent_dispersion": dispersion,
+        "coupling.turbulence_pore_limit": pore_limit,
         "drive.u0": 0.0, "drive.mean_gradient_ramp": points, "bed.hold_time": hold,
         "bed.fixed_depth": fixed_depth,
         "run.periods": None, "run.end_time": plateaus[-1][1],
@@ -417,12 +425,12 @@ def bedload_case(diameter: float, pipe_length: float, depth: float, fixed_depth:
 
 @validation_case("bedload", diameters=(0.003,), pipe_length=0.045, depth=BED_DEPTH,
                  fixed_depth=FIXED_DEPTH, thetas=THETA_TARGETS, hold=3.0, first=2.0,
-                 each=2.5, ramp=0.2, average=1.0, n_cross=16, bandwidth=0.004, ranks=2,
-                 workdir="", reuse=False)
+                 each=2.5, ramp=0.2, average=1.0, n_cross=16, bandwidth=0.004,
+                 dispersion=False, pore_limit=False, ranks=2, workdir="", reuse=False)
 def bedload(diameters: tuple, pipe_length: float, depth: float, fixed_depth: float,
             thetas: tuple, hold: float, first: float, each: float, ramp: float,
-            average: float, n_cross: int, bandwidth: float, ranks: int, workdir: str,
-            reuse: bool) -> list[Measurement]:
+            average: float, n_cross: int, bandwidth: float, dispersion: bool,
+            pore_limit: bool, ranks: int, workdir: str, reuse: bool) -> list[Measurement]:
     """q* of a bed of one size at steady levels of θ 0.1–0.8 against Wong–Parker.
 
     Per diameter (m): the bed ``depth`` (m) deep with its base below ``fixed_depth``
@@ -430,8 +438,10 @@ def bedload(diameters: tuple, pipe_length: float, depth: float, fixed_depth: flo
     ``hold`` + ``first`` s with the bed held for ``hold``, the others ``ramp`` + ``each``
     s), means over each level's last ``average`` s; :func:`bedload_measurements`. On
     ``n_cross`` section cells (first cell 3 mm × 12 / n_cross) with the kernel
-    ``bandwidth`` (m), on ``ranks`` ranks; the runs kept in ``workdir`` if given, and
-    with ``reuse`` a finished run of the same case there measured again instead of run
+    ``bandwidth`` (m), with the turbulent dispersion if ``dispersion`` and the pores'
+    limit on the turbulence if ``pore_limit``, on ``ranks``
+    ranks; the runs kept in ``workdir`` if given, and with ``reuse`` a finished run of
+    the same case there measured again instead of run
     (:func:`~solver.studies.bed.run_case_data`).
     """
     out_ms: list[Measurement] = []
@@ -440,8 +450,10 @@ def bedload(diameters: tuple, pipe_length: float, depth: float, fixed_depth: flo
         for d in diameters:
             data, gradients, plateaus = bedload_case(d, pipe_length, depth, fixed_depth,
                                                      thetas, hold, first, each, ramp,
-                                                     n_cross, bandwidth)
-            name = f"bedload_d{1e3 * d:g}mm_n{n_cross}"
+                                                     n_cross, bandwidth, dispersion,
+                                                     pore_limit)
+            name = (f"bedload_d{1e3 * d:g}mm_n{n_cross}{'_dispersion' if dispersion else ''}"
+                    f"{'_pore' if pore_limit else ''}")
             m = run_case_data(data, out, name, ranks, reuse)
             details = run_details(out / name, data, plateaus, average,
                                   float(m["bed_height"][0]))

@@ -81,9 +81,10 @@ def flux_threshold(time: np.ndarray, theta: np.ndarray, qstar: np.ndarray,
 
 
 @validation_case("threshold", pipe_length=0.045, diameters=(0.002, 0.003), ramp_time=12.0,
-                 hold=1.0, n_cross=16, bandwidth=0.004, dispersion=False, ranks=2, workdir="")
+                 hold=1.0, n_cross=16, bandwidth=0.004, dispersion=False, pore_limit=False,
+                 ranks=2, workdir="")
 def threshold(pipe_length: float, diameters: tuple, ramp_time: float, hold: float,
-              n_cross: int, bandwidth: float, dispersion: bool, ranks: int,
+              n_cross: int, bandwidth: float, dispersion: bool, pore_limit: bool, ranks: int,
               workdir: str) -> list[Measurement]:
     """θ_c of each size from a ramp of the mean gradient, against Soulsby–Whitehouse.
 
@@ -91,7 +92,8 @@ def threshold(pipe_length: float, diameters: tuple, ramp_time: float, hold: floa
     ``RAMP_END[d]`` over ``ramp_time`` s, the bed held for the first ``hold`` s;
     metrics every 0.05 s; θ_c by :func:`flux_threshold` on θ(t) from the surface stress.
     ``dispersion``: the grains see the liquid's velocity fluctuation
-    (``coupling.turbulent_dispersion``).
+    (``coupling.turbulent_dispersion``); ``pore_limit``: k–ε's eddies do not reach into
+    the bed (``coupling.turbulence_pore_limit``).
     Two measurements per size: θ_c / θ_c,SW within ``THRESHOLD_RANGE``, and θ at the
     release below half θ_c,SW (else the hold could have hidden the onset).
     """
@@ -104,6 +106,7 @@ def threshold(pipe_length: float, diameters: tuple, ramp_time: float, hold: floa
                 "geometry.n_cross": n_cross, "geometry.first_cell": 0.003 * 12 / n_cross,
                 "coupling.bandwidth": bandwidth, "output.figures": False,
                 "coupling.turbulent_dispersion": dispersion,
+                "coupling.turbulence_pore_limit": pore_limit,
                 "drive.u0": 0.0, "drive.mean_gradient_ramp": ramp, "bed.hold_time": hold,
                 "run.periods": None, "run.end_time": ramp_time,
                 "run.metrics_interval": 0.05, "run.snapshot_interval": 1.0,
@@ -136,6 +139,7 @@ def threshold_measurements(data: dict[str, Any], m: dict[str, np.ndarray]
               "window_s": WINDOW, "n_cross": spec.geometry.n_cross,
               "bandwidth_m": spec.coupling.bandwidth,
               "turbulent_dispersion": spec.coupling.turbulent_dispersion,
+              "turbulence_pore_limit": spec.coupling.turbulence_pore_limit,
               "series": {"time": t, "theta": theta, "qstar": qstar,
                          "tau_balance": m["bed_shear_stress_balance"],
                          "base_velocity": m["bed_base_velocity"]}}

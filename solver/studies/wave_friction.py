@@ -89,10 +89,11 @@ def peak_stresses(m: dict[str, np.ndarray], after: float) -> dict[str, float]:
                  reduced={"pipe_length": 0.045, "amplitudes": (0.6,), "periods": 1.5,
                           "refine": False, "ranks": 1},
                  pipe_length=PIPE_LENGTH, amplitudes=AMPLITUDES, periods=2.0, n_cross=16,
-                 bandwidth=0.004, dispersion=False, refine=True, ranks=2, workdir="")
+                 bandwidth=0.004, dispersion=False, pore_limit=False, refine=True, ranks=2,
+                 workdir="")
 def wave_friction(pipe_length: float, amplitudes: tuple, periods: float, n_cross: int,
-                  bandwidth: float, dispersion: bool, refine: bool, ranks: int,
-                  workdir: str) -> list[Measurement]:
+                  bandwidth: float, dispersion: bool, pore_limit: bool, refine: bool,
+                  ranks: int, workdir: str) -> list[Measurement]:
     """The held bed's peak stress inside the band of the rough-bed wave friction laws.
 
     The reference case (mix, contact law, drive period) in a pipe ``pipe_length`` long
@@ -103,7 +104,8 @@ def wave_friction(pipe_length: float, amplitudes: tuple, periods: float, n_cross
     amplitude, τ/τ_Swart(d̄) within the laws' band (module docstring), and one that the
     bed was held (its base below the plug-flow case's slip velocity, else the comparison
     is not with a fixed bed). ``dispersion``: the grains see the liquid's velocity
-    fluctuation (``coupling.turbulent_dispersion``). ``refine``: the largest amplitude
+    fluctuation (``coupling.turbulent_dispersion``); ``pore_limit``: k–ε's eddies do not
+    reach into the bed (``coupling.turbulence_pore_limit``). ``refine``: the largest amplitude
     once more with the
     section cells doubled (the near-bed cells halved), its change reported, not checked.
     """
@@ -113,7 +115,8 @@ def wave_friction(pipe_length: float, amplitudes: tuple, periods: float, n_cross
 
     grid_changes = {"geometry.n_cross": n_cross, "geometry.first_cell": 0.003 * 12 / n_cross,
                     "coupling.bandwidth": bandwidth, "output.figures": False,
-                    "coupling.turbulent_dispersion": dispersion}
+                    "coupling.turbulent_dispersion": dispersion,
+                    "coupling.turbulence_pore_limit": pore_limit}
     data = reference_in_pipe(pipe_length, grid_changes, "wave-friction")
     spec = parse_case(data, "wave-friction")
     dem_step = spec.run.dt or default_time_step(pair_tables(to_species(spec),
@@ -147,7 +150,7 @@ def wave_friction(pipe_length: float, amplitudes: tuple, periods: float, n_cross
             run(u0, n_cross, out)
         fine = run(max(amplitudes), 2 * n_cross, out) if refine else None
     params = {"n_cross": n_cross, "bandwidth_m": bandwidth, "particles": spec.n_particles,
-              "turbulent_dispersion": dispersion,
+              "turbulent_dispersion": dispersion, "turbulence_pore_limit": pore_limit,
               "held_density_ratio": HELD_DENSITY_RATIO, "dem_step_s": dem_step,
               "d_mean_m": d_mean, "diameters_m": diameters, "period_s": period,
               "liquid_density": rho_f, "periods": periods, "slip_velocity_m_s": v_slip,
