@@ -109,6 +109,20 @@ def segment_area(radius: float, height: float) -> float:
 PACKING = 0.60
 
 
+def steady_bed_fields(diameter: float, n_cross: int, bandwidth: float, dispersion: bool,
+                      pore_limit: bool) -> dict[str, Any]:
+    """The fields the steady-flow bed cases (``threshold``, ``bedload``) set alike, as
+    ``--set`` overrides: ``n_cross`` section cells (first cell 3 mm × 12 / n_cross), the
+    kernel ``bandwidth`` (m), no figures, the turbulent dispersion and the pores' limit on
+    the turbulence as asked, no oscillation, and the liquid step of the reference case
+    (0.93 ms) for grains of either size (``diameter``, m)."""
+    return {"geometry.n_cross": n_cross, "geometry.first_cell": 0.003 * 12 / n_cross,
+            "coupling.bandwidth": bandwidth, "output.figures": False,
+            "coupling.turbulent_dispersion": dispersion,
+            "coupling.turbulence_pore_limit": pore_limit, "drive.u0": 0.0,
+            "coupling.substeps": 200 if diameter < 0.0025 else 100}
+
+
 def single_size_bed(diameter: float, pipe_length: float, depth: float, source: str,
                     changes: dict[str, Any]) -> dict[str, Any]:
     """The reference case in a pipe ``pipe_length`` long with a bed of grains of one

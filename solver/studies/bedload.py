@@ -56,7 +56,13 @@ from typing import Any
 import numpy as np
 
 from solver.reference import GRAVITY, PIPE_DIAMETER
-from solver.studies.bed import run_case_data, segment_area, single_size_bed, steady_series
+from solver.studies.bed import (
+    run_case_data,
+    segment_area,
+    single_size_bed,
+    steady_bed_fields,
+    steady_series,
+)
 from solver.validation import sediment as sed
 from solver.validation.registry import Measurement, validation_case
 
@@ -409,17 +415,12 @@ def bedload_case(diameter: float, pipe_length: float, depth: float, fixed_depth:
                  for th in thetas]
     points, plateaus = level_schedule(gradients, hold, first, each, ramp)
     data = single_size_bed(diameter, pipe_length, depth, "bedload", {
-        "geometry.n_cross": n_cross, "geometry.first_cell": 0.003 * 12 / n_cross,
-        "coupling.bandwidth": bandwidth, "output.figures": False,
-        "coupling.turbulent_dispersion": dispersion,
-        "coupling.turbulence_pore_limit": pore_limit,
-        "drive.u0": 0.0, "drive.mean_gradient_ramp": points, "bed.hold_time": hold,
+        **steady_bed_fields(diameter, n_cross, bandwidth, dispersion, pore_limit),
+        "drive.mean_gradient_ramp": points, "bed.hold_time": hold,
         "bed.fixed_depth": fixed_depth,
         "run.periods": None, "run.end_time": plateaus[-1][1],
         "run.metrics_interval": 0.05, "run.snapshot_interval": 0.25,
-        "run.checkpoint_interval": 2.0,
-        # the liquid step of the reference case (0.93 ms) for either size
-        "coupling.substeps": 200 if diameter < 0.0025 else 100})
+        "run.checkpoint_interval": 2.0})
     return data, gradients, plateaus
 
 

@@ -41,7 +41,7 @@ from typing import Any
 import numpy as np
 
 from solver.reference import GRAVITY
-from solver.studies.bed import run_case_data, single_size_bed, steady_series
+from solver.studies.bed import run_case_data, single_size_bed, steady_bed_fields, steady_series
 from solver.validation import sediment as sed
 from solver.validation.registry import Measurement, validation_case
 
@@ -103,16 +103,11 @@ def threshold(pipe_length: float, diameters: tuple, ramp_time: float, hold: floa
         for d in diameters:
             ramp = [[0.0, RAMP_START], [ramp_time, RAMP_END[d]]]
             data = single_size_bed(d, pipe_length, BED_DEPTH, "threshold", {
-                "geometry.n_cross": n_cross, "geometry.first_cell": 0.003 * 12 / n_cross,
-                "coupling.bandwidth": bandwidth, "output.figures": False,
-                "coupling.turbulent_dispersion": dispersion,
-                "coupling.turbulence_pore_limit": pore_limit,
-                "drive.u0": 0.0, "drive.mean_gradient_ramp": ramp, "bed.hold_time": hold,
+                **steady_bed_fields(d, n_cross, bandwidth, dispersion, pore_limit),
+                "drive.mean_gradient_ramp": ramp, "bed.hold_time": hold,
                 "run.periods": None, "run.end_time": ramp_time,
                 "run.metrics_interval": 0.05, "run.snapshot_interval": 1.0,
-                "run.checkpoint_interval": 2.0,
-                # the liquid step of the reference case (0.93 ms) for either size
-                "coupling.substeps": 200 if d < 0.0025 else 100})
+                "run.checkpoint_interval": 2.0})
             m = run_case_data(data, out, f"threshold_d{1e3 * d:g}mm", ranks)
             out_ms += threshold_measurements(data, m)
     return out_ms
