@@ -18,6 +18,8 @@ from importlib import metadata
 from pathlib import Path
 from typing import Any
 
+from solver.build import FASTMATH
+
 ROOT = Path(__file__).resolve().parent
 
 
@@ -101,14 +103,15 @@ def _machine() -> dict[str, Any]:
     return {"segsim_version": solver.__version__, "source_digest": source_digest(*CASE_SOURCE),
             "git_commit": git_commit(), "python": platform.python_version(),
             "libraries": versions, "cpu": cpu_model(), "machine": platform.machine(),
-            "system": platform.system()}
+            "system": platform.system(), "dem_fastmath": FASTMATH}
 
 
 def provenance(ranks: int | None = None) -> dict[str, Any]:
     """What computed a result, as plain JSON data: ``segsim_version``, ``source_digest``
     (of :data:`CASE_SOURCE`), ``git_commit`` (None outside a git checkout), ``python``,
-    ``libraries`` (name -> version), ``cpu``, ``machine``, ``system`` and, if given, the
-    MPI ``ranks``."""
+    ``libraries`` (name -> version), ``cpu``, ``machine``, ``system``, ``dem_fastmath``
+    (the DEM kernels' build, :mod:`solver.build`) and, if given, the MPI
+    ``ranks``."""
     out = dict(_machine())
     out["libraries"] = dict(out["libraries"])
     if ranks is not None:

@@ -32,6 +32,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 import solver
+from solver.build import FASTMATH
 from solver.cases.schema import BedSection, CaseSpec, LiquidSection, to_species
 from solver.provenance import BED_SOURCE, source_digest
 
@@ -102,6 +103,9 @@ def bed_identity(spec: CaseSpec) -> dict[str, Any]:
         "liquid_density": (spec.liquid or LiquidSection()).density,
         "segsim_version": solver.__version__,
         "source": source_digest(*BED_SOURCE),
+        # a strict build (SEGSIM_FASTMATH=0) rounds otherwise: a bed of its own; the
+        # default build's key is as it was
+        **({} if FASTMATH else {"fastmath": False}),
     }
 
 

@@ -18,6 +18,7 @@ Conventions
 import numpy as np
 from numba import njit
 
+from solver.build import CACHE, FASTMATH
 from solver.dem.contact import LAW_ETA_N, LAW_ETA_T, LAW_FRICTION, LAW_K_N, LAW_K_T
 from solver.dem.walls import EDGE_CONCAVE, EDGE_FLAT, closest_point_triangle
 
@@ -27,7 +28,7 @@ SLOT_MATCH_COS = 0.7        # a wall contact keeps its history while its normal 
 
 
 # --------------------------------------------------------------------------- cell grid
-@njit(cache=True)
+@njit(cache=CACHE)
 def cell_index(x, y, z, origin, inv_h, dims):
     ix = int((x - origin[0]) * inv_h)
     iy = int((y - origin[1]) * inv_h)
@@ -38,7 +39,7 @@ def cell_index(x, y, z, origin, inv_h, dims):
     return ix + dims[0] * (iy + dims[1] * iz)
 
 
-@njit(cache=True)
+@njit(cache=CACHE)
 def bin_particles(pos, n, origin, inv_h, dims):
     """CSR cell lists of particles 0..n-1: (cell_start (ncell+1), cell_items (n))."""
     ncell = dims[0] * dims[1] * dims[2]
@@ -58,14 +59,14 @@ def bin_particles(pos, n, origin, inv_h, dims):
     return start, items
 
 
-@njit(cache=True)
+@njit(cache=CACHE)
 def sort_order_by_cell(pos, n, origin, inv_h, dims):
     """Counting sort of particles 0..n-1 by cell: the permutation (new -> old)."""
     return bin_particles(pos, n, origin, inv_h, dims)[1]
 
 
 # --------------------------------------------------------------------------- histories
-@njit(cache=True)
+@njit(cache=CACHE)
 def histories_to_partners(n_own, gid, nbr_start, nbr_j, nbr_hist,
                           partner_n, partner_gid, partner_hist):
     """Per-particle tables of the active tangential springs, keyed by partner global id.
@@ -105,7 +106,7 @@ def histories_to_partners(n_own, gid, nbr_start, nbr_j, nbr_hist,
 
 
 # --------------------------------------------------------------------------- lists
-@njit(cache=True)
+@njit(cache=CACHE)
 def build_neighbour_list(n_own, n_tot, pos, radius, gid, skin, origin, inv_h, dims,
                          partner_n, partner_gid, partner_hist):
     """Half Verlet list (CSR) of pairs closer than r_i + r_j + skin, histories restored.
@@ -178,7 +179,7 @@ def build_neighbour_list(n_own, n_tot, pos, radius, gid, skin, origin, inv_h, di
     return counts, nbr_j, nbr_hist
 
 
-@njit(cache=True)
+@njit(cache=CACHE)
 def point_triangle_distance2(px, py, pz, tri_pts, t):
     qx, qy, qz, _ = closest_point_triangle(
         px, py, pz, tri_pts[t, 0, 0], tri_pts[t, 0, 1], tri_pts[t, 0, 2],
@@ -187,7 +188,7 @@ def point_triangle_distance2(px, py, pz, tri_pts, t):
     return (px - qx) ** 2 + (py - qy) ** 2 + (pz - qz) ** 2
 
 
-@njit(cache=True)
+@njit(cache=CACHE)
 def build_wall_list(n_own, pos, radius, skin, tri_pts, origin, inv_h, dims):
     """Per owned particle, the wall triangles closer than r + skin (CSR)."""
     ntri = tri_pts.shape[0]
@@ -248,7 +249,7 @@ def build_wall_list(n_own, pos, radius, skin, tri_pts, origin, inv_h, dims):
 ROTATION_SERIES = 1e-6   # ε below which the spring's rescaling uses its series (5ε³/16 < 4e-19)
 
 
-@njit(cache=True, fastmath=True, error_model="numpy", inline="always")
+@njit(cache=CACHE, fastmath=FASTMATH, error_model="numpy", inline="always")
 def spring_dashpot(nx, ny, nz, overlap, vcx, vcy, vcz, hx, hy, hz, kn, kt, etan, etat, mu, dt):
     """Force on the particle, and its new tangential spring, of one contact.
 
@@ -341,7 +342,7 @@ CLIP_TOL = 1e-9   # a clip line is passed at m·p >= m·b - CLIP_TOL r (ties of 
 CLASS_DROP, CLASS_FACE, CLASS_GENERAL = 0, 1, 2
 
 
-@njit(cache=True, fastmath=True, error_model="numpy", inline="always")
+@njit(cache=CACHE, fastmath=FASTMATH, error_model="numpy", inline="always")
 def _segment_distance2(px, py, pz, ax, ay, az, bx, by, bz):
     abx, aby, abz = bx - ax, by - ay, bz - az
     l2 = abx * abx + aby * aby + abz * abz
@@ -353,7 +354,7 @@ def _segment_distance2(px, py, pz, ax, ay, az, bx, by, bz):
     return dx * dx + dy * dy + dz * dz
 
 
-@njit(cache=True)
+@njit(cache=CACHE)
 def classify_wall_entries(n_own, pos, radius, skin, cand_start, cand_tri, tri_pts, tri_nrm,
                           tri_off, edge_inward, edge_kind, edge_lift, tri_vert, vert_start,
                           vert_dir, vertex_flat, patch):
@@ -535,7 +536,7 @@ def classify_wall_entries(n_own, pos, radius, skin, cand_start, cand_tri, tri_pt
     return plane_start, plane[:n_plane].copy(), gen_start, gen_tri[:n_gen].copy()
 
 
-@njit(cache=True, fastmath=True, error_model="numpy", inline="always")
+@njit(cache=CACHE, fastmath=FASTMATH, error_model="numpy", inline="always")
 def wall_contacts_of(i, pos, vel_c, omega_c, radius, species, plane_start, plane,
                      wall_start, wall_tri, tri_pts, tri_nrm, tri_vert, edge_nbr_dir,
                      vert_start, vert_dir, slot_n, slot_hist, law, dt, scratch_f, scratch_i):
@@ -718,7 +719,7 @@ def wall_contacts_of(i, pos, vel_c, omega_c, radius, species, plane_start, plane
     return fx, fy, fz, tx, ty, tz, energy
 
 
-@njit(cache=True, fastmath=True, error_model="numpy")
+@njit(cache=CACHE, fastmath=FASTMATH, error_model="numpy")
 def wall_pass(n_own, pos, vel_c, omega_c, radius, species, force, torque, plane_start, plane,
               wall_start, wall_tri, tri_pts, tri_nrm, tri_vert, edge_nbr_dir,
               vert_start, vert_dir, slot_n, slot_hist, law, dt, scratch_f, scratch_i):
@@ -747,7 +748,7 @@ def wall_pass(n_own, pos, vel_c, omega_c, radius, species, force, torque, plane_
 
 
 # --------------------------------------------------------------------------- the step
-@njit(cache=True, fastmath=True, error_model="numpy")
+@njit(cache=CACHE, fastmath=FASTMATH, error_model="numpy")
 def step(n_own, n_ghost, pos, vel, vel_c, omega, omega_c, force, torque, force_out, ext_force,
          ext_torque, radius, species, fixed, mass_s, inv_mass_s, inv_inertia_s, law, gravity, dt,
          nbr_start, nbr_j, nbr_hist, plane_start, plane, wall_start, wall_tri, tri_pts,
@@ -933,7 +934,7 @@ def step(n_own, n_ghost, pos, vel, vel_c, omega, omega_c, force, torque, force_o
 
 
 # --------------------------------------------------------------------------- ghosts
-@njit(cache=True)
+@njit(cache=CACHE)
 def pack_ghost_state(send_l, shift_l, send_r, shift_r, pos, vel_c, omega_c, buf_l, buf_r):
     """Rows (x + shift, y, z, v_c, ω_c) of the particles sent left and right; bufs (n, 9).
 
@@ -954,7 +955,7 @@ def pack_ghost_state(send_l, shift_l, send_r, shift_r, pos, vel_c, omega_c, buf_
                 buf[k, 6 + a] = omega_c[i, a]
 
 
-@njit(cache=True)
+@njit(cache=CACHE)
 def unpack_ghost_state(n_own, recv_l, recv_r, pos, vel_c, omega_c):
     """Ghost rows [from left | from right] after the owned rows, from the received rows."""
     for side in range(2):
@@ -968,7 +969,7 @@ def unpack_ghost_state(n_own, recv_l, recv_r, pos, vel_c, omega_c):
                 omega_c[g, a] = buf[k, 6 + a]
 
 
-@njit(cache=True)
+@njit(cache=CACHE)
 def copy_local_ghosts(n_own, src, shift_x, pos, vel_c, omega_c):
     """Ghosts that are periodic images of this rank's own particles (one rank on the axis)."""
     for k in range(src.shape[0]):
@@ -983,7 +984,7 @@ def copy_local_ghosts(n_own, src, shift_x, pos, vel_c, omega_c):
 
 
 # --------------------------------------------------------------------------- diagnostics
-@njit(cache=True)
+@njit(cache=CACHE)
 def count_points_in_spheres(xs, ys, zs, pos, radius, cell_start, cell_items, origin, inv_h,
                             dims):
     """How many lattice points (xs x ys x zs) lie inside at least one sphere."""

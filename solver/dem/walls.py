@@ -19,6 +19,8 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
+from solver.build import CACHE, FASTMATH
+
 # Closest-point feature codes returned by closest_point_triangle.
 FEATURE_FACE = 0
 FEATURE_EDGE_AB, FEATURE_EDGE_BC, FEATURE_EDGE_CA = 1, 2, 3
@@ -149,7 +151,7 @@ def cylinder_walls(radius: float, length: float, n_around: int, n_along: int,
     return WallMesh(verts.reshape(-1, 3), quads.reshape(-1, 4))
 
 
-@njit(cache=True, fastmath=True, error_model="numpy", inline="always")
+@njit(cache=CACHE, fastmath=FASTMATH, error_model="numpy", inline="always")
 def closest_point_triangle(px, py, pz, ax, ay, az, bx, by, bz, cx, cy, cz):
     """Closest point on triangle abc to p, and its feature (Ericson, RTCD 5.1.5).
 
