@@ -42,6 +42,17 @@ def _save(fig, out: Path, name: str, tight: bool = False) -> None:
     plt.close(fig)
 
 
+def variant(params: dict) -> str:
+    """What the run's grains saw of the turbulence, as a label ('' for the mean flow only,
+    the model without either option)."""
+    parts = []
+    if params.get("turbulent_dispersion"):
+        parts.append("dispersion")
+    if params.get("turbulence_pore_limit"):
+        parts.append("pore limit")
+    return " + ".join(parts)
+
+
 def plug_flow_figure(results: list[dict], out: Path) -> dict:
     import matplotlib
 
@@ -86,7 +97,11 @@ def wave_friction_figure(results: list[dict], out: Path, exploratory: dict | Non
     from solver.studies.wave_friction import law_stresses
 
     ms = [r for r in results if r["params"].get("quantity", "").startswith("stress_over")]
-    p = ms[0]["params"]
+    # one set of runs per variant of the model (every measurement of a case carries them)
+    variants: dict[str, dict] = {}
+    for m in ms:
+        variants.setdefault(variant(m["params"]), m["params"])
+    p = variants.get("", ms[0]["params"])
     runs = [r for r in p["runs"] if r["n_cross"] == p["n_cross"]]
     u = np.linspace(0.35, 0.65, 31)
     laws = [law_stresses(float(x), p["period_s"], p["diameters_m"], p["d_mean_m"],
@@ -106,6 +121,17 @@ def wave_friction_figure(results: list[dict], out: Path, exploratory: dict | Non
                 mfc="none", color="tab:blue",
                 label=f"the same, n_cross {fine[0]['n_cross']} (near-bed cells halved)")
     shown: dict[str, list] = {}
+    for extra, q in variants.items():
+        if not extra:
+            continue
+        other = [r for r in q["runs"] if r["n_cross"] == q["n_cross"]]
+        ax.plot([r["u0"] for r in other], [r["tau_balance_peak_Pa"] for r in other], "s-",
+                color="tab:red", label=f"held bed, the same grid and kernel, {extra}")
+        finer = [r for r in q["runs"] if r["n_cross"] != q["n_cross"]]
+        ax.plot([r["u0"] for r in finer], [r["tau_balance_peak_Pa"] for r in finer], "s",
+                mfc="none", color="tab:red")
+        shown[extra] = [(r["u0"], r["n_cross"], r["tau_balance_peak_Pa"], r["ratio_to_swart"])
+                        for r in q["runs"]]
     if exploratory:
         for bed, style, label in (("held", "s--", "held bed, reference grid and kernel "
                                    "(n_cross 12, b = 6 mm)"),
@@ -128,7 +154,8 @@ def wave_friction_figure(results: list[dict], out: Path, exploratory: dict | Non
     _save(fig, out, "wave_friction.png", tight=True)
     return {"case": [(r["u0"], r["tau_balance_peak_Pa"], r["ratio_to_swart"]) for r in runs],
             "refined": [(r["u0"], r["n_cross"], r["tau_balance_peak_Pa"]) for r in fine],
-            "exploratory": shown}
+            "exploratory": {k: v for k, v in shown.items() if k in ("held", "free")},
+            "variants": {k: v for k, v in shown.items() if k not in ("held", "free")}}
 
 
 def threshold_figure(results: list[dict], out: Path) -> dict:
@@ -151,8 +178,11 @@ def threshold_figure(results: list[dict], out: Path) -> dict:
     ax.semilogy(theta, sed.meyer_peter_muller_flux(theta), color="k", lw=1.0, ls="--",
                 label="Meyer-Peter & Müller (1948)")
     shown = {}
-    for m, colour in zip(ms, ("tab:blue", "tab:orange"), strict=False):
+    for m in ms:
         p = m["params"]
+        extra = variant(p)
+        colour = {0.002: "tab:orange", 0.003: "tab:blue"}.get(p["diameter_m"], "tab:green")
+        style = "s-" if extra else "o-"
         series = p["series"]
         t, th, q = (np.asarray(series[k], dtype=float) for k in ("time", "theta", "qstar"))
         edges = np.arange(t[0], t[-1] + 1e-12, p["window_s"])
@@ -160,22 +190,24 @@ def threshold_figure(results: list[dict], out: Path) -> dict:
                 for a, b in zip(edges[:-1], edges[1:], strict=True)]
         x, y = np.array(mean).T
         d_mm = 1e3 * p["diameter_m"]
-        ax.semilogy(x[y > 0], y[y > 0], "o-", ms=3, color=colour,
-                    label=f"model, {d_mm:g} mm (0.5 s means along the ramp)")
+        ax.semilogy(x[y > 0], y[y > 0], style, ms=3, color=colour,
+                    alpha=1.0 if extra else 0.45,
+                    label=f"model ({extra or 'mean flow'}), {d_mm:g} mm")
         theta_c, _ = flux_threshold(t, th, q, p["reference_flux"], p["window_s"])
         expected = theta_c / m["measured"]           # the measurement is θ_c / θ_c,SW
         ax.axvline(expected, color=colour, lw=0.8, ls=":")
-        ax.axvline(theta_c, color=colour, lw=1.2)
-        shown[f"{d_mm:g} mm"] = {"theta_c": theta_c, "soulsby_whitehouse": expected,
-                                 "ratio": m["measured"]}
+        ax.axvline(theta_c, color=colour, lw=1.2, alpha=1.0 if extra else 0.45,
+                   ls="-" if extra else "--")
+        shown[f"{d_mm:g} mm" + (f", {extra}" if extra else "")] = {
+            "theta_c": theta_c, "soulsby_whitehouse": expected, "ratio": m["measured"]}
     ax.axhline(1e-3, color="tab:grey", lw=0.8, ls="-.")
     ax.text(0.44, 1.2e-3, "reference flux 1e-3", ha="right", fontsize=8, color="tab:grey")
     ax.set_xlim(0.0, 0.45)
     ax.set_ylim(1e-5, 10.0)
     ax.set_xlabel("Shields number θ (surface stress)")
     ax.set_ylabel("dimensionless bedload flux q*")
-    ax.set_title("steady flow, ramped drive: dotted Soulsby–Whitehouse θ_c, solid the "
-                 "model's", fontsize=9)
+    ax.set_title("steady flow, ramped drive (0.5 s means): dotted Soulsby–Whitehouse θ_c, "
+                 "solid / dashed the model's", fontsize=9)
     ax.legend(fontsize=7.5, loc="upper left")
     _save(fig, out, "threshold.png")
     return shown
@@ -198,7 +230,7 @@ def bedload_figure(results: list[dict], out: Path, unfixed: dict | None = None) 
     for r in results:
         p = r["params"]
         if p["quantity"].startswith("points_"):
-            runs[(p["diameter_m"], p["n_cross"])] = p
+            runs[(p["diameter_m"], p["n_cross"], variant(p))] = p
     fig, ax = plt.subplots(figsize=(6.4, 4.6))
     theta = np.geomspace(0.05, 1.0, 200)
     wp = sed.wong_parker_flux(theta)
@@ -210,12 +242,12 @@ def bedload_figure(results: list[dict], out: Path, unfixed: dict | None = None) 
               label="Meyer-Peter & Müller (1948)")
     shown = {}
     coarse = min((k[1] for k in runs), default=0)
-    colours = {0.003: "tab:blue", 0.002: "tab:orange"}
-    for (d, n), p in sorted(runs.items()):
+    colours = {(0.003, ""): "tab:blue", (0.002, ""): "tab:orange"}
+    for (d, n, extra), p in sorted(runs.items()):
         x = np.array([v["theta"] for v in p["levels"]])
         y = np.array([v["qstar"] for v in p["levels"]])
-        colour = colours.get(d, "tab:green")
-        label = f"model, {1e3 * d:g} mm, n_cross {n}"
+        colour = colours.get((d, extra), "tab:red" if d == 0.003 else "tab:green")
+        label = f"model ({extra or 'mean flow'}), {1e3 * d:g} mm, n_cross {n}"
         if n == coarse:
             ax.loglog(x[y > 0], y[y > 0], "o", color=colour, label=label)
             m, a = p["exponent"], p["coefficient"]
@@ -226,7 +258,7 @@ def bedload_figure(results: list[dict], out: Path, unfixed: dict | None = None) 
         else:
             ax.loglog(x[y > 0], y[y > 0], "s", mfc="none", color=colour,
                       label=label + " (near-bed cells halved)")
-        shown[f"{1e3 * d:g} mm, n_cross {n}"] = {
+        shown[f"{1e3 * d:g} mm, n_cross {n}" + (f", {extra}" if extra else "")] = {
             "theta": x.tolist(), "qstar": y.tolist(), "exponent": p["exponent"],
             "ratio_to_wong_parker": [v["ratio_to_wong_parker"] for v in p["levels"]]}
     if unfixed:
@@ -238,13 +270,13 @@ def bedload_figure(results: list[dict], out: Path, unfixed: dict | None = None) 
     for v in (lo, hi):
         ax.axvline(v, color="tab:grey", lw=0.8, ls="-.")
     ax.set_xlim(0.05, 1.0)
-    ax.set_ylim(1e-4, 10.0)
+    ax.set_ylim(1e-4, 300.0)   # room above the laws for the legend
     ax.set_xlabel("Shields number θ_s (surface stress)")
     ax.set_ylabel("dimensionless bedload flux q*")
     average = next(iter(runs.values()))["average_s"] if runs else 1.0
     ax.set_title(f"steady levels over a fixed base: means over each level's last "
                  f"{average:g} s", fontsize=9)
-    ax.legend(fontsize=7, loc="upper left")
+    ax.legend(fontsize=6.5, loc="upper left", ncol=2, framealpha=0.7)
     _save(fig, out, "bedload.png")
     return shown
 

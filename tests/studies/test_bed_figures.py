@@ -11,8 +11,10 @@ DATA = Path(__file__).resolve().parents[2] / "docs" / "data"
 def test_the_figures_come_from_the_shipped_results(tmp_path, capsys):
     code = bed_figures.main([str(DATA / "plug_flow.jsonl"),
                              str(DATA / "wave_friction_case.jsonl"),
+                             str(DATA / "wave_friction_dispersion_pore.jsonl"),
                              str(DATA / "threshold_case.jsonl"),
                              str(DATA / "bedload_case.jsonl"),
+                             str(DATA / "bedload_dispersion_pore.jsonl"),
                              "--exploratory", str(DATA / "wave_friction.json"),
                              "--unfixed", str(DATA / "steady_levels_3mm.json"),
                              "--out", str(tmp_path)])
@@ -28,6 +30,12 @@ def test_the_figures_come_from_the_shipped_results(tmp_path, capsys):
     ratios = sorted(m["measured"] for m in case
                     if m["params"]["quantity"].startswith("stress_over"))
     assert sorted(r for _, _, r in printed["wave_friction"]["case"]) == ratios
+    # and the variant with the turbulence options is drawn beside it, from its own file
+    other = [json.loads(line) for line in (DATA / "wave_friction_dispersion_pore.jsonl")
+             .read_text().splitlines() if line]
+    drawn = printed["wave_friction"]["variants"]["dispersion + pore limit"]
+    assert sorted(r for _, n, _, r in drawn if n == 16) == sorted(
+        m["measured"] for m in other if m["params"]["quantity"].startswith("stress_over"))
     # the threshold drawn is the one the case measured, from the series it stored
     for line in (DATA / "threshold_case.jsonl").read_text().splitlines():
         m = json.loads(line)
@@ -35,13 +43,15 @@ def test_the_figures_come_from_the_shipped_results(tmp_path, capsys):
             size = f"{1e3 * m['params']['diameter_m']:g} mm"
             assert printed["threshold"][size]["theta_c"] == m["params"]["theta_c"]
             assert printed["threshold"][size]["ratio"] == m["measured"]
-    # the bedload points drawn are the levels the case measured
-    for line in (DATA / "bedload_case.jsonl").read_text().splitlines():
-        m = json.loads(line)
-        if m["params"]["quantity"] == "points_d3mm":
-            drawn = printed["bedload"][f"3 mm, n_cross {m['params']['n_cross']}"]
-            assert drawn["theta"] == [v["theta"] for v in m["params"]["levels"]]
-            assert drawn["exponent"] == m["params"]["exponent"]
+    # the bedload points drawn are the levels the case measured, a series per variant of
+    # the model (what the grains see of the turbulence)
+    for name, extra in (("bedload_case.jsonl", ""),
+                        ("bedload_dispersion_pore.jsonl", ", dispersion + pore limit")):
+        m = next(m for m in map(json.loads, (DATA / name).read_text().splitlines())
+                 if m["params"]["quantity"] == "points_d3mm")
+        drawn = printed["bedload"][f"3 mm, n_cross {m['params']['n_cross']}{extra}"]
+        assert drawn["theta"] == [v["theta"] for v in m["params"]["levels"]]
+        assert drawn["exponent"] == m["params"]["exponent"]
 
 
 def test_no_known_case_is_an_error(tmp_path):
