@@ -16,6 +16,7 @@ import solver
 from service.jobs import Service, shipped
 from service.models import case_components, sweep_components
 from service.routes import cases, health, pages, sweeps
+from service.routes import shipped as shipped_routes
 from service.settings import Settings
 
 DESCRIPTION = """
@@ -62,7 +63,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app = FastAPI(title="segsim", version=solver.__version__, description=DESCRIPTION,
                   lifespan=lifespan)
     app.state.service = service
-    for r in (cases.router, sweeps.router, health.router, pages.router):
+    for r in (cases.router, sweeps.router, shipped_routes.router, health.router,
+              pages.router):
         app.include_router(r)
 
     @app.exception_handler(StarletteHTTPException)

@@ -173,6 +173,21 @@ class Health(_Answer):
     jobs: dict[str, int] = Field(description="jobs by state")
 
 
+class ShippedCaseLinks(_Answer):
+    self_: str = Field(alias="self", description="the shipped case")
+
+
+class ShippedCase(_Answer):
+    """A case shipped with segsim (``solver/cases/*.toml``): a name a ``base`` may give,
+    and its fields as its case file sets them."""
+
+    name: str = Field(description="what ``base`` names it by")
+    description: str = Field("", description="case.description")
+    case: dict[str, Any] = Field(description="the case file's fields as JSON (a field it "
+                                             "leaves out takes the CaseSpec schema's default)")
+    links: ShippedCaseLinks
+
+
 class CaseFromBase(BaseModel):
     """A case as a base and fields set on it: ``{"base": "oscillating_pipe", "set":
     {"drive.u0": 0.3}}``. ``base``: a shipped case's name or a whole case; ``set``: dotted
@@ -221,6 +236,7 @@ def case_components(shipped: list[str], *, max_particles: int, max_grid_cells: i
     cap("RunSection", "end_time", max_simulated_s)
     cap("BedSection", "max_time", max_simulated_s)
     cap("RunSection", "ranks", max_ranks)
+    _mark_units(components)
     from_base = CaseFromBase.model_json_schema(ref_template="#/components/schemas/{model}")
     from_base["properties"]["base"] = {
         "anyOf": [{"type": "string", "enum": shipped}, {"$ref": "#/components/schemas/CaseSpec"}],
@@ -228,6 +244,26 @@ def case_components(shipped: list[str], *, max_particles: int, max_grid_cells: i
     from_base["properties"]["set"]["propertyNames"] = {"pattern": DOTTED_FIELD}
     components["CaseFromBase"] = from_base
     return components
+
+
+def _mark_units(components: dict[str, dict[str, Any]]) -> None:
+    """Give every numeric field of the case schema its units as ``x-units`` ("m/s", "1"
+    for none), from the schema's one table (:data:`solver.cases.schema.FIELD_UNITS`), so
+    that a form built from the document shows them without reading descriptions."""
+    from solver.cases.schema import field_units
+
+    def walk(model: str, prefix: str) -> None:
+        for name, prop in components[model]["properties"].items():
+            dotted = f"{prefix}{name}"
+            inner = [s for s in (prop, *prop.get("anyOf", []), prop.get("items", {}))
+                     if "$ref" in s]
+            if inner:
+                array = prop.get("type") == "array"
+                walk(inner[0]["$ref"].rsplit("/", 1)[1], f"{dotted}{'[*]' if array else ''}.")
+            elif (units := field_units(dotted)) is not None:
+                prop["x-units"] = units
+
+    walk("CaseSpec", "")
 
 
 def sweep_components(shipped: list[str], max_ranks: int) -> dict[str, dict[str, Any]]:
