@@ -154,8 +154,32 @@ function table(rows, head, cells) {
     rows.map(r => `<tr>${cells(r).map(c => `<td>${c}</td>`).join("")}</tr>`).join("") +
     "</table>";
 }
+// With a token, an <img> cannot send it either: each figure is fetched once with it and
+// shown from a blob (kept, so that a refresh of the list does not fetch it again).
+const blobs = new Map();
+// Set an element's HTML only when it changed: a refresh then neither reloads the figures
+// nor loses what was being looked at.
+function setHTML(el, html) {
+  if (el.dataset.html === html) return false;
+  el.dataset.html = html;
+  el.innerHTML = html;
+  wireFileLinks(el);
+  return true;
+}
 function wireFileLinks(root) {
   root.querySelectorAll("a.file").forEach(a => a.addEventListener("click", openWithToken));
+  const token = sessionStorage.getItem(TOKEN_KEY);
+  if (!token) return;
+  root.querySelectorAll("img.thumb").forEach(img => {
+    const src = img.getAttribute("src");
+    if (src.startsWith("blob:")) return;
+    img.removeAttribute("src");
+    if (!blobs.has(src)) {
+      blobs.set(src, fetch(src, {headers: {Authorization: `Bearer ${token}`}})
+        .then(r => (r.ok ? r.blob() : null)).then(b => (b ? URL.createObjectURL(b) : "")));
+    }
+    blobs.get(src).then(url => { if (url) img.src = url; });
+  });
 }
 
 // ---------------------------------------------------------------- #/ : the lists
@@ -168,18 +192,17 @@ function home(view) {
     const [cases, sweeps] = await Promise.all([api("/cases?order=newest"),
                                                api("/sweeps?order=newest")]);
     if (!$("#cases")) return;
-    $("#cases").innerHTML = table(cases.body || [],
+    setHTML($("#cases"), table(cases.body || [],
       ["id", "case", "state", "progress", "figures"],
       c => [`<a href="#/cases/${esc(c.id)}"><code>${esc(c.id)}</code></a>`, esc(c.name),
             stateBadge(c.state) + (c.reason ? `<br><small>${esc(c.reason)}</small>` : ""),
-            progressText(c, false), thumbs(c.figures)]);
-    $("#sweeps").innerHTML = table(sweeps.body || [],
+            progressText(c, false), thumbs(c.figures)]));
+    setHTML($("#sweeps"), table(sweeps.body || [],
       ["id", "sweep", "state", "cases", "figures"],
       s => [`<a href="#/sweeps/${esc(s.id)}"><code>${esc(s.id)}</code></a>`, esc(s.name),
             stateBadge(s.state),
             s.cases.map(c => `<span class="${esc(c.state)}">${esc(c.state)}</span>`).join(", "),
-            thumbs(s.figures)]);
-    wireFileLinks(view);
+            thumbs(s.figures)]));
   });
 }
 
@@ -251,7 +274,10 @@ function fieldRow(path, schema, comps, base) {
     input = document.createElement("input");
     input.type = "text";
     input.value = shown(value);
-    if (dflt !== undefined && dflt !== null) input.placeholder = `default ${shown(dflt)}`;
+    if (dflt !== undefined && dflt !== null) {
+      input.placeholder = `default ${typeof dflt === "number" ? Number(dflt.toPrecision(6))
+                                                              : shown(dflt)}`;
+    }
     else if (nullable) input.placeholder = "none";
   }
   input.name = path;
@@ -666,20 +692,19 @@ function caseView(view, id) {
         <td>${c.wall_s == null ? "" : `${num(c.wall_s)} s`}</td></tr></table>`;
     $("#c-cancel").disabled = !ACTIVE.includes(c.state);
     $("#c-resume").disabled = !RESUMABLE.includes(c.state);
-    $("#c-links").innerHTML = "files: " + Object.entries(c.links).filter(([k]) => k !== "self")
+    setHTML($("#c-links"), "files: " + (Object.entries(c.links).filter(([k]) => k !== "self")
       .map(([k, u]) => `<a class="file" href="${esc(u)}"${k.endsWith(".zip") ? " download" : ""}>${esc(k)}</a>`)
-      .join(" · ") || "none yet";
-    $("#c-figures").innerHTML = Object.entries(c.figures).map(([n, u]) =>
+      .join(" · ") || "none yet"));
+    setHTML($("#c-figures"), Object.entries(c.figures).map(([n, u]) =>
       `<a class="file" href="${esc(u)}"><img class="thumb" alt="${esc(n)}" title="${esc(n)}"
-         src="${esc(u)}"></a>`).join("") || '<span class="none">none yet</span>';
-    wireFileLinks(view);
+         src="${esc(u)}"></a>`).join("") || '<span class="none">none yet</span>');
     // the metrics again while it runs; once it has ended, once more and no more
     if (c.links.metrics && (ACTIVE.includes(c.state) || metricsState !== c.state)) {
       const m = await api(c.links.metrics);
       if (m.ok) { metrics = m.body; metricsState = c.state; draw(); }
     }
   }
-  every(2000, async () => { health(); await refresh(); });
+  every(1500, async () => { health(); await refresh(); });
 }
 
 // ---------------------------------------------------------------- #/sweeps/{id}
@@ -693,7 +718,7 @@ function sweepView(view, id) {
     <p><button id="s-cancel" type="button">Cancel</button>
        <button id="s-resume" type="button">Resume</button> <span id="s-action"></span></p>
     <h3>Cases</h3><p class="sub">click a column's header to sort by it</p>
-    <div id="s-table"><span class="none">no table yet</span></div>
+    <div id="s-table" class="scroll"><span class="none">no table yet</span></div>
     <h3>A metric against an axis</h3>
     <p>plot <select id="s-metric"></select> against <select id="s-axis"></select>
        <span class="sub">(a line for each value of the other axes)</span></p>
@@ -722,7 +747,7 @@ function sweepView(view, id) {
     const head = columns.map(col => `<th data-key="${esc(col.key)}" title="${esc(col.title)}"
       class="sortable${sort.key === col.key ? (sort.dir > 0 ? " asc" : " desc") : ""}">${
       esc(col.label)}</th>`).join("");
-    $("#s-table").innerHTML = `<table id="sweep-table"><thead><tr>${head}</tr></thead><tbody>${
+    $("#s-table").innerHTML = `<table id="sweep-table" class="wide"><thead><tr>${head}</tr></thead><tbody>${
       sorted.map(r => `<tr>${columns.map(col => `<td>${col.cell(r)}</td>`).join("")}</tr>`)
         .join("")}</tbody></table>`;
     $("#s-table").querySelectorAll("th").forEach(th => th.addEventListener("click", () => {
@@ -762,10 +787,9 @@ function sweepView(view, id) {
       case(s) finished; dimensions: ${esc(s.dims.join(", "))}</p>`;
     $("#s-cancel").disabled = !["queued", "running", "settling"].includes(s.state);
     $("#s-resume").disabled = !RESUMABLE.includes(s.state);
-    $("#s-figures").innerHTML = Object.entries(s.figures).map(([n, u]) =>
+    setHTML($("#s-figures"), Object.entries(s.figures).map(([n, u]) =>
       `<a class="file" href="${esc(u)}"><img class="thumb" alt="${esc(n)}" title="${esc(n)}"
-         src="${esc(u)}"></a>`).join("") || '<span class="none">none yet</span>';
-    wireFileLinks(view);
+         src="${esc(u)}"></a>`).join("") || '<span class="none">none yet</span>');
     // an ended sweep's table no longer changes: read it once more, then no more
     if (!s.cases.length || (ended === s.state && !ACTIVE.includes(s.state))) return;
     ended = s.state;
@@ -778,7 +802,8 @@ function sweepView(view, id) {
     columns = [
       {key: "case_id", label: "case", title: "the case's id",
        cell: r => `<a href="#/cases/${esc(r.case_id)}"><code>${esc(r.case_id)}</code></a>`},
-      ...axes.map(a => ({key: a, axis: true, label: a,
+      ...axes.map(a => ({key: a, axis: true,
+                         label: a + (m.ok && m.body.coords[a] ? unitsOf(m.body.coords[a]) : ""),
                          title: m.ok ? `${m.body.coords[a]?.long_name ?? a}` : a,
                          cell: r => esc(r[a])})),
       {key: "state", label: "state", title: "", cell: r => stateBadge(r.state)}];
@@ -808,6 +833,15 @@ function sweepView(view, id) {
       metricCols.push({key: "segregation_index", label: "segregation_index",
                        title: "at the case's end"});
     }
+    // the segregation metrics first, the run's bookkeeping (wall_s, time_final) last
+    const order = ["segregation_index", "mean_height", "visible_fraction",
+                   "visible_area_fraction"];
+    const rank = col => {
+      const i = order.findIndex(o => col.key === o || col.key.startsWith(`${o}[`) ||
+                                     col.key.startsWith(`${o}_initial`));
+      return i < 0 ? order.length : i;
+    };
+    metricCols.sort((a, b) => rank(a) - rank(b));
     for (const col of metricCols) col.cell = r => esc(num(r[col.key], 4));
     columns.push(...metricCols);
     renderTable();

@@ -152,8 +152,41 @@ def test_every_route_declares_its_answers_and_typed_bodies(make_client):
         "oscillating_pipe", "settling_bed"]
 
 
+def test_the_shipped_cases_and_the_units_the_page_builds_its_form_from(make_client):
+    """``GET /shipped/{name}``: a shipped case's fields as its file sets them (what
+    ``{"base": name}`` starts from); the case schema's numbers carry their units
+    (``x-units``); the page's scripts are served, nothing else under /static."""
+    from service.examples import reference_case
+
+    client = make_client()
+    listed = client.get("/shipped")
+    assert listed.status_code == 200
+    assert [c["name"] for c in listed.json()] == ["oscillating_pipe", "settling_bed"]
+    one = client.get("/shipped/oscillating_pipe").json()
+    assert one["case"] == reference_case() and one["links"]["self"] == "/shipped/oscillating_pipe"
+    assert one["case"]["drive"]["u0"] == 0.6 and one["description"].startswith("1067 S")
+    r = client.get("/shipped/oscilating_pipe")
+    assert r.status_code == 404 and "oscillating_pipe" in r.json()["detail"]
+    schemas = client.get("/openapi.json").json()["components"]["schemas"]
+    assert schemas["DriveSection"]["properties"]["u0"]["x-units"] == "m/s"
+    assert schemas["SpeciesSection"]["properties"]["density"]["x-units"] == "kg/m³"
+    assert schemas["SpeciesSection"]["properties"]["count"]["x-units"] == "1"
+    assert schemas["GeometrySection"]["properties"]["first_cell"]["x-units"] == "m"
+    assert "x-units" not in schemas["CaseSection"]["properties"]["name"]
+    for name in ("page.js", "plot.js"):
+        js = client.get(f"/static/{name}")
+        assert js.status_code == 200 and js.headers["content-type"].startswith(
+            "text/javascript"), name
+    for bad in ("index.html", "nope.js", "..%2Fapp.py", "page.py"):
+        assert client.get(f"/static/{bad}").status_code == 404, bad
+    off = make_client(host="0.0.0.0", api_token="s3cret")   # a read, as the others
+    assert off.get("/shipped/oscillating_pipe").status_code == 401
+    assert off.get("/static/page.js").status_code == 200      # holds no data
+
+
 @pytest.mark.parametrize(("path", "allow"), [
     ("/cases", "GET, POST"), ("/cases/0123456789abcdef", "GET, DELETE"),
+    ("/shipped/oscillating_pipe", "GET"),
     ("/sweeps", "GET, POST"), ("/sweeps/0123456789abcdef", "GET, DELETE"),
     ("/cases/0123456789abcdef/resume", "POST"), ("/health", "GET"),
 ])

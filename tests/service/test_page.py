@@ -102,7 +102,13 @@ def test_the_case_form_submits_a_case_whose_view_draws_its_metrics(server, page,
     cid = page.url.rsplit("/", 1)[1]
     view = httpx.get(f"{url}/cases/{cid}", timeout=30).json()
     assert view["name"] == "oscillating_pipe"
-    # the view follows the case to its end, then draws its metrics from /metrics
+    # the view follows the case: its run's t/T, steps/s and ETA; to its end, then draws
+    # its metrics from /metrics
+    running = page.locator("#c-head .progress", has_text="t/T")
+    running.wait_for(timeout=240_000)
+    assert "steps/s" in running.inner_text() or "ETA" in running.inner_text()
+    assert not page.locator("#c-cancel").is_disabled()
+    page.screenshot(path=shots / "case-running.png")
     page.locator("#c-head .state.finished").wait_for(timeout=240_000)
     page.wait_for_function("() => { const p = document.querySelectorAll('#plots svg.plot');"
                            " return p.length >= 5 && +p[0].dataset.points > 1; }")
