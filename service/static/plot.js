@@ -37,9 +37,22 @@ function fmt(v, step) {
 // series: [{name, x: [...], y: [...], dash: bool, colour}] (a null or NaN y breaks the
 // line); opts: {title, xlabel, ylabel, width, height, points: bool}.
 function linePlot(opts) {
-  const W = opts.width || 400, H = opts.height || 250;
-  const m = {l: 62, r: 12, t: opts.title ? 26 : 10, b: 42};
+  const W = opts.width || 400;
   const series = opts.series.map((s, i) => ({colour: COLOURS[i % COLOURS.length], ...s}));
+  // the legend goes in rows above the frame, where it hides no line: lay it out first
+  const legend = [];
+  if (series.length > 1) {
+    let x = 68, row = 0;
+    for (const s of series) {
+      const w = 30 + 5.6 * String(s.name).length;
+      if (x + w > W - 12 && x > 68) { x = 68; row += 1; }
+      legend.push({s, x, row});
+      x += w;
+    }
+  }
+  const rows = legend.length ? legend.at(-1).row + 1 : 0;
+  const H = (opts.height || 250) + 14 * rows;   // the frame keeps its size
+  const m = {l: 68, r: 12, t: (opts.title ? 26 : 10) + 14 * rows, b: 42};
   const finite = v => typeof v === "number" && Number.isFinite(v);
   const xs = [], ys = [];
   for (const s of series) {
@@ -109,16 +122,16 @@ function linePlot(opts) {
                                   "stroke-dasharray": s.dash ? "5 3" : "none"}), g.children[1]);
     svg.appendChild(g);
   });
-  // the legend, top right inside the frame, when there is more than one line
-  if (series.length > 1) {
+  if (legend.length) {
     const lg = svgEl("g", {class: "legend"});
-    series.forEach((s, i) => {
-      const y = m.t + 12 + 14 * i, x = W - m.r - 8;
-      lg.appendChild(svgEl("line", {x1: x - 22, x2: x - 4, y1: y - 4, y2: y - 4,
-                                    stroke: s.colour, "stroke-width": 2,
+    const top = (opts.title ? 26 : 10) + 4;
+    for (const {s, x, row} of legend) {
+      const y = top + 14 * row;
+      lg.appendChild(svgEl("line", {x1: x, x2: x + 18, y1: y, y2: y, stroke: s.colour,
+                                    "stroke-width": 2,
                                     "stroke-dasharray": s.dash ? "5 3" : "none"}));
-      lg.appendChild(svgEl("text", {x: x - 26, y, "text-anchor": "end"}, s.name));
-    });
+      lg.appendChild(svgEl("text", {x: x + 22, y: y + 3.5}, s.name));
+    }
     svg.appendChild(lg);
   }
   return svg;

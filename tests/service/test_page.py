@@ -127,6 +127,11 @@ def test_the_sweep_view_sorts_its_table_and_plots_a_metric(server, page, shots):
     page.locator("#sweep-name").fill("page-u0")
     page.locator("#sweep-set").fill("\n".join(f"{k} = {str(v).lower()}"
                                               for k, v in REDUCED.items()))
+    # a value the case schema refuses: its 422 (naming drive.u0) beside the axis' values
+    page.locator(".axis-values").fill("-1, 0.3")
+    page.get_by_role("button", name="Submit the sweep").click()
+    row(page, "axis[0].values").locator(":scope > .err").filter(
+        has_text="drive.u0: must be >= 0").wait_for()
     page.locator(".axis-values").fill("0.3, 0.15")
     page.get_by_role("button", name="Submit the sweep").click()
     page.wait_for_url("**/#/sweeps/*")
@@ -176,3 +181,87 @@ def test_the_page_asks_for_the_token_and_sends_it(tmp_path, page, shots):
             has_text="must be >= 0").wait_for()
         assert page.evaluate("sessionStorage.getItem('segsim.token')") == "s3cret"
         assert page.locator("#token").is_hidden()
+
+
+#: The API's answers for the views below, as a two-axis sweep and a settling case give them.
+HEALTH = {"status": "ok", "scheduler": "tcp://127.0.0.1:1", "scheduler_reachable": True,
+          "workers": 1, "mpi_slots": 2.0, "free_disk_bytes": 10**10, "jobs": {}}
+SWEEP_ID, CASE_ID = "0123456789abcdef", "fedcba9876543210"
+
+
+def _sweep_answers() -> tuple[dict, dict]:
+    grid = [(u0, period) for u0 in (0.3, 0.6) for period in (0.18, 0.36)]
+    index = {g: 0.1 + g[0] * g[1] for g in grid}           # rises with both axes
+    cases = [{"case_id": f"{i:016x}", "state": "finished", "values": {"u0": u0, "period": p},
+              "segregation_index": index[(u0, p)], "links": {"self": f"/cases/{i:016x}"}}
+             for i, (u0, p) in enumerate(grid)]
+    view = {"id": SWEEP_ID, "kind": "sweep", "state": "finished", "name": "two-axes",
+            "n_cases": 4, "dims": ["u0", "period"], "cases": cases, "figures": {},
+            "links": {"self": f"/sweeps/{SWEEP_ID}", "metrics": f"/sweeps/{SWEEP_ID}/metrics"}}
+    nested = [[index[(u0, p)] for p in (0.18, 0.36)] for u0 in (0.3, 0.6)]
+    metrics = {"attrs": {}, "coords": {
+        "u0": {"dims": ["u0"], "units": "m/s", "dtype": "f8", "data": [0.3, 0.6]},
+        "period": {"dims": ["period"], "units": "s", "dtype": "f8", "data": [0.18, 0.36]},
+        "species": {"dims": ["species"], "units": "1", "dtype": "U1", "data": ["S", "L"]}},
+        "variables": {
+            "segregation_index": {"dims": ["u0", "period"], "units": "1", "dtype": "f8",
+                                  "data": nested},
+            "mean_height": {"dims": ["u0", "period", "species"], "units": "m", "dtype": "f8",
+                            "data": [[[0.001, 0.002], [0.001, None]]] * 2},
+            "case_id": {"dims": ["u0", "period"], "dtype": "U16",
+                        "data": [[c["case_id"] for c in cases[:2]],
+                                 [c["case_id"] for c in cases[2:]]]}}}
+    return view, metrics
+
+
+def test_the_views_draw_what_the_api_answers(page, shots):
+    """The page's own logic on answers made here (no service; the page's files from the
+    package): a two-axis sweep's plot has a line per value of the other axis, a blank
+    (NaN) metric sorts last; a settling case shows its bed's settle."""
+    import json
+    from importlib import resources
+
+    view, metrics = _sweep_answers()
+    case = {"id": CASE_ID, "kind": "case", "state": "settling", "name": "oscillating_pipe",
+            "progress": {"time_s": 0.1, "target_time_s": 0.3, "eta_s": 5.0},
+            "links": {"self": f"/cases/{CASE_ID}"}, "figures": {}}
+    answers = {"/health": HEALTH, f"/sweeps/{SWEEP_ID}": view,
+               f"/sweeps/{SWEEP_ID}/metrics": metrics, f"/cases/{CASE_ID}": case}
+    static = resources.files("service") / "static"
+
+    def answer(route):
+        path = route.request.url.split("://", 1)[1].partition("/")[2].partition("?")[0]
+        path = f"/{path}"
+        if path == "/":
+            return route.fulfill(body=(static / "index.html").read_text(),
+                                 content_type="text/html")
+        if path.startswith("/static/"):
+            return route.fulfill(body=(static / path[8:]).read_text(),
+                                 content_type="text/javascript")
+        if path in answers:
+            return route.fulfill(body=json.dumps(answers[path]),
+                                 content_type="application/json")
+        return route.fulfill(status=404, body='{"detail": "no"}',
+                             content_type="application/json")
+
+    page.route("http://segsim.test/**", answer)
+    page.goto(f"http://segsim.test/#/sweeps/{SWEEP_ID}")
+    page.wait_for_function("() => +document.querySelector('#s-plot svg.plot')"
+                           "?.dataset.points === 4")
+    legend = page.locator("#s-plot .legend text").all_text_contents()
+    assert legend == ["period = 0.18", "period = 0.36"]
+    assert page.locator("#s-axis option").all_text_contents() == ["u0 (m/s)", "period (s)"]
+    page.locator("#s-axis").select_option("period")
+    page.wait_for_function("() => [...document.querySelectorAll('#s-plot .legend text')]"
+                           ".map(t => t.textContent).join() === 'u0 = 0.3,u0 = 0.6'")
+    page.locator("#sweep-table th", has_text="mean_height L").click()
+    cells = page.locator("#sweep-table tbody tr td:nth-child(7)").all_inner_texts()
+    assert cells == ["0.002", "0.002", "–", "–"]           # the blanks last
+    page.screenshot(path=shots / "sweep-two-axes.png", full_page=True)
+
+    page.goto(f"http://segsim.test/#/cases/{CASE_ID}")
+    progress = page.locator("#c-head .progress")
+    progress.filter(has_text="bed settle 0.10 / 0.30 s, ETA 5 s").wait_for()
+    assert page.locator("#c-head .state.settling").count() == 1
+    assert not page.locator("#c-cancel").is_disabled()
+    assert page.locator("#c-resume").is_disabled()
