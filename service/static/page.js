@@ -176,7 +176,8 @@ function wireFileLinks(root) {
     img.removeAttribute("src");
     if (!blobs.has(src)) {
       blobs.set(src, fetch(src, {headers: {Authorization: `Bearer ${token}`}})
-        .then(r => (r.ok ? r.blob() : null)).then(b => (b ? URL.createObjectURL(b) : "")));
+        .then(r => (r.ok ? r.blob() : null)).then(b => (b ? URL.createObjectURL(b) : ""))
+        .catch(() => ""));
     }
     blobs.get(src).then(url => { if (url) img.src = url; });
   });
@@ -414,7 +415,7 @@ async function caseForm(view) {
     fieldsOf(fields, "", comps.CaseSpec, comps, shipped.case);
     $("#case-body").textContent = JSON.stringify(body(), null, 1);
   }
-  select.onchange = load;
+  select.onchange = () => load().catch(e => { $("#case-result").textContent = String(e); });
   form.oninput = () => { $("#case-body").textContent = JSON.stringify(body(), null, 1); };
   form.onsubmit = async ev => {
     ev.preventDefault();

@@ -96,7 +96,9 @@ def test_the_case_form_submits_a_case_whose_view_draws_its_metrics(server, page,
     page.screenshot(path=shots / "new-case-422.png")
     assert "#/new" in page.url
 
-    fill(page, {"species[0].diameter": 0.002})
+    # drive.u0 of its own: test_client.py submits the reduced case itself to this server,
+    # and one finished already would have no run to follow (the bed is the same one)
+    fill(page, {"species[0].diameter": 0.002, "drive.u0": 0.45})
     page.get_by_role("button", name="Submit the case").click()
     page.wait_for_url("**/#/cases/*")
     cid = page.url.rsplit("/", 1)[1]
