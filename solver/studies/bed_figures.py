@@ -206,9 +206,9 @@ def threshold_figure(results: list[dict], out: Path) -> dict:
     ax.set_ylim(1e-5, 10.0)
     ax.set_xlabel("Shields number θ (surface stress)")
     ax.set_ylabel("dimensionless bedload flux q*")
-    ax.set_title("steady flow, ramped drive (0.5 s means): dotted Soulsby–Whitehouse θ_c, "
-                 "solid / dashed the model's", fontsize=9)
-    ax.legend(fontsize=7.5, loc="upper left")
+    ax.set_title("ramped steady drive, 0.5 s means; dotted: Soulsby–Whitehouse θ_c, "
+                 "solid / dashed: the model's", fontsize=8.5)
+    ax.legend(fontsize=7, loc="lower right")
     _save(fig, out, "threshold.png")
     return shown
 

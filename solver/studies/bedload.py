@@ -427,7 +427,7 @@ def bedload_case(diameter: float, pipe_length: float, depth: float, fixed_depth:
 @validation_case("bedload", diameters=(0.003,), pipe_length=0.045, depth=BED_DEPTH,
                  fixed_depth=FIXED_DEPTH, thetas=THETA_TARGETS, hold=3.0, first=2.0,
                  each=2.5, ramp=0.2, average=1.0, n_cross=16, bandwidth=0.004,
-                 dispersion=False, pore_limit=False, ranks=2, workdir="", reuse=False)
+                 dispersion=True, pore_limit=True, ranks=2, workdir="", reuse=False)
 def bedload(diameters: tuple, pipe_length: float, depth: float, fixed_depth: float,
             thetas: tuple, hold: float, first: float, each: float, ramp: float,
             average: float, n_cross: int, bandwidth: float, dispersion: bool,
@@ -440,7 +440,8 @@ def bedload(diameters: tuple, pipe_length: float, depth: float, fixed_depth: flo
     s), means over each level's last ``average`` s; :func:`bedload_measurements`. On
     ``n_cross`` section cells (first cell 3 mm × 12 / n_cross) with the kernel
     ``bandwidth`` (m), with the turbulent dispersion if ``dispersion`` and the pores'
-    limit on the turbulence if ``pore_limit``, on ``ranks``
+    limit on the turbulence if ``pore_limit`` (both by default: the model the bed cases
+    validate, docs/validation-bed.md), on ``ranks``
     ranks; the runs kept in ``workdir`` if given, and with ``reuse`` a finished run of
     the same case there measured again instead of run
     (:func:`~solver.studies.bed.run_case_data`).

@@ -81,7 +81,7 @@ def flux_threshold(time: np.ndarray, theta: np.ndarray, qstar: np.ndarray,
 
 
 @validation_case("threshold", pipe_length=0.045, diameters=(0.002, 0.003), ramp_time=12.0,
-                 hold=1.0, n_cross=16, bandwidth=0.004, dispersion=False, pore_limit=False,
+                 hold=1.0, n_cross=16, bandwidth=0.004, dispersion=True, pore_limit=True,
                  ranks=2, workdir="")
 def threshold(pipe_length: float, diameters: tuple, ramp_time: float, hold: float,
               n_cross: int, bandwidth: float, dispersion: bool, pore_limit: bool, ranks: int,
@@ -93,7 +93,8 @@ def threshold(pipe_length: float, diameters: tuple, ramp_time: float, hold: floa
     metrics every 0.05 s; θ_c by :func:`flux_threshold` on θ(t) from the surface stress.
     ``dispersion``: the grains see the liquid's velocity fluctuation
     (``coupling.turbulent_dispersion``); ``pore_limit``: k–ε's eddies do not reach into
-    the bed (``coupling.turbulence_pore_limit``).
+    the bed (``coupling.turbulence_pore_limit``). Both on by default: the model the bed
+    cases validate (without them the beds start at 3.5–5 × θ_c; docs/validation-bed.md).
     Two measurements per size: θ_c / θ_c,SW within ``THRESHOLD_RANGE``, and θ at the
     release below half θ_c,SW (else the hold could have hidden the onset).
     """

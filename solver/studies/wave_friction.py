@@ -89,7 +89,7 @@ def peak_stresses(m: dict[str, np.ndarray], after: float) -> dict[str, float]:
                  reduced={"pipe_length": 0.045, "amplitudes": (0.6,), "periods": 1.5,
                           "refine": False, "ranks": 1},
                  pipe_length=PIPE_LENGTH, amplitudes=AMPLITUDES, periods=2.0, n_cross=16,
-                 bandwidth=0.004, dispersion=False, pore_limit=False, refine=True, ranks=2,
+                 bandwidth=0.004, dispersion=True, pore_limit=True, refine=True, ranks=2,
                  workdir="")
 def wave_friction(pipe_length: float, amplitudes: tuple, periods: float, n_cross: int,
                   bandwidth: float, dispersion: bool, pore_limit: bool, refine: bool,
@@ -105,7 +105,8 @@ def wave_friction(pipe_length: float, amplitudes: tuple, periods: float, n_cross
     bed was held (its base below the plug-flow case's slip velocity, else the comparison
     is not with a fixed bed). ``dispersion``: the grains see the liquid's velocity
     fluctuation (``coupling.turbulent_dispersion``); ``pore_limit``: k–ε's eddies do not
-    reach into the bed (``coupling.turbulence_pore_limit``). ``refine``: the largest amplitude
+    reach into the bed (``coupling.turbulence_pore_limit``); both on by default, the
+    model the bed cases validate (docs/validation-bed.md). ``refine``: the largest amplitude
     once more with the
     section cells doubled (the near-bed cells halved), its change reported, not checked.
     """

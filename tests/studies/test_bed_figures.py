@@ -13,6 +13,8 @@ def test_the_figures_come_from_the_shipped_results(tmp_path, capsys):
                              str(DATA / "wave_friction_case.jsonl"),
                              str(DATA / "wave_friction_dispersion_pore.jsonl"),
                              str(DATA / "threshold_case.jsonl"),
+                             str(DATA / "threshold_dispersion_pore_2mm.jsonl"),
+                             str(DATA / "threshold_dispersion_pore_3mm.jsonl"),
                              str(DATA / "bedload_case.jsonl"),
                              str(DATA / "bedload_dispersion_pore.jsonl"),
                              "--exploratory", str(DATA / "wave_friction.json"),
@@ -37,10 +39,13 @@ def test_the_figures_come_from_the_shipped_results(tmp_path, capsys):
     assert sorted(r for _, n, _, r in drawn if n == 16) == sorted(
         m["measured"] for m in other if m["params"]["quantity"].startswith("stress_over"))
     # the threshold drawn is the one the case measured, from the series it stored
-    for line in (DATA / "threshold_case.jsonl").read_text().splitlines():
+    lines = [(line, "") for line in (DATA / "threshold_case.jsonl").read_text().splitlines()]
+    lines += [(line, ", dispersion + pore limit") for d in (2, 3) for line in
+              (DATA / f"threshold_dispersion_pore_{d}mm.jsonl").read_text().splitlines()]
+    for line, extra in lines:
         m = json.loads(line)
         if m["params"]["quantity"].startswith("threshold_d"):
-            size = f"{1e3 * m['params']['diameter_m']:g} mm"
+            size = f"{1e3 * m['params']['diameter_m']:g} mm{extra}"
             assert printed["threshold"][size]["theta_c"] == m["params"]["theta_c"]
             assert printed["threshold"][size]["ratio"] == m["measured"]
     # the bedload points drawn are the levels the case measured, a series per variant of

@@ -134,9 +134,10 @@ def test_the_mobile_velocity_profile_by_band():
 
 @pytest.mark.slow
 @pytest.mark.validation
-@pytest.mark.xfail(strict=True, reason="the model's 3 mm bed carries 0.0014-0.6 x Wong-Parker's "
-                   "q* at θ_s 0.13-0.71 (700 x below it at 0.13, 1.7 x at 0.71), a fitted "
-                   "exponent 4.6 (docs/validation-bed.md, 'The bedload case')")
+@pytest.mark.xfail(strict=True, reason="with the dispersion and the pores' limit the 3 mm "
+                   "bed carries 0.38-1.78 x Wong-Parker's q* at θ_s 0.11-0.58: the two lowest "
+                   "levels below the factor 2, the fitted exponent 2.26 above 1.9 "
+                   "(docs/validation-bed.md, 'The bedload case')")
 def test_bedload_full():
     """The tolerances, stated here again: q* within a factor 2 of Wong–Parker at every
     level with θ_s in 0.1–0.8 (the spread of the grain-unresolved CFD-DEM results about

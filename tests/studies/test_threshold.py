@@ -56,9 +56,10 @@ def test_the_flux_threshold_is_where_the_flux_leaves_zero_for_good():
 
 @pytest.mark.slow
 @pytest.mark.validation
-@pytest.mark.xfail(strict=True, reason="the model's beds start to move only at θ ≈ 3.5-5 × "
-                   "θ_c (docs/validation-bed.md, 'Threshold of motion')")
 def test_threshold_full():
+    """Both sizes, the full ramp, with the case's default model (the turbulent dispersion
+    and the pores' limit on the turbulence): measured 1.59 × (2 mm) and 1.49 × (3 mm)
+    Soulsby–Whitehouse (docs/validation-bed.md)."""
     studies.load()
     pins = {q: Range(0.5, 2.0) for q in ("threshold_d2mm", "threshold_d3mm")}
     pins.update({q: Range(0.0, 0.5) for q in ("held_below_d2mm", "held_below_d3mm")})
