@@ -424,7 +424,12 @@ def bedload_case(diameter: float, pipe_length: float, depth: float, fixed_depth:
     return data, gradients, plateaus
 
 
-@validation_case("bedload", diameters=(0.003,), pipe_length=0.045, depth=BED_DEPTH,
+@validation_case("bedload",
+                 # half the pipe, two levels (θ ≈ 0.21, 0.39), shorter plateaus, one rank:
+                 # measured 0.62 and 1.46 x Wong-Parker in 116 s
+                 reduced={"pipe_length": 0.0225, "thetas": (0.27, 0.55), "hold": 1.0,
+                          "first": 1.5, "each": 1.5, "average": 0.5, "ranks": 1},
+                 diameters=(0.003,), pipe_length=0.045, depth=BED_DEPTH,
                  fixed_depth=FIXED_DEPTH, thetas=THETA_TARGETS, hold=3.0, first=2.0,
                  each=2.5, ramp=0.2, average=1.0, n_cross=16, bandwidth=0.004,
                  dispersion=True, pore_limit=True, ranks=2, workdir="", reuse=False)

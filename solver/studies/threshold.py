@@ -80,7 +80,12 @@ def flux_threshold(time: np.ndarray, theta: np.ndarray, qstar: np.ndarray,
     return math.nan, math.nan
 
 
-@validation_case("threshold", pipe_length=0.045, diameters=(0.002, 0.003), ramp_time=12.0,
+@validation_case("threshold",
+                 # half the pipe, one size, a ramp two thirds as long, on one rank (a
+                 # 4-cell axis cannot be cut in two): measured 1.01 x in 170 s
+                 reduced={"diameters": (0.003,), "pipe_length": 0.0225, "ramp_time": 8.0,
+                          "ranks": 1},
+                 pipe_length=0.045, diameters=(0.002, 0.003), ramp_time=12.0,
                  hold=1.0, n_cross=16, bandwidth=0.004, dispersion=True, pore_limit=True,
                  ranks=2, workdir="")
 def threshold(pipe_length: float, diameters: tuple, ramp_time: float, hold: float,
