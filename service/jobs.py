@@ -251,11 +251,15 @@ class Service:
 
         from solver.sweep import local_cluster
 
+        # not the process's default client: the service hands its client to everything it
+        # starts, and a default set here would outlive it in dask's global config
+        # (dask.config "scheduler"), which a later Client-less compute in the same process
+        # then asks for ("Requested dask.distributed scheduler but no Client active")
         if self.settings.scheduler:
-            self.client = Client(self.settings.scheduler, timeout=30)
+            self.client = Client(self.settings.scheduler, timeout=30, set_as_default=False)
         else:
             self._cluster = local_cluster()
-            self.client = Client(self._cluster)
+            self.client = Client(self._cluster, set_as_default=False)
         self._cluster_view = self._look_at_cluster()
         threading.Thread(target=self._watch_cluster, name="cluster-view",
                          daemon=True).start()

@@ -58,8 +58,11 @@ function linePlot(opts) {
   for (const s of series) {
     s.x.forEach((x, i) => { if (finite(x) && finite(s.y[i])) { xs.push(x); ys.push(s.y[i]); } });
   }
+  // the drawn values ride along (data-series: each series' y, as JSON), so that what the
+  // plot shows can be checked against the store it came from
   const svg = svgEl("svg", {width: W, height: H, viewBox: `0 0 ${W} ${H}`, class: "plot",
-                             "data-points": xs.length});
+                             "data-points": xs.length,
+                             "data-series": JSON.stringify(series.map(s => s.y))});
   if (opts.title) {   // cut to the plot's width; the whole title shows on hover
     const room = Math.floor((W - m.l + 40) / 6.6), t = opts.title;
     const head = svgEl("g", {class: "plot-head"});

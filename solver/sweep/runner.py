@@ -343,7 +343,9 @@ def _run(sweep: Sweep, out: Path, places: Places, client, todo: list[SweepCase],
     follow = _Follow(progress, len(todo), running, places.cache)
     interrupted = False
     try:
-        for fut in as_completed(list(futures)):
+        # the client's loop: it need not be the process's default client (the service's
+        # is not)
+        for fut in as_completed(list(futures), loop=client.loop):
             _collect(out, places, futures[fut], fut, states, results, running, follow)
     except KeyboardInterrupt:
         interrupted = True

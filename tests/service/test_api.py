@@ -74,9 +74,10 @@ def test_a_case_runs_once_and_its_metrics_are_the_store(make_client, tmp_path):
     # the settle is (then it runs), not "queued" throughout
     settling = [v for v in views if v["state"] == "settling"]
     assert settling, [v["state"] for v in views]
-    # the settle's progress (the typed answer carries a run's fields too, null)
-    assert all(v["progress"]["time_s"] is not None and v["progress"]["t_over_T"] is None
-               for v in settling)
+    # the settle's progress, not a run's (the typed answer carries a run's fields too,
+    # null); its simulated time once the settle has written one
+    assert all(v["progress"]["t_over_T"] is None for v in settling)
+    assert any(v["progress"]["time_s"] is not None for v in settling)
     assert any(v["progress"]["target_time_s"] == 0.3 for v in settling)   # bed.max_time
     view = client.get(f"/cases/{cid}").json()
     assert view["state"] == "finished", view

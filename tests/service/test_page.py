@@ -9,6 +9,7 @@ Screenshots of each view go to ``$SEGSIM_SCREENSHOTS`` (default: the test's tmp_
 
 from __future__ import annotations
 
+import json
 import os
 import shutil
 from pathlib import Path
@@ -16,6 +17,7 @@ from pathlib import Path
 import httpx
 import pytest
 
+from solver.io.metrics import read_metrics
 from tests.service.conftest import serving
 from tests.service.test_api_contract import REDUCED
 
@@ -70,7 +72,7 @@ def fill(page, fields: dict) -> None:
 
 @pytest.mark.mpi
 def test_the_case_form_submits_a_case_whose_view_draws_its_metrics(server, page, shots):
-    url, _, _ = server
+    url, data, _ = server
     page.goto(f"{url}/#/new")
     u0 = row(page, "drive.u0")
     u0.locator("input").wait_for()
@@ -120,6 +122,32 @@ def test_the_case_form_submits_a_case_whose_view_draws_its_metrics(server, page,
     assert page.locator("#c-cancel").is_disabled()
     assert page.locator("#c-links a", has_text="metrics.zarr.zip").count() == 1
     page.screenshot(path=shots / "case.png", full_page=True)
+    # the segregation index drawn is the store's, number for number (JSON carries doubles
+    # exactly)
+    drawn = json.loads(page.locator("#plots svg.plot").first.get_attribute("data-series"))
+    store = read_metrics(data / "cases" / cid / "out" / "metrics.zarr")
+    assert drawn[0] == store["segregation_index"].tolist()
+
+
+@pytest.mark.mpi
+def test_a_running_case_is_cancelled_from_its_view(server, page):
+    """Cancel on a running case's view: its run stops, the view says cancelled and offers
+    Resume."""
+    url, _, _ = server
+    from service.jobs import case_from_base
+
+    body = case_from_base({"base": "oscillating_pipe",
+                           "set": {**REDUCED, "drive.u0": 0.35, "run.periods": 3.0}})
+    r = httpx.post(f"{url}/cases", json=body, timeout=30)
+    assert r.status_code == 202, r.text
+    cid = r.json()["id"]
+    page.goto(f"{url}/#/cases/{cid}")
+    page.locator("#c-head .progress", has_text="t/T").wait_for(timeout=240_000)
+    page.get_by_role("button", name="Cancel").click()
+    page.locator("#c-head .state.cancelled").wait_for(timeout=60_000)
+    assert not page.locator("#c-resume").is_disabled()
+    assert page.locator("#c-cancel").is_disabled()
+    assert httpx.get(f"{url}/cases/{cid}", timeout=30).json()["state"] == "cancelled"
 
 
 @pytest.mark.mpi
