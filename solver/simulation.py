@@ -300,15 +300,6 @@ class AtRest:
             sim.stop(STOP_AT_REST)
 
 
-#: Particle-steps one ``advance`` call of a particle model takes at most (about 0.4 s at the
-#: DEM's 0.075 µs per particle-step here): signal handlers and watchdogs run between calls.
-PARTICLE_STEPS_PER_CALL = 5_000_000
-
-#: Why a run ended (summary.json ``stop_reason``).
-STOP_AT_REST, STOP_MAX_TIME, STOP_END_TIME, STOP_INTERRUPTED = (
-    "at_rest", "max_time", "end_time", "interrupted")
-
-
 def settle(model: Any, *, ke_per_particle: float, max_time: float = 2.0,
            check_every: float = 0.005,
            progress: Callable[[float, int, str], None] | None = None) -> float:

@@ -312,9 +312,10 @@ class DriveSection(_Section):
             if len(point) != 2 or not all(math.isfinite(v) for v in point):
                 raise ValueError(f"mean_gradient_ramp[{i}] = {point}: give [t (s), G (m/s²)], "
                                  "two finite numbers")
-            if point[0] < 0.0 or not 0.0 <= point[1] <= MAX_MEAN_GRADIENT:
-                raise ValueError(f"mean_gradient_ramp[{i}] = {point}: t must be >= 0 s and G "
-                                 f"in [0, {MAX_MEAN_GRADIENT:g}] m/s² (as mean_gradient)")
+            if not 0.0 <= point[0] <= 1e4 or not 0.0 <= point[1] <= MAX_MEAN_GRADIENT:
+                raise ValueError(f"mean_gradient_ramp[{i}] = {point}: t must be in [0, 1e4] s "
+                                 "(as run.end_time) and G in "
+                                 f"[0, {MAX_MEAN_GRADIENT:g}] m/s² (as mean_gradient)")
         for (t0, _), (t1, _) in zip(ramp, ramp[1:], strict=False):
             if not t1 > t0:
                 raise ValueError(f"mean_gradient_ramp: its times must increase ({t0:g} s "

@@ -104,9 +104,11 @@ def test_the_case_layer_drive_and_initial_turbulence():
     ([[0.0, 0.1]], "drive: mean_gradient_ramp needs two or more [t, G] points"),
     ([[0.0, 0.1], [2.0, 0.2], [2.0, 0.3]],
      "drive: mean_gradient_ramp: its times must increase (2 s then 2 s)"),
-    ([[0.0, 0.1], [1.0, 200.0]], "drive: mean_gradient_ramp[1] = [1.0, 200.0]: t must be "
-                                 ">= 0 s and G in [0, 9.81] m/s² (as mean_gradient)"),
+    ([[0.0, 0.1], [1.0, 200.0]], "drive: mean_gradient_ramp[1] = [1.0, 200.0]: t must be in "
+                                 "[0, 1e4] s (as run.end_time) and G in [0, 9.81] m/s² "
+                                 "(as mean_gradient)"),
     ([[-1.0, 0.1], [1.0, 0.2]], "drive: mean_gradient_ramp[0] = [-1.0, 0.1]: t must be"),
+    ([[0.0, 0.1], [1e300, 0.2]], "drive: mean_gradient_ramp[1] = [1e+300, 0.2]: t must be"),
     ([[0.0, 0.1, 3.0], [1.0, 0.2]], "drive: mean_gradient_ramp[0] = [0.0, 0.1, 3.0]: give "
                                     "[t (s), G (m/s²)], two finite numbers"),
 ])
