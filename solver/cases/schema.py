@@ -470,6 +470,11 @@ def contact_range(spec: CaseSpec) -> float:
     return dem_contact_range([s.diameter for s in spec.species])
 
 
+#: The liquid's axial ghost layers on each side of a rank's block (the local-cubic departure
+#: stencil's reach): :meth:`solver.model.Model.coupled`'s ``halo`` (a test holds them equal).
+LIQUID_HALO = 3
+
+
 def check_case(spec: CaseSpec, ranks: int | None = None) -> list[tuple[str, str]]:
     """Problems that involve more than one field, as (dotted path, message) pairs."""
     problems: list[tuple[str, str]] = []
@@ -514,6 +519,15 @@ def check_case(spec: CaseSpec, ranks: int | None = None) -> list[tuple[str, str]
         problems.append((where, f"{who} cut the {spec.geometry.pipe_length:g} m pipe "
                                 f"into slabs {width:.4g} m wide, less than twice the contact "
                                 f"range ({need:.4g} m): {advice}"))
+    n_liquid = max(1, n // 2) if concurrent else n
+    thinnest = spec.geometry.n_axial // n_liquid
+    if spec.coupled and n_liquid > 1 and thinnest < LIQUID_HALO:
+        # refused here, not when the liquid's exchanger is built after the bed's settle
+        fit = max(1, spec.geometry.n_axial // LIQUID_HALO) * (2 if concurrent else 1)
+        problems.append((where, f"{n} rank(s) cut the liquid's {spec.geometry.n_axial} "
+                                f"axial cells into blocks of {thinnest}, fewer than its "
+                                f"halo of {LIQUID_HALO} layers: use at most {fit} rank(s), "
+                                "or more geometry.n_axial"))
     if spec.coupling is not None and (spec.liquid or LiquidSection()).turbulence != "k-epsilon":
         for field, why in (("turbulent_dispersion", "the fluctuation's variance and time come "
                                                     "from k and ε"),

@@ -243,3 +243,22 @@ def test_segsim_run_refuses_them_in_one_line_and_writes_nothing(tmp_path, value,
     assert len(lines) == 1 and f": {field}: " in lines[0], proc.stderr
     assert "Traceback" not in proc.stderr
     assert list(tmp_path.iterdir()) == []
+
+
+def test_blocks_thinner_than_the_liquids_halo_are_refused_before_the_bed_settles():
+    """A pipe cut into axial blocks thinner than the liquid's halo is refused by the case
+    check, naming the ranks (it used to fail only when the liquid's exchanger was built,
+    after the bed's settle), with the halo the solver uses."""
+    import inspect
+
+    from solver.cases.schema import LIQUID_HALO
+    from solver.model import Model
+
+    assert inspect.signature(Model.coupled).parameters["halo"].default == LIQUID_HALO
+    data = apply_overrides(_reference(), {"geometry.n_axial": 4})
+    assert parse_case(data, "case", ranks=1).geometry.n_axial == 4       # one rank: fine
+    with pytest.raises(CaseError) as info:
+        parse_case(data, "case", ranks=2)
+    assert info.value.problems == [("--ranks", "2 rank(s) cut the liquid's 4 axial cells "
+                                    "into blocks of 2, fewer than its halo of 3 layers: use "
+                                    "at most 1 rank(s), or more geometry.n_axial")]
