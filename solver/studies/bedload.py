@@ -322,12 +322,15 @@ def run_details(run_dir: Path, data: dict[str, Any], plateaus: list[tuple[float,
 def bedload_measurements(data: dict[str, Any], m: dict[str, np.ndarray],
                          plateaus: list[tuple[float, float]], average: float,
                          details: dict[str, Any] | None = None,
-                         design: list[dict[str, float]] | None = None) -> list[Measurement]:
+                         design: list[dict[str, float]] | None = None,
+                         min_points: int = MIN_POINTS) -> list[Measurement]:
     """The measurements of one size's run (the case ``data``, its metrics ``m``, the
     levels' ``plateaus`` (start, end) s, means over their last ``average`` s;
     ``details`` from :func:`run_details`, ``design`` per level (its target θ and G), or
-    None): per level q* / q*_WP, the count of points in ``THETA_RANGE``, the fitted
-    exponent, and (with ``details``) the fixed base's largest displacement."""
+    None): per level q* / q*_WP, the count of points in ``THETA_RANGE`` (at least
+    ``min_points``), the fitted exponent (from three points on: through two a power law
+    fits exactly, which tests nothing), and (with ``details``) the fixed base's largest
+    displacement."""
     run = steady_series(data, m, "bedload")
     spec, sp = run["spec"], run["species"]
     d, s = sp.diameter, sp.density / run["rho_f"]
@@ -384,13 +387,14 @@ def bedload_measurements(data: dict[str, Any], m: dict[str, np.ndarray],
                                passed_override=1.0 / FACTOR <= ratio <= FACTOR))
     series_out = {"time": t, **{k: series[k] for k in ("theta", "qstar", "theta_balance",
                                                         "accel_share")}}
-    out.append(Measurement(f"points_{tag}", len(checked), MIN_POINTS, 0.0,
+    out.append(Measurement(f"points_{tag}", len(checked), min_points, 0.0,
                            {**params, "levels": levels, "series": series_out},
-                           passed_override=len(checked) >= MIN_POINTS))
+                           passed_override=len(checked) >= min_points))
     e_lo, e_hi = EXPONENT_RANGE
-    out.append(Measurement(f"exponent_{tag}", exponent, 0.5 * (e_lo + e_hi),
-                           0.5 * (e_hi - e_lo), {**params, "levels": numbers},
-                           absolute=True, passed_override=e_lo <= exponent <= e_hi))
+    if len(checked) >= 3:
+        out.append(Measurement(f"exponent_{tag}", exponent, 0.5 * (e_lo + e_hi),
+                               0.5 * (e_hi - e_lo), {**params, "levels": numbers},
+                               absolute=True, passed_override=e_lo <= exponent <= e_hi))
     if details is not None:
         moved = details["fixed_max_displacement_m"]
         out.append(Measurement(f"fixed_base_{tag}", moved, 0.0, 0.0, params, absolute=True,
@@ -459,6 +463,7 @@ def bedload(diameters: tuple, pipe_length: float, depth: float, fixed_depth: flo
                                                      thetas, hold, first, each, ramp,
                                                      n_cross, bandwidth, dispersion,
                                                      pore_limit)
+            data["run"]["ranks"] = ranks   # in the case: read back for the measurement too
             name = (f"bedload_d{1e3 * d:g}mm_n{n_cross}{'_dispersion' if dispersion else ''}"
                     f"{'_pore' if pore_limit else ''}")
             m = run_case_data(data, out, name, ranks, reuse)
@@ -466,5 +471,6 @@ def bedload(diameters: tuple, pipe_length: float, depth: float, fixed_depth: flo
                                   float(m["bed_height"][0]))
             design = [{"design_theta": th, "design_gradient": g}
                       for th, g in zip(thetas, gradients, strict=True)]
-            out_ms += bedload_measurements(data, m, plateaus, average, details, design)
+            out_ms += bedload_measurements(data, m, plateaus, average, details, design,
+                                           min(MIN_POINTS, len(thetas)))
     return out_ms

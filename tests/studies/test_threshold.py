@@ -54,6 +54,18 @@ def test_the_flux_threshold_is_where_the_flux_leaves_zero_for_good():
     assert math.isnan(flux_threshold(t, theta, np.zeros_like(t))[0])
 
 
+@pytest.mark.mpi
+@pytest.mark.validation
+def test_threshold_reduced():
+    """Half the pipe (194 grains of 3 mm), the ramp to 0.3 m/s² in 8 s instead of 12, one
+    rank, the case's default model (dispersion and the pores' limit): θ_c within the
+    factor 2 of Soulsby–Whitehouse that the scatter of the data behind the Shields curve
+    allows, and the bed released below half of it. Measured 1.01 × in 170 s."""
+    studies.load()
+    check_case("threshold", {"threshold_d3mm": Range(0.5, 2.0),
+                             "held_below_d3mm": Range(0.0, 0.5)})
+
+
 @pytest.mark.slow
 @pytest.mark.validation
 def test_threshold_full():
