@@ -435,9 +435,8 @@ class Service:
                       "state": "queued" if state == "pending" else state,
                       "reason": None, "submitted": None, "from_sweep": True}
         view = {k: v for k, v in record.items() if k != "spec"}
-        view["state"] = self._live_state(record)
-        if view["state"] == SETTLING:   # by its bed task, or by its own run before it starts
-            settle = T.bed_settling(d, self.places.cache) or {}
+        view["state"], settle = self._live_state(record)
+        if settle is not None:
             view["progress"] = {k: settle.get(k) for k in ("state", "time_s",
                                                            "target_time_s", "eta_s")}
         if view["state"] == "running":
@@ -463,17 +462,24 @@ class Service:
             self._finished_views[cid] = dict(view)
         return view
 
-    def _live_state(self, record: dict[str, Any]) -> str:
-        """A record's state as its view says it: an active case whose bed is being settled
-        (by its bed task, or by its own run before it starts) is settling, one whose run
-        holds its lock is running."""
+    def _activity(self, case_dir: Path) -> tuple[str | None, dict[str, Any] | None]:
+        """What an active case's files say it is doing: (``SETTLING``, the settle's
+        progress) while its bed is being settled (by its bed task, or by its own run
+        before it starts), ("running", None) while its run holds its lock, else
+        (None, None)."""
+        settle = T.bed_settling(case_dir, self.places.cache)
+        if settle is not None:
+            return SETTLING, settle
+        return ("running", None) if T.is_running(case_dir) else (None, None)
+
+    def _live_state(self, record: dict[str, Any]) -> tuple[str, dict[str, Any] | None]:
+        """A record's state as its view says it, and the bed settle's progress if it is
+        settling: an active case's is what its files say it is doing (:meth:`_activity`)."""
         if record["kind"] == "case" and record["state"] in ACTIVE:
-            d = self.places.case_dir(record["id"])
-            if T.bed_settling(d, self.places.cache) is not None:
-                return SETTLING
-            if T.is_running(d):
-                return "running"
-        return record["state"]
+            doing, settle = self._activity(self.places.case_dir(record["id"]))
+            if doing is not None:
+                return doing, settle
+        return record["state"], None
 
     def list_views(self, kind: str, states: list[str] | None = None, offset: int = 0,
                    limit: int = 100, newest_first: bool = False
@@ -488,7 +494,7 @@ class Service:
             jobs.reverse()
         if wanted is not None:
             jobs = [(i, s) for i, s in jobs if self._live_state(
-                {"id": i, "kind": kind, "state": s}) in wanted]
+                {"id": i, "kind": kind, "state": s})[0] in wanted]
         view = self.case_view if kind == "case" else self.sweep_view
         return len(jobs), [view(i) for i, _ in jobs[offset:offset + limit]]
 
@@ -643,11 +649,7 @@ class Service:
                 cid = str(row["case_id"].values)
                 state = str(row["state"].values)
                 if state == "pending":
-                    case_dir = self.places.case_dir(cid)
-                    if T.bed_settling(case_dir, self.places.cache) is not None:
-                        state = SETTLING
-                    elif T.is_running(case_dir):
-                        state = "running"
+                    state = self._activity(self.places.case_dir(cid))[0] or state
                 values = {}
                 for name in ds["case_id"].coords:
                     if name in dims or ds[name].dims == tuple(dims):

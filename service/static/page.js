@@ -384,6 +384,23 @@ function showErrors(form, detail, strip) {
   first?.scrollIntoView({block: "center"});
 }
 
+// The form's submit: POST its body to `path` (/cases or /sweeps); an accepted job (202, or
+// 200: the same job was submitted before) opens its view, a refusal shows its messages by
+// their fields (showErrors; `errors` turns the answer's detail into its messages).
+function submitTo(form, path, body, result, errors) {
+  form.onsubmit = async ev => {
+    ev.preventDefault();
+    result.textContent = "submitting…";
+    const r = await api(path, {method: "POST", json: body()});
+    if (r.status === 202 || r.status === 200) {
+      location.hash = `#${path}/${r.body.id}`;
+      return;
+    }
+    result.textContent = `refused (${r.status})`;
+    errors(r.body?.detail ?? r.body);
+  };
+}
+
 // ---------------------------------------------------------------- #/new : a new case
 async function caseForm(view) {
   view.innerHTML = `<h2>New case</h2>
@@ -417,17 +434,8 @@ async function caseForm(view) {
   }
   select.onchange = () => load().catch(e => { $("#case-result").textContent = String(e); });
   form.oninput = () => { $("#case-body").textContent = JSON.stringify(body(), null, 1); };
-  form.onsubmit = async ev => {
-    ev.preventDefault();
-    $("#case-result").textContent = "submitting…";
-    const r = await api("/cases", {method: "POST", json: body()});
-    if (r.status === 202 || r.status === 200) {
-      location.hash = `#/cases/${r.body.id}`;
-      return;
-    }
-    $("#case-result").textContent = `refused (${r.status})`;
-    showErrors(form, r.body?.detail ?? r.body, ["set."]);
-  };
+  submitTo(form, "/cases", body, $("#case-result"),
+           detail => showErrors(form, detail, ["set."]));
   await load();
 }
 
@@ -546,17 +554,8 @@ async function sweepForm(view) {
   const show = () => { $("#sweep-body").textContent = JSON.stringify(body(), null, 1); };
   form.oninput = show;
   show();
-  form.onsubmit = async ev => {
-    ev.preventDefault();
-    $("#sweep-result").textContent = "submitting…";
-    const r = await api("/sweeps", {method: "POST", json: body()});
-    if (r.status === 202 || r.status === 200) {
-      location.hash = `#/sweeps/${r.body.id}`;
-      return;
-    }
-    $("#sweep-result").textContent = `refused (${r.status})`;
-    showErrors(form, sweepErrors(r.body?.detail ?? r.body, body()), []);
-  };
+  submitTo(form, "/sweeps", body, $("#sweep-result"),
+           detail => showErrors(form, sweepErrors(detail, body()), []));
 }
 
 // ---------------------------------------------------------------- #/cases/{id}
