@@ -229,7 +229,10 @@ def tilt_peak_slip(spec, grid, state, beta: float, hold: float, every: float = 2
 def run_case_data(data: dict[str, Any], out: Path, name: str, ranks: int,
                   reuse: bool = False) -> dict[str, np.ndarray]:
     """Run the case ``data`` (a case dict) as ``out/name.toml`` into ``out/name`` on
-    ``ranks`` ranks; its metrics (:func:`solver.io.metrics.read_metrics`). Raises
+    ``ranks`` ranks; its metrics (:func:`solver.io.metrics.read_metrics`). ``data`` gets
+    ``run.ranks = ranks``: the case says the ranks it ran on, so that read back for its
+    measurement it passes the same rank checks (a 4-cell axis fits 1 rank, not the
+    default 2). Raises
     RuntimeError naming the run directory if the run fails. ``reuse``: a finished run of
     the same case already there (``out/name.toml`` the same text, ``out/name/summary.json``
     written) is read instead of run again, so that a kept run can be measured anew."""
@@ -238,6 +241,7 @@ def run_case_data(data: dict[str, Any], out: Path, name: str, ranks: int,
     from solver.io.metrics import read_metrics
 
     out.mkdir(parents=True, exist_ok=True)
+    data.setdefault("run", {})["ranks"] = ranks
     path = out / f"{name}.toml"
     text = dump_toml(data)
     run_dir = out / name

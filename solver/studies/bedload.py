@@ -463,7 +463,6 @@ def bedload(diameters: tuple, pipe_length: float, depth: float, fixed_depth: flo
                                                      thetas, hold, first, each, ramp,
                                                      n_cross, bandwidth, dispersion,
                                                      pore_limit)
-            data["run"]["ranks"] = ranks   # in the case: read back for the measurement too
             name = (f"bedload_d{1e3 * d:g}mm_n{n_cross}{'_dispersion' if dispersion else ''}"
                     f"{'_pore' if pore_limit else ''}")
             m = run_case_data(data, out, name, ranks, reuse)

@@ -113,10 +113,7 @@ def threshold(pipe_length: float, diameters: tuple, ramp_time: float, hold: floa
                 "drive.mean_gradient_ramp": ramp, "bed.hold_time": hold,
                 "run.periods": None, "run.end_time": ramp_time,
                 "run.metrics_interval": 0.05, "run.snapshot_interval": 1.0,
-                "run.checkpoint_interval": 2.0,
-                # the ranks it runs on, in the case: read back for the measurement, it must
-                # pass the same rank checks
-                "run.ranks": ranks})
+                "run.checkpoint_interval": 2.0})
             m = run_case_data(data, out, f"threshold_d{1e3 * d:g}mm", ranks)
             out_ms += threshold_measurements(data, m)
     return out_ms

@@ -191,7 +191,9 @@ def test_a_kept_run_of_the_same_case_is_measured_again_not_run(tmp_path, monkeyp
     monkeypatch.setattr(run_mod, "run_case_file", lambda path, ranks, out: runs.append(out)
                         or 0)
     monkeypatch.setattr(metrics_mod, "read_metrics", lambda path: reads.append(path) or {})
-    (tmp_path / "case.toml").write_text(dump_toml(data), encoding="utf-8")
+    # the kept run's case file, as run_case_data wrote it: with the ranks it ran on
+    (tmp_path / "case.toml").write_text(dump_toml({**data, "run": {**data["run"], "ranks": 2}}),
+                                        encoding="utf-8")
     (tmp_path / "case").mkdir()
     (tmp_path / "case" / "summary.json").write_text("{}")
     run_case_data(data, tmp_path, "case", 2, reuse=True)
