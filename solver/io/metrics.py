@@ -39,15 +39,22 @@ Every array carries ``units`` and ``long_name`` attributes. The metrics themselv
 computed by :mod:`solver.diagnostics.segregation` (keys :data:`VARIABLES`) and
 :mod:`solver.diagnostics.bed`; this module only stores them.
 
-One writer (zarr has no synchronizers). The time arrays are chunked one time per chunk, so
-an append writes new chunk files and never rewrites an earlier one. Each append resizes the
-arrays, writes the new row and then re-writes the consolidated metadata (one file, replaced
-atomically): a reader of the consolidated metadata — ``xarray.open_zarr(path)``, and both
-readers here — sees every array at the length of the last completed append, during the run
-and after a crash alike. (``consolidated=False`` reads the arrays' own metadata, which
-during an append, or after a crash inside one, may disagree on the length of ``time``.)
-The store is built under a temporary name and renamed into place, so it never appears
-half made.
+One writer (zarr has no synchronizers). Along ``time`` each array is chunked
+:data:`TIME_CHUNK` (1,024) rows per chunk, so that a run of up to 1,024 output times
+writes one data file per array, not one per time (HPC file quotas;
+docs/metrics.md#the-store-outmetricszarr). An append resizes the arrays, writes the new
+row, which rewrites the last chunk of each array, and then re-writes the consolidated
+metadata. zarr's local store writes every file, chunk or metadata, to a temporary file
+renamed over the old one (zarr >= 3.1.3), and a reader reads a chunk in one read of one
+file, so it finds the old chunk or the new, both whole. The consolidated metadata is what
+a reader of it — ``xarray.open_zarr(path)``, and both readers here — takes the length of
+``time`` from, so it sees every array at the length of the last completed append, during
+the run and after a crash alike; the rows a chunk holds beyond that length are not read.
+(``consolidated=False`` reads the arrays' own metadata, which during an append, or after
+a crash inside one, may disagree on the length of ``time``.) The store is built under a
+temporary name and renamed into place, so it never appears half made. Stores written
+before (one time per chunk) read the same, and a resumed run appends to them in their
+own layout.
 """
 
 from __future__ import annotations
@@ -146,6 +153,17 @@ _AUXILIARY = ("t_over_T", "diameter", "wavelength")
 
 _CONSOLIDATED_WARNING = "Consolidated metadata is currently not part"
 
+#: Rows of ``time`` per chunk, i.e. per file of each array: 1,024 holds the reference run
+#: (113 times) and runs nine times as long in one file per array. An append re-encodes
+#: and rewrites the chunk of each array (up to 0.8 MB for ``distribution``, whose row is
+#: 800 B); a new chunk file starts every 1,024 times. No shards: a shard is read in two
+#: reads, its index and then the chunks' bytes, and a writer replacing the file between
+#: them makes the reader decode the wrong bytes; a chunk is one read of one file.
+TIME_CHUNK = 1024
+#: The suffix of zarr's temporary files: one is left behind by a writer killed inside a
+#: write (zarr.storage.LocalStore writes a file by renaming such a one into place).
+_PARTIAL = ".partial"
+
 
 def consolidate(path: Path) -> None:
     # Consolidated metadata is not (yet) in the zarr 3 spec; zarr warns on every call. We
@@ -164,8 +182,9 @@ def open_consolidated(path: Path, mode: str) -> zarr.Group:
 
 def _create(path: Path, attrs: dict[str, Any], fixed: dict[str, np.ndarray],
             growing: list[str], sizes: dict[str, int]) -> None:
-    """Lay out an empty store at ``path``: the fixed coordinates written, the arrays along
-    ``time`` at length 0, one time per chunk."""
+    """Lay out an empty store at ``path``: the fixed coordinates written (one chunk each),
+    the arrays along ``time`` at length 0, in chunks of :data:`TIME_CHUNK` rows, whole
+    along their other dimensions."""
     shutil.rmtree(path, ignore_errors=True)
     root = zarr.open_group(str(path), mode="w", zarr_format=3, attributes=attrs)
     variables = {**VARIABLES, **BED_VARIABLES}
@@ -188,9 +207,9 @@ def _create(path: Path, attrs: dict[str, Any], fixed: dict[str, np.ndarray],
                  if (c in growing or c in fixed) and COORDINATES[c][0] in ("time", *dims)]
         if name in variables and extra:
             attributes["coordinates"] = " ".join(extra)
-        root.create_array(name, shape=(0, *shape), chunks=(1, *shape), dtype=np.float64,
-                          fill_value=np.nan, dimension_names=("time", *dims),
-                          attributes=attributes)
+        root.create_array(name, shape=(0, *shape), chunks=(TIME_CHUNK, *shape),
+                          dtype=np.float64, fill_value=np.nan,
+                          dimension_names=("time", *dims), attributes=attributes)
 
 
 class MetricsWriter:
@@ -282,6 +301,10 @@ class MetricsWriter:
         self = cls.__new__(cls)
         self.path = Path(directory) / METRICS
         g = open_consolidated(self.path, "r+")
+        # A killed writer may have left one temporary file per write it was inside of:
+        # nothing reads them, but they count against a file quota.
+        for p in self.path.rglob("*" + _PARTIAL):
+            p.unlink(missing_ok=True)
         have = int(g["time"].shape[0])
         if count > have:
             raise ValueError(f"{self.path}: holds {have} times, the checkpoint expects "

@@ -26,11 +26,16 @@ case that has not finished are NaN. The last-time values are copied from the cas
 ``metrics.zarr`` without any arithmetic, so they equal it exactly. Band and axial-bin
 variables exist only when no axis changes the pipe or the diameters (``layout_fixed``).
 
-Each array is chunked one case per chunk, so the write of a case (:func:`write_case`,
-by the one process that runs the sweep) touches only that case's chunks; the shapes never
-change after :func:`create_store`, so its consolidated metadata stays true and
-``xarray.open_zarr`` reads the store while the sweep runs. Its reader,
-:func:`~solver.io.sweeps.open_sweep`, is in :mod:`solver.io.sweeps`.
+Each per-case array is one chunk, one file for the whole sweep: a store has two files per
+array (its metadata and its chunk) whatever the number of cases, not one per case and
+array (HPC file quotas). The write of a case (:func:`write_case`, by the one process that
+runs the sweep) re-encodes and rewrites those chunks, which zarr's local store does by
+renaming a temporary file over each (zarr >= 3.1.3); a reader reads a chunk in one read,
+so it finds the old chunk or the new, both whole. (Not shards of one case per chunk: a
+shard is read in two reads, its index and then a chunk's bytes, which a rewrite between
+them would mismatch.) The shapes never change after :func:`create_store`, so its
+consolidated metadata stays true and ``xarray.open_zarr`` reads the store while the sweep
+runs. Its reader, :func:`~solver.io.sweeps.open_sweep`, is in :mod:`solver.io.sweeps`.
 """
 
 from __future__ import annotations
@@ -125,9 +130,8 @@ def create_store(out_dir: str | os.PathLike[str], sweep: Sweep) -> Path:
         a[:] = data
     extra = [n for n in sweep.coords if n not in dims]   # a list of points' fields
     coords_attr = {"coordinates": " ".join(extra)} if extra else {}
-    ones = (1,) * len(dims)
     for name, long_name in TEXT.items():
-        a = root.create_array(name, shape=shape, chunks=ones, dtype=str, fill_value="",
+        a = root.create_array(name, shape=shape, chunks=shape, dtype=str, fill_value="",
                               dimension_names=dims,
                               attributes={"long_name": long_name, **coords_attr})
         if name == "state":
@@ -141,7 +145,7 @@ def create_store(out_dir: str | os.PathLike[str], sweep: Sweep) -> Path:
         if any(d in _LAYOUT_DIMS for d in extra_dims) and not sweep.layout_fixed:
             continue
         tail = tuple(len(fixed[d]) for d in extra_dims)
-        root.create_array(name, shape=(*shape, *tail), chunks=(*ones, *tail),
+        root.create_array(name, shape=(*shape, *tail), chunks=(*shape, *tail),
                           dtype=np.float64, fill_value=np.nan,
                           dimension_names=(*dims, *extra_dims),
                           attributes={"units": units, "long_name": long_name,
@@ -166,7 +170,8 @@ def store_sweep_id(out_dir: str | os.PathLike[str]) -> str | None:
 
 def write_case(out_dir: str | os.PathLike[str], case: SweepCase, result: dict[str, Any],
                metrics_path: str | os.PathLike[str] | None) -> None:
-    """Write one case's state, provenance and (finished) metrics into its chunks.
+    """Write one case's state, provenance and (finished) metrics into the store's arrays
+    (each one chunk: the whole array is rewritten, the other cases' values unchanged).
 
     ``result``: the case task's result (``state``, ``reason``, ``host``, ``run_wall_s``);
     ``metrics_path``: its ``metrics.zarr`` (read for a finished case).

@@ -7,6 +7,7 @@ import json
 import subprocess
 import sys
 import textwrap
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -287,3 +288,159 @@ def test_resume_keeps_the_bed_quantities(tmp_path):
     np.testing.assert_array_equal(data["bed_shear_stress"],
                                   [bed_row(float(k))["bed_shear_stress"] for k in range(5)])
     assert data["mode"].size == 8
+
+
+# ------------------------------------------------------------------ files, live reads, old stores
+def _files(store) -> list:
+    return [p for p in store.rglob("*") if p.is_file()]
+
+
+def test_a_store_of_113_times_holds_one_data_file_per_array(tmp_path):
+    """Chunked 1,024 times per chunk, a store's file count does not grow with its times
+    (HPC file quotas): the reference run's 113 times, bed quantities and all, give one
+    metadata and one data file per array (the floor for zarr 3, which gives every array
+    its own ``zarr.json``), and a store without the bed quantities (a DEM case's) at most
+    50."""
+    segregation = rows(1)[0]
+    (tmp_path / "bed").mkdir()
+    (tmp_path / "dem").mkdir()
+    with bed_writer(tmp_path / "bed") as bed, writer(tmp_path / "dem") as dem:
+        for k in range(113):
+            bed.append(0.01 * k, {**segregation, **bed_row(float(k))})
+            dem.append(0.01 * k, segregation)
+    for name, limit in (("bed", None), ("dem", 50)):
+        store = tmp_path / name / METRICS
+        files = _files(store)
+        arrays = [p for p in files if p.name == "zarr.json" and p.parent != store]
+        assert len(arrays) == len(read_metrics(store)) - 1, name   # all but "attrs"
+        assert len(files) == 2 * len(arrays) + 1, (name, sorted(map(str, files)))
+        assert limit is None or len(files) <= limit, (name, len(files))
+        assert not [p for p in files if p.name.endswith(".partial")]
+    assert len(_files(tmp_path / "bed" / METRICS)) == 65        # 32 arrays
+    data = read_metrics(tmp_path / "bed" / METRICS)
+    np.testing.assert_array_equal(data["bed_height"],
+                                  [bed_row(float(k))["bed_height"] for k in range(113)])
+
+
+def _small(v: float) -> dict[str, np.ndarray]:
+    """A row of the metrics of the 2-band, 3-bin store of :func:`_small_writer`, every
+    value v (the row's number) so that a read shows which rows it holds."""
+    return {"distribution": np.full((2, 2), v), "distribution_change": np.full((2, 2), v),
+            "mean_height": np.full(2, v), "segregation_index": v,
+            "visible_fraction": np.full(2, v), "visible_area_fraction": np.full(2, v),
+            "surface_height": np.full(3, v)}
+
+
+def _small_writer(directory) -> MetricsWriter:
+    return MetricsWriter(directory, species=["S", "L"], species_diameter=[0.002, 0.003],
+                         pipe_diameter=0.05, pipe_length=0.09, band=[0.0005, 0.0015],
+                         x=[0.01, 0.03, 0.05], case={}, period=0.18)
+
+
+def _assert_rows(data: dict, n: int) -> None:
+    """``data`` (read_metrics) holds exactly the rows 0 .. n-1 of :func:`_small`, whole."""
+    np.testing.assert_array_equal(data["time"], 0.01 * np.arange(n))
+    for name in VARIABLES:
+        want = np.arange(n, dtype=float).reshape(-1, *[1] * (data[name].ndim - 1))
+        np.testing.assert_array_equal(data[name], np.broadcast_to(want, data[name].shape),
+                                      err_msg=name)
+
+
+def test_a_store_read_mid_run_holds_exactly_the_rows_appended(tmp_path):
+    """After N appends, before close, both readers see exactly N whole rows (the chunk
+    they read holds 1,024 rows' room)."""
+    w = _small_writer(tmp_path)
+    path = tmp_path / METRICS
+    for n in range(1, 71):
+        w.append(0.01 * (n - 1), _small(n - 1.0))
+        if n in (1, 2, 63, 64, 65, 70):
+            _assert_rows(read_metrics(path), n)
+            ds = xr.open_zarr(path, consolidated=True, zarr_format=3)
+            assert ds.sizes["time"] == n and not ds.attrs["complete"]
+            np.testing.assert_array_equal(ds["surface_height"].values[:, 1], np.arange(n))
+    w.close()
+    _assert_rows(read_metrics(path), 70)
+
+
+def test_an_append_replaces_the_chunk_file_instead_of_writing_into_it(tmp_path):
+    """What lets a reader read a chunk while the writer rewrites it: each write is a new
+    file renamed over the old (zarr >= 3.1.3), so a reader holding the old one reads it
+    whole. (An in-place rewrite would keep the inode.)"""
+    w = _small_writer(tmp_path)
+    w.append(0.0, _small(0.0))
+    chunk = tmp_path / METRICS / "distribution" / "c" / "0" / "0" / "0"
+    before = chunk.read_bytes()
+    inode = chunk.stat().st_ino
+    with chunk.open("rb") as old:
+        w.append(0.01, _small(1.0))
+        assert chunk.stat().st_ino != inode
+        assert old.read() == before
+    w.close()
+
+
+def test_a_reader_beside_the_writing_process_sees_only_whole_rows(tmp_path):
+    """A writer process appends 150 rows while this one reads the store as fast as it
+    can: every read holds rows 0 .. n-1, each whole. (A sharded store failed this: a shard
+    is read in two reads, its index and then the chunk's bytes, and an append replacing
+    the file between them gave zstd the wrong bytes.)"""
+    code = textwrap.dedent(f"""
+        import sys
+        sys.path.insert(0, {str(Path(__file__).parent)!r})
+        from test_metrics import _small, _small_writer
+        with _small_writer({str(tmp_path)!r}) as w:
+            for k in range(150):
+                w.append(0.01 * k, _small(float(k)))
+    """)
+    proc = subprocess.Popen([sys.executable, "-c", code], stderr=subprocess.PIPE, text=True)
+    path, seen = tmp_path / METRICS, set()
+    try:
+        while proc.poll() is None:
+            try:
+                data = read_metrics(path)
+            except FileNotFoundError:          # not renamed into place yet
+                continue
+            n = data["time"].size
+            _assert_rows(data, n)
+            seen.add(n)
+    finally:
+        _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 0, err
+    _assert_rows(read_metrics(path), 150)
+    assert len(seen) > 3, sorted(seen)       # the reads did overlap the appends
+
+
+def test_a_store_of_the_old_layout_reads_and_resumes(tmp_path, monkeypatch):
+    """A store written before the sharding — one time per chunk, a file per row and array
+    — reads as before, and a resumed run appends to it in its own layout."""
+    from solver.io import metrics
+
+    monkeypatch.setattr(metrics, "TIME_CHUNK", 1)
+    with _small_writer(tmp_path) as w:
+        for k in range(5):
+            w.append(0.01 * k, _small(float(k)))
+    monkeypatch.undo()
+    path = tmp_path / METRICS
+    assert (path / "distribution" / "c" / "4" / "0" / "0").is_file()   # the old layout
+    _assert_rows(read_metrics(path), 5)
+    assert open_metrics(path).sizes["time"] == 5
+    w = MetricsWriter.resume(tmp_path, 3)
+    for k in range(3, 7):
+        w.append(0.01 * k, _small(float(k)))
+    w.close()
+    _assert_rows(read_metrics(path), 7)
+    assert (path / "distribution" / "c" / "6" / "0" / "0").is_file()
+
+
+def test_resume_removes_what_a_killed_writer_left_half_written(tmp_path):
+    """A writer killed inside a write leaves zarr's temporary file: resume removes it
+    (the file quota), and the store reads as before."""
+    with _small_writer(tmp_path) as w:
+        for k in range(3):
+            w.append(0.01 * k, _small(float(k)))
+    left = tmp_path / METRICS / "distribution" / "c" / "0" / "0" / "0.deadbeef.partial"
+    left.write_bytes(b"half a shard")
+    w = MetricsWriter.resume(tmp_path, 2)
+    assert not left.exists()
+    w.append(0.02, _small(2.0))
+    w.close()
+    _assert_rows(read_metrics(tmp_path / METRICS), 3)
