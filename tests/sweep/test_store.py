@@ -70,7 +70,7 @@ def test_a_list_of_points_has_one_dimension_and_its_fields_as_coordinates(tmp_pa
     assert list(ds["case_id"].values) == [c.case_id for c in sweep.cases]
 
 
-def test_a_case_lands_in_its_own_chunk_exactly(tmp_path):
+def test_a_case_lands_exactly_and_leaves_the_others_untouched(tmp_path):
     sweep = load_sweep(write_sweep(tmp_path, POINTS))
     out = tmp_path / "out"
     create_store(out, sweep)
@@ -89,8 +89,58 @@ def test_a_case_lands_in_its_own_chunk_exactly(tmp_path):
     assert float(row["wall_s"]) == 1.5 and str(row["host"].values) == "h"
     assert list(ds["state"].values) == ["pending", "finished", "failed"]
     assert str(ds["reason"].values[2]) == "it blew up"
-    for other in (0, 2):   # the neighbours' chunks are untouched
+    for other in (0, 2):   # the neighbours, in the same chunk, are untouched
         assert np.isnan(ds["segregation_index"].values[other])
+
+
+def test_a_sweep_store_of_120_cases_holds_one_data_file_per_array(tmp_path):
+    """A store's file count does not grow with its cases (HPC file quotas): 12 x 10 cases,
+    every one written (finished, failed, with its metrics), give at most 50 files, one
+    metadata and one data file per array, and each case reads back in its place."""
+    u0 = [round(0.05 + 0.025 * k, 3) for k in range(12)]
+    friction = [round(0.1 + 0.05 * k, 2) for k in range(10)]
+    sweep = load_sweep(write_sweep(tmp_path, f"""
+[sweep]
+name = "many"
+base = "base.toml"
+
+[[axis]]
+field = "drive.u0"
+values = {u0}
+
+[[axis]]
+field = "contact.friction"
+values = {friction}
+"""))
+    assert len(sweep.cases) == 120
+    out = tmp_path / "out"
+    create_store(out, sweep)
+    store, rows = _case_store(tmp_path / "case", sweep.cases[0].spec,
+                              np.random.default_rng(3))
+    for k, case in enumerate(sweep.cases):
+        if k % 7 == 3:
+            write_case(out, case, {"state": "failed", "reason": f"case {k}"}, None)
+        else:
+            write_case(out, case, {"state": "finished", "host": "h", "run_wall_s": k},
+                       store)
+    files = [p for p in (out / "sweep.zarr").rglob("*") if p.is_file()]
+    arrays = [p for p in files if p.name == "zarr.json" and p.parent != out / "sweep.zarr"]
+    assert len(files) == 2 * len(arrays) + 1, sorted(map(str, files))
+    assert len(files) <= 50, len(files)
+    ds = open_sweep(out).load()
+    assert ds["segregation_index"].shape == (12, 10)
+    wall = ds["wall_s"].values.ravel()
+    state = ds["state"].values.ravel()
+    for k in range(120):
+        if k % 7 == 3:
+            assert state[k] == "failed" and np.isnan(wall[k])
+            assert ds["reason"].values.ravel()[k] == f"case {k}"
+        else:
+            assert state[k] == "finished" and wall[k] == k
+    last = ds["distribution"].values.reshape(120, *rows[-1]["distribution"].shape)
+    np.testing.assert_array_equal(last[0], rows[-1]["distribution"])
+    np.testing.assert_array_equal(last[119], rows[-1]["distribution"])
+    assert np.isnan(last[3]).all()
 
 
 def test_a_store_of_another_layout_is_refused(tmp_path):
