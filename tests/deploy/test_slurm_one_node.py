@@ -356,6 +356,11 @@ def test_a_two_by_two_sweep_through_sweep_sbatch(slurm, tmp_path):
     assert all(j["NumCPUs"] == "1" and j["NodeList"] == slurm.node for j in workers)
     worker_logs = list((work / "slurm-logs" / driver).glob("segsim-worker-*.err"))
     assert any("Registered to:" in f.read_text() for f in worker_logs), worker_logs
+    # and it was a one-node job, whose cases start their ranks with Hydra's fork launcher
+    script = tmp_path / "worker.sbatch"
+    slurm.run("scontrol", "write", "batch_script", workers[0]["JobId"], str(script))
+    fork = ROOT / "deploy" / "slurm" / "mpiexec-fork.sh"
+    assert f"export SEGSIM_MPIEXEC={fork}\n" in script.read_text(), script.read_text()
 
     sweep = load_sweep(work / "sweep.toml")
     ds = open_sweep(out).load()
