@@ -1,6 +1,7 @@
-"""deploy/: static checks of what is not run here (Slurm, Kubernetes; docs/deploy.md says
-so): every shell script parses, every Python file compiles, the manifests parse and agree
-with each other, and the Slurm worker layout retires before the walltime."""
+"""deploy/: static checks, which run without Slurm or Kubernetes (docs/deploy.md; a real
+one-node Slurm is test_slurm_one_node.py, -m slow): every shell script parses, every
+Python file compiles, the manifests parse and agree with each other, and the Slurm worker
+layout retires before the walltime."""
 
 from __future__ import annotations
 

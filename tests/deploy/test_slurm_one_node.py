@@ -7,7 +7,9 @@ the tiny case, and the sweep's store read back.
 Skipped unless ``munged``, ``slurmctld`` and ``slurmd`` are on PATH or in /usr/sbin (Debian:
 ``apt-get install slurm-wlm munge``), this process is root (the daemons run as root:
 ``SlurmUser=root``) and dask-jobqueue is installed; ``-m slow``, so CI's ``-m "not slow"``
-never runs it. The skip logic itself is tested without Slurm (the first test).
+never runs it. The skip logic itself is tested without Slurm (the first test). On the
+project's 2 cores, shared with other jobs, it took 56-108 s with numba's cache warm and
+226 s with it cold (docs/deploy.md).
 
 Nothing here touches a system Slurm or munge: the daemons get their own config, ports,
 state, spool and munge socket, and a munge key generated for the test. (Debian's
