@@ -1,6 +1,6 @@
 """The reference case end to end; prints one JSON object.
 
-    .venv/bin/python benchmarks/case.py [--ranks 2] [--periods 5.6] [--keep DIR]
+    .venv/bin/python benchmarks/case.py [--ranks 2] [--periods 5.6] [--keep DIR] [--cold]
 
 Runs ``segsim run oscillating_pipe`` (the shipped reference case, ``--set
 run.periods=...``) as a user would — a real ``mpiexec`` on ``--ranks`` ranks, the
@@ -12,12 +12,18 @@ model, the first outputs), ``phase_s`` (seconds by phase,
 the largest over the ranks: liquid, dem, coupling, communication — inside the phases in
 the co-located layout, so 0 here — and output), ``loop_s``, ``steps``, ``periods``, the
 final segregation index and the bed source.
+
+``--cold`` measures what a newcomer's first run costs: the same command with an empty
+numba cache (``NUMBA_CACHE_DIR``) and an empty bed cache (``SEGSIM_CACHE``), both in a
+scratch directory removed afterwards, so every kernel is compiled and the bed settled
+anew; the caches of the checkout are neither read nor touched.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
 import re
 import subprocess
 import sys
@@ -31,6 +37,8 @@ def main() -> None:
     ap.add_argument("--ranks", type=int, default=2)
     ap.add_argument("--periods", type=float, default=5.6)
     ap.add_argument("--keep", default=None, help="write the run here instead of a temp dir")
+    ap.add_argument("--cold", action="store_true",
+                    help="empty numba and bed caches (a first run on a fresh checkout)")
     args = ap.parse_args()
     from solver.io.metrics import read_metrics
     from solver.io.rundir import RunDirectory
@@ -39,8 +47,12 @@ def main() -> None:
         out = Path(args.keep) if args.keep else Path(tmp) / "run"
         cmd = [sys.executable, "-m", "solver.cli", "run", "oscillating_pipe", "--out", str(out),
                "--ranks", str(args.ranks), "--set", f"run.periods={args.periods}"]
+        env = dict(os.environ)
+        if args.cold:   # the ranks inherit the environment through mpiexec
+            env["NUMBA_CACHE_DIR"] = str(Path(tmp) / "numba-cache")
+            env["SEGSIM_CACHE"] = str(Path(tmp) / "segsim-cache")
         t0 = time.perf_counter()
-        proc = subprocess.run(cmd, capture_output=True, text=True)
+        proc = subprocess.run(cmd, capture_output=True, text=True, env=env)
         wall = time.perf_counter() - t0
         if proc.returncode != 0:
             raise SystemExit(f"the reference case failed ({proc.returncode}):\n"
@@ -57,6 +69,7 @@ def main() -> None:
         phase["output"] = phase.get("output", 0.0) + figures_s
         print(json.dumps({
             "benchmark": "case", "case": "oscillating_pipe", "ranks": args.ranks,
+            "cold": args.cold,
             "layout": "colocated", "wall_s": wall,
             "setup_s": summary["wall_time_s"] - summary["loop_time_s"],
             "figures_s": figures_s,

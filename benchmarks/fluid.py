@@ -1,6 +1,6 @@
 """Benchmark of the liquid phase; prints one JSON object.
 
-    .venv/bin/python benchmarks/fluid.py [--steps 10] [--quick]
+    .venv/bin/python benchmarks/fluid.py [--steps 10] [--quick] [--grid benchmark|reference]
 
 - ``us_per_cell_step``: wall time per grid node per step [us] on the reference pipe grid
   (``solver.grid.pipe.make_pipe`` defaults, N_AXIAL x N_CROSS x N_CROSS cells, i.e.
@@ -15,6 +15,11 @@
 - ``pressure_iterations_nonmatching``: the same two resolutions' iterations on a pipe of
   two grid blocks with different sections (16 and 24 cells, then 32 and 48; one rank
   each; blob Phi, random right-hand side; ``mpi_check --interface-check``).
+
+``--grid reference`` times the same k-epsilon steps on the reference case's coupling grid
+instead (``solver/cases/oscillating_pipe.toml``: 16 axial x 16 section cells, a 2.25 mm
+first cell, 4,624 nodes, dt = 0.9 ms): ``ms_per_step_1_rank`` and ``ms_per_step_2_ranks``
+beside ``us_per_cell_step``, without the pressure-iteration parts.
 """
 
 from __future__ import annotations
@@ -59,11 +64,46 @@ def pressure_iterations(n_cross: int, n_axial: int, steps: int) -> float:
     return float(np.mean(its))
 
 
+def timed_steps(n_cross: int, n_axial: int, steps: int, dt: float,
+                first_cell: float | None = None) -> dict[int, dict]:
+    """The mpi fluid bench's timings of k-epsilon steps on 1 and 2 ranks."""
+    from solver.parallel.launch import run_mpi
+
+    timings = {}
+    extra = [] if first_cell is None else ["--first-cell", str(first_cell)]
+    with tempfile.TemporaryDirectory() as tmp:
+        for ranks in (1, 2):
+            out = Path(tmp) / f"b{ranks}.json"
+            run_mpi(["solver.validation.mpi.fluid", str(out), "--bench", "--steps", str(steps),
+                     "--n-cross", str(n_cross), "--n-axial", str(n_axial), "--dt", str(dt),
+                     "--turbulence", "k-epsilon", *extra], ranks, threads_per_rank=1,
+                    timeout=3600)
+            timings[ranks] = json.loads(out.read_text())
+    return timings
+
+
+def reference_grid(steps: int) -> int:
+    """``--grid reference``: the k-epsilon step on the reference case's coupling grid."""
+    n_cross, n_axial, first_cell, dt = 16, 16, 0.00225, 9e-4
+    timings = timed_steps(n_cross, n_axial, max(steps, 50), dt, first_cell)
+    print(json.dumps({
+        "grid": {"name": "reference", "n_axial": n_axial, "n_cross": n_cross,
+                 "first_cell_m": first_cell, "nodes": timings[1]["nodes"]},
+        "turbulence": "k-epsilon", "dt_s": dt, "steps": timings[1]["steps"],
+        "us_per_cell_step": timings[1]["us_per_node_step"],
+        "ms_per_step_1_rank": 1e3 * timings[1]["wall_s"] / timings[1]["steps"],
+        "ms_per_step_2_ranks": 1e3 * timings[2]["wall_s"] / timings[2]["steps"]}))
+    return 0
+
+
 def main() -> int:
     ap = argparse.ArgumentParser()
     ap.add_argument("--steps", type=int, default=10)
     ap.add_argument("--quick", action="store_true", help="smaller grids (smoke test)")
+    ap.add_argument("--grid", choices=("benchmark", "reference"), default="benchmark")
     a = ap.parse_args()
+    if a.grid == "reference":
+        return reference_grid(a.steps)
     from solver.grid.pipe import N_AXIAL, N_CROSS
     from solver.parallel.launch import run_mpi
 
@@ -72,14 +112,7 @@ def main() -> int:
     res: dict = {"grid": {"n_axial": n_axial, "n_cross": n_cross,
                           "nodes": n_axial * (n_cross + 1) ** 2},
                  "turbulence": "k-epsilon", "dt_s": 1e-3, "steps": a.steps}
-    timings = {}
-    with tempfile.TemporaryDirectory() as tmp:
-        for ranks in (1, 2):
-            out = Path(tmp) / f"b{ranks}.json"
-            run_mpi(["solver.validation.mpi.fluid", str(out), "--bench", "--steps", str(a.steps),
-                     "--n-cross", str(n_cross), "--n-axial", str(n_axial),
-                     "--turbulence", "k-epsilon"], ranks, threads_per_rank=1, timeout=3600)
-            timings[ranks] = json.loads(out.read_text())
+    timings = timed_steps(n_cross, n_axial, a.steps, 1e-3)
     res["us_per_cell_step"] = timings[1]["us_per_node_step"]
     res["wall_s_per_step_1_rank"] = timings[1]["wall_s"] / a.steps
     res["wall_s_per_step_2_ranks"] = timings[2]["wall_s"] / a.steps

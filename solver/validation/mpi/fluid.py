@@ -232,12 +232,13 @@ def interface_check(comm, n_cross: tuple[int, ...], n_axial: int) -> dict | None
 
 
 def bench(n_cross: int, n_axial: int, steps: int, warmup: int, turbulence: str,
-          dt: float, comm=None) -> dict | None:
+          dt: float, comm=None, first_cell: float | None = None) -> dict | None:
     """Time ``steps`` steps of the reference oscillating pipe flow (after ``warmup``).
 
     Reference pipe grid of the grid package (``make_pipe`` defaults for the wall
-    clustering), water, F(t) = U0 omega cos(omega t) with U0 = 0.15 m/s, T = 0.18 s
-    (docs/model.md §5), Phi = 1. Returns timings on rank 0 / serially.
+    clustering, or a first cell of ``first_cell`` m), water, F(t) = U0 omega cos(omega t)
+    with U0 = 0.15 m/s, T = 0.18 s (docs/model.md §5), Phi = 1.
+    Returns timings on rank 0 / serially.
     """
     import time
 
@@ -245,7 +246,8 @@ def bench(n_cross: int, n_axial: int, steps: int, warmup: int, turbulence: str,
     from solver.parallel.halo import MPIAxialExchange, PeriodicExchange
 
     halo = 3
-    pg = make_pipe(n_axial=n_axial, n_cross=n_cross)
+    pg = (make_pipe(n_axial=n_axial, n_cross=n_cross) if first_cell is None
+          else make_pipe(n_axial=n_axial, n_cross=n_cross, first_cell=first_cell))
     ex = PeriodicExchange(n_axial, halo) if comm is None else MPIAxialExchange(comm, n_axial,
                                                                                halo)
     grid = from_periodic_grid(pg, halo, ex.i_offset, ex.ni)
@@ -344,13 +346,16 @@ def main(argv: list[str] | None = None) -> int:
                     help="time the steps instead; OUT is then a JSON file")
     ap.add_argument("--warmup", type=int, default=3)
     ap.add_argument("--dt", type=float, default=1e-3)
+    ap.add_argument("--first-cell", type=float, default=None,
+                    help="--bench: the wall's first cell [m] (default make_pipe's)")
     a = ap.parse_args(argv)
     from solver.parallel.halo import world_comm
 
     if a.bench:
         import json
 
-        res = bench(a.n_cross, a.n_axial, a.steps, a.warmup, a.turbulence, a.dt, world_comm())
+        res = bench(a.n_cross, a.n_axial, a.steps, a.warmup, a.turbulence, a.dt, world_comm(),
+                    a.first_cell)
         if res is not None:
             with open(a.out, "w") as fh:
                 json.dump(res, fh)
