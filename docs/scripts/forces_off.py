@@ -38,7 +38,7 @@ def summarise(out: Path) -> dict:
             "mean_height_change_mm": (heights[-1] - heights[0]).round(3).tolist(),
             "L_seen_from_above": [float(m["visible_fraction"][0][1]),
                                   float(m["visible_fraction"][-1][1])],
-            "peak_shields_S": float(np.nanmax(m["shields_number"][:, 0])),
+            "peak_shields_S": float(np.nanmax(np.abs(m["shields_number"][:, 0]))),
             "peak_base_velocity_m_s": float(np.nanmax(np.abs(m["bed_base_velocity"])))}
 
 

@@ -20,10 +20,10 @@ the smaller to the larger species (2 and 3 mm), i.e. 4 laws × the mix's range o
 outside it is a model whose bed is rougher or smoother than any flat bed of these grains
 in the data the laws were fitted to.
 
-The grid: n_cross 16 (first cell 2.25 mm) with the kernel bandwidth b = 4 mm, not the
-reference case's n_cross 12 and b = 6 mm, over which the held bed reads 1.5–1.6 × Swart:
-b = 6 mm smears the bed's top over 12 mm, deeper than the wave boundary layer
-(docs/validation-bed.md, where the convergence in b and in the grid is measured).
+The grid: n_cross 16 (first cell 2.25 mm) with the kernel bandwidth b = 4 mm, which the
+reference case now runs too, not its earlier n_cross 12 and b = 6 mm, over which the held
+bed reads 1.5–1.6 × Swart: b = 6 mm smears the bed's top over 12 mm, deeper than the wave
+boundary layer (docs/validation-bed.md, where the convergence in b and in the grid is measured).
 """
 
 from __future__ import annotations

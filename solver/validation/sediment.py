@@ -17,7 +17,10 @@ Sources (in the order of the functions):
   implicit law 1/(4√f_w) + log10(1/(4√f_w)) = −0.08 + log10(A/k_s), with the same cap.
 - Nielsen, P. (1992). Coastal Bottom Boundary Layers and Sediment Transport. World
   Scientific, Advanced Series on Ocean Engineering 4: f_w = exp(5.5 (A/k_s)^−0.2 − 6.3),
-  fitted to rough-bed measurements (his recommended k_s of a flat bed: 2.5 d).
+  fitted to rough-bed measurements (his recommended k_s of a flat bed: 2.5 d); and the
+  grain-roughness Shields number θ_2.5 (f_w at k_s = 2.5 d) above about 1 of sheet flow,
+  where the ripples are washed out and the bed's top moves as a layer
+  (:func:`sheet_flow_velocity`).
 - Soulsby, R.L. (1997). Dynamics of Marine Sands. Thomas Telford, eq. 62a: f_w = 1.39
   (A/z0)^−0.52 with z0 = k_s/30, a fit to the same body of data.
 - Soulsby, R.L. & Whitehouse, R.J.S. (1997). Threshold of sediment motion in coastal
@@ -58,6 +61,9 @@ WONG_PARKER = (3.97, 0.0495, 1.5)
 
 #: The critical Sleath number for plug formation as usually quoted from Sleath (1999).
 SLEATH_PLUG = 0.3
+#: Nielsen's (1992) grain-roughness Shields number θ_2.5 above which the bed is in sheet
+#: flow (ripples washed out); the reference case's drive amplitude is set by it.
+NIELSEN_SHEET_FLOW = 1.0
 
 
 # ----------------------------------------------------------------- oscillatory flow
@@ -119,6 +125,42 @@ def nielsen_friction_factor(amplitude: ArrayLike, roughness: ArrayLike) -> np.nd
     """
     r = np.asarray(amplitude, dtype=np.float64) / np.asarray(roughness, dtype=np.float64)
     return np.minimum(np.exp(5.5 * r**-0.2 - 6.3), FRICTION_CAP)
+
+
+def nielsen_grain_shields(u0: ArrayLike, period: float, diameter: float, s: float,
+                          g: float) -> np.ndarray:
+    """Nielsen's (1992) grain-roughness Shields number θ_2.5 of an oscillating flow.
+
+    θ_2.5 = ½ f_2.5 U0² / ((s − 1) g d) with f_2.5 Nielsen's friction factor at
+    k_s = 2.5 d (:func:`nielsen_friction_factor`) and A = U0 T/(2π).
+
+    Parameters
+    ----------
+    u0 : m/s
+        Velocity amplitude.
+    period : float, s
+    diameter : float, m
+    s : float
+        Specific gravity ρs/ρf.
+    g : float, m/s²
+
+    Returns
+    -------
+    float64 array of ``u0``'s shape, dimensionless
+    """
+    u0 = np.asarray(u0, dtype=np.float64)
+    f = nielsen_friction_factor(orbital_amplitude(u0, period), 2.5 * diameter)
+    return 0.5 * f * u0**2 / ((s - 1.0) * g * diameter)
+
+
+def sheet_flow_velocity(period: float, diameter: float, s: float, g: float,
+                        theta: float = NIELSEN_SHEET_FLOW) -> float:
+    """The velocity amplitude U0 (m/s) at which :func:`nielsen_grain_shields` reaches
+    ``theta`` (by default Nielsen's sheet-flow onset, θ_2.5 = 1) for grains of ``diameter``
+    (m); θ_2.5 rises monotonically with U0, so the root is unique."""
+    return float(brentq(
+        lambda u: float(nielsen_grain_shields(u, period, diameter, s, g)) - theta,
+        1e-4, 100.0, xtol=1e-10))
 
 
 def soulsby_friction_factor(amplitude: ArrayLike, roughness: ArrayLike) -> np.ndarray:

@@ -170,3 +170,29 @@ def test_the_four_rough_bed_laws_agree_within_a_quarter_above_a_over_ks_3():
         assert np.all(np.abs(law(r, 1.0) / swart - 1.0) < 0.25), law.__name__
         assert np.all(np.diff(law(r, 1.0)) < 0), law.__name__
     assert sd.soulsby_friction_factor(1.6, 1.0) / sd.swart_friction_factor(1.6, 1.0) < 0.7
+
+
+def test_nielsen_grain_shields_is_half_f25_u0_squared_over_the_submerged_weight():
+    """θ_2.5 by hand at U0 = 0.5 m/s, T = 0.18 s, d = 3 mm, s = 2: A = 14.32 mm,
+    A/k_s = 1.910, f_2.5 = exp(5.5 × 1.910^−0.2 − 6.3) = exp(−1.466) = 0.2309,
+    θ = ½ × 0.2309 × 0.25 / (9.81 × 0.003) = 0.979 (to the 3 digits of the hand sums)."""
+    theta = float(sd.nielsen_grain_shields(0.5, 0.18, 0.003, 2.0, 9.81))
+    assert theta == pytest.approx(0.979, rel=1e-3)
+    u = sd.sheet_flow_velocity(0.18, 0.003, 2.0, 9.81)
+    theta_at_u = float(sd.nielsen_grain_shields(u, 0.18, 0.003, 2.0, 9.81))
+    assert theta_at_u == pytest.approx(1.0, abs=1e-9)
+
+
+def test_the_reference_amplitude_is_the_sheet_flow_onset_of_its_larger_grains():
+    """The shipped case's U0 is not chosen from its result: it is the amplitude at which
+    the coarser species reaches Nielsen's sheet-flow θ_2.5 = 1 (docs/reference-case.md,
+    "The drive amplitude"), to the 0.01 m/s it is written with."""
+    from importlib import resources
+
+    from solver.cases.schema import load_case
+
+    spec = load_case(resources.files("solver.cases") / "oscillating_pipe.toml")
+    coarse = max(spec.species, key=lambda sp: sp.diameter)
+    u = sd.sheet_flow_velocity(spec.drive.period, coarse.diameter,
+                               coarse.density / spec.liquid.density, ref.GRAVITY)
+    assert spec.drive.u0 == pytest.approx(round(u, 2), abs=1e-12)
