@@ -240,6 +240,10 @@ class CouplingSection(_Section):
         False, description="the grains see the k-epsilon liquid's velocity fluctuation "
                            "beside its mean: a random walk of variance 2k/3 per component "
                            "and Lagrangian time 0.15 k/ε, seeded by run.seed")
+    implicit_drag: bool = Field(
+        False, description="the liquid takes the grains' drag locally (the trilinear "
+                           "weights the grains sample it with) and implicitly: damps the "
+                           "liquid's node-to-node modes inside a bed")
     min_liquid_fraction: Annotated[float, Field(gt=0.0, lt=1.0, allow_inf_nan=False)] = Field(
         0.3, description="floor Φ_min of the liquid fraction")
     two_way: bool = Field(True, description="false: the liquid does not feel the particles")
@@ -535,6 +539,9 @@ def check_case(spec: CaseSpec, ranks: int | None = None) -> list[tuple[str, str]
             if getattr(spec.coupling, field):
                 problems.append((f"coupling.{field}", "needs a turbulent liquid "
                                  f"(liquid.turbulence = \"k-epsilon\"): {why}"))
+    if spec.coupling is not None and spec.coupling.implicit_drag and concurrent:
+        problems.append(("coupling.implicit_drag", "needs coupling.layout = \"colocated\": "
+                         "the concurrent layout passes the liquid the reaction alone"))
     if spec.case.kind == "dem-settling":
         for name in ("liquid", "drive", "coupling", "bed"):
             if getattr(spec, name) is not None:
@@ -1193,4 +1200,4 @@ def to_coupling(spec: CaseSpec):
                           turbulence_pore_diameter=sauter_diameter(spec)
                           if c.turbulence_pore_limit else 0.0,
                           turbulent_dispersion=c.turbulent_dispersion,
-                          dispersion_seed=spec.run.seed)
+                          implicit_drag=c.implicit_drag, dispersion_seed=spec.run.seed)

@@ -49,6 +49,14 @@ class CouplingConfig:
     turbulent_dispersion : the grains see the liquid's velocity fluctuation u′ beside its
         mean (``solver.coupling.dispersion``; k–ε liquids only): the drag and lifts act on
         u_f + u′ − v.
+    implicit_drag : the liquid takes the grains' drag locally and implicitly: R = R_rest −
+        K u_f^{n+1} + Σ φ_i c_i (v_i − u′_i)/V, K = Σ φ_i c_i / V, with φ_i the trilinear
+        weights each grain samples u_f with and c_i its drag coefficient (kg/s)
+        (``sides.ParticleSide.scatter_drag``); the rest of the reaction (lifts, added
+        mass) is spread by the kernel as before. The liquid then loses what the grains
+        gain (Σ V K u = Σ c_i u_f(x_i), up to the one-step lag), and its node-to-node
+        modes inside a bed, which a kernel-smoothed reaction cannot see, are damped at
+        K/ρf.
     dispersion_lifetime : C_L of the fluctuation's Lagrangian time T_L = C_L k/ε.
     dispersion_seed : the seed of the fluctuations' counter-based generator.
     """
@@ -70,6 +78,7 @@ class CouplingConfig:
     turbulence_damping_diameter: float = 0.0
     turbulence_pore_diameter: float = 0.0
     turbulent_dispersion: bool = False
+    implicit_drag: bool = False
     dispersion_lifetime: float = LIFETIME_CONSTANT
     dispersion_seed: int = 0
 

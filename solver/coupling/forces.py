@@ -118,6 +118,17 @@ def fluid_forces(slip: np.ndarray, vorticity: np.ndarray, spin: np.ndarray,
 
 
 @njit(cache=True)
+def drag_coefficients(slip: np.ndarray, liquid_fraction: np.ndarray, diameter: np.ndarray,
+                      rho_f: float, mu: float, out: np.ndarray) -> None:
+    """Every particle's drag coefficient c = |F_drag| / |u_r| (kg/s), ``out`` (n,): the
+    :func:`drag_factor` of its slip ``slip`` (n, 3) m/s, Φ and d (n,) as
+    :func:`fluid_forces` takes them."""
+    for i in range(slip.shape[0]):
+        s = math.sqrt(slip[i, 0] ** 2 + slip[i, 1] ** 2 + slip[i, 2] ** 2)
+        out[i] = drag_factor(liquid_fraction[i], diameter[i], rho_f, mu, s)
+
+
+@njit(cache=True)
 def fluctuation_damping_rate(liquid_fraction: np.ndarray, speed: np.ndarray, d: float,
                              rho_f: float, mu: float, out: np.ndarray) -> None:
     """The rate D = 2 β / (ρf Φ) (1/s) at which grains at rest drain the liquid's turbulent

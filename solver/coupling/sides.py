@@ -22,7 +22,12 @@ import numpy as np
 from solver.coupling.config import LAGGED, TIME_COUPLINGS
 from solver.coupling.deposition import Deposition
 from solver.coupling.dispersion import advance_fluctuation
-from solver.coupling.forces import fluctuation_damping_rate, fluid_forces, pore_length_scale
+from solver.coupling.forces import (
+    drag_coefficients,
+    fluctuation_damping_rate,
+    fluid_forces,
+    pore_length_scale,
+)
 from solver.coupling.sampling import (
     DISSIPATION,
     LIQUID_FRACTION,
@@ -90,6 +95,8 @@ class ParticleSide:
         self.timers = timers
         self.locator = ParticleLocator(grid, block.i_offset, block.ni, block.halo)
         self.deposition = Deposition(grid, block, exchange, config.bandwidth)
+        self.exchange = exchange
+        self.locator_shape = block.shape
         diam = np.array([s.diameter for s in particles.species])
         self.diameter_s = diam
         self.volume_s = np.pi / 6.0 * diam**3
@@ -157,6 +164,8 @@ class ParticleSide:
         held = t_start + 0.5 * dem.dt < cfg.hold_until
         p, n, _ = self._rows()
         p.coupling_reaction[:n] = 0.0
+        p.drag_coefficient[:n] = 0.0
+        p.drag_momentum[:n] = 0.0
         for c in range(cfg.force_updates):
             ta = clock()
             self._set_forces(level_a, level_b, float(weights[c]), t_start + (c + 0.5) * tau,
@@ -179,8 +188,35 @@ class ParticleSide:
         ta = clock()
         p, n, _ = self._rows()
         solid, source = self._deposit(p.coupling_reaction[:n])
+        if cfg.implicit_drag:
+            source = np.concatenate([source, self.scatter_drag()])
         self.timers["coupling"] += clock() - ta
         return solid, source
+
+    def scatter_drag(self) -> np.ndarray:
+        """(4, ni, nj, nk): Σ φ c (kg/s) and Σ φ c (v − u′) (N) of the owned particles'
+        interval means, φ the trilinear weights their liquid velocity is sampled with, so
+        that the liquid's −K u (LiquidSide) is the grains' drag Σ c u_f(x_i) exactly;
+        c (v − u′) on wall nodes folded onto the interior, c there dropped (it multiplies
+        the wall's zero velocity) (collective)."""
+        from solver.coupling.deposition import fold_walls
+        from solver.grid.locate import scatter_trilinear
+
+        p, n, _ = self._rows()
+        cells, xi = self._locate()
+        values = np.concatenate([p.drag_coefficient[:n, None], p.drag_momentum[:n]], axis=1)
+        shape = self.locator_shape
+        out = np.zeros(shape + (4,))
+        scatter_trilinear(np.ascontiguousarray(values), self.locator.local_cells(cells),
+                          np.ascontiguousarray(xi), out)
+        out = np.ascontiguousarray(np.moveaxis(out, -1, 0))
+        self.exchange.accumulate(out)
+        h = self.exchange.halo
+        owned = np.ascontiguousarray(out[:, h:h + self.exchange.ni])
+        fold_walls(owned[1:])
+        owned[0, :, 0, :] = owned[0, :, -1, :] = 0.0
+        owned[0, :, :, 0] = owned[0, :, :, -1] = 0.0
+        return owned
 
     def _set_forces(self, level_a: np.ndarray, level_b: np.ndarray, s: float,
                     t: float, tau: float) -> None:
@@ -211,6 +247,20 @@ class ParticleSide:
                      np.ascontiguousarray(p.omega_c[:n]), np.ascontiguousarray(phi),
                      self.diameter_s[species], rho, mu, interaction, torque, cfg.drag,
                      cfg.saffman, cfg.magnus, cfg.torque)
+        if cfg.implicit_drag and cfg.drag:
+            # the liquid takes the drag c (u_f + u′ − v) at its nodes, locally and
+            # implicitly (LiquidSide: −K u^{n+1} + Σ φ c (v − u′)), not in the reaction:
+            # after the chunk the reaction loses all the grain felt, so the drag is given
+            # back here beforehand
+            coefficient = np.empty(n)
+            drag_coefficients(slip, np.ascontiguousarray(phi), self.diameter_s[species],
+                              rho, mu, coefficient)
+            share = 1.0 / cfg.force_updates
+            p.drag_coefficient[:n] += share * coefficient
+            p.drag_momentum[:n] += share * coefficient[:, None] * (
+                p.vel_c[:n] - p.turbulent_velocity[:n] if cfg.turbulent_dispersion
+                else p.vel_c[:n])
+            p.coupling_reaction[:n] += share * coefficient[:, None] * slip
         added = np.zeros((n, 3))
         if cfg.added_mass:     # explicit part C_A ρf V_p Du_f/Dt; dv/dt is in the mass
             added = self.added_mass_s[species, None] * f[:, MATERIAL_DERIVATIVE]
@@ -299,8 +349,10 @@ class LiquidSide:
 
         ``solid_volume`` (ni, nj, nk), m³, the deposited solid at the end of an interval,
         and ``source_mean`` (3, ni, nj, nk), N, the reaction averaged over it, both from
-        :meth:`ParticleSide.run_interval`. Returns the stacked node fields
-        (NI, nj, nk, N_FIELDS) at the new level.
+        :meth:`ParticleSide.run_interval`; with ``coupling.implicit_drag`` four more
+        components (:meth:`ParticleSide.scatter_drag`): the drag coefficients K V (kg/s)
+        the liquid takes implicitly and the drag's explicit part (N).
+        Returns the stacked node fields (NI, nj, nk, N_FIELDS) at the new level.
         """
         t0 = time.perf_counter()
         liquid = self.liquid
@@ -308,11 +360,17 @@ class LiquidSide:
         if self.cfg.two_way:
             g = liquid.g
             source = np.zeros((3,) + g.shape)
-            source[:, g.owned] = source_mean / g.volume[g.owned]
+            source[:, g.owned] = source_mean[:3] / g.volume[g.owned]
+            if self.cfg.implicit_drag:
+                drag = np.zeros(g.shape)
+                if source_mean.shape[0] > 3:     # none before the first interval
+                    drag[g.owned] = source_mean[3] / g.volume[g.owned]
+                    source[:, g.owned] += source_mean[4:7] / g.volume[g.owned]
+                liquid.particle_drag = drag      # kg/(m³ s)
             liquid.fill(source)
             liquid.source = source
             self.impulse_to_liquid += self.dt * np.asarray(
-                liquid.ex.sum(source_mean.sum(axis=(1, 2, 3))))
+                liquid.ex.sum(source_mean[:3].sum(axis=(1, 2, 3))))
             liquid.step(self.dt, liquid_fraction_new=self.liquid_fraction(solid_volume))
         else:
             liquid.step(self.dt)
@@ -322,4 +380,4 @@ class LiquidSide:
 
     def pending_impulse(self, source_mean: np.ndarray) -> np.ndarray:
         """(3,) momentum in ``source_mean`` not yet given to the liquid, kg m/s."""
-        return self.liquid.ex.sum(source_mean.sum(axis=(1, 2, 3))) * self.dt
+        return self.liquid.ex.sum(source_mean[:3].sum(axis=(1, 2, 3))) * self.dt

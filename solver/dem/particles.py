@@ -37,6 +37,11 @@ FIELDS: dict[str, tuple[type, tuple[int, ...]]] = {
     "vel_ref": (np.float64, (3,)),
     # the liquid's velocity fluctuation the grain sees (m/s; solver.coupling.dispersion)
     "turbulent_velocity": (np.float64, (3,)),
+    # the grain's drag coefficient c = F_drag / u_r averaged over the interval (kg/s),
+    # which the liquid takes implicitly with coupling.implicit_drag (solver.coupling.sides)
+    "drag_coefficient": (np.float64, ()),
+    # c (v − u′) over the interval (N): the drag's part the liquid takes explicitly
+    "drag_momentum": (np.float64, (3,)),
     "radius": (np.float64, ()),
     "slot_n": (np.float64, (MAX_WALL_SLOTS, 3)),
     "slot_hist": (np.float64, (MAX_WALL_SLOTS, 3)),
@@ -50,10 +55,11 @@ FIELDS: dict[str, tuple[type, tuple[int, ...]]] = {
     "fixed": (np.int64, ()),
 }
 #: Fields a state saved before they existed restores with zeros: set anew before anything
-#: reads them (the coupling sets added_mass_force at every force update), or zero in every
-#: run that could have saved such a state (turbulent_velocity: no dispersion then; fixed:
-#: no grain fixed then).
-RESET_FIELDS = ("added_mass_force", "turbulent_velocity", "fixed")
+#: reads them (the coupling sets added_mass_force at every force update and
+#: drag_coefficient at every interval), or zero in every run that could have saved such a
+#: state (turbulent_velocity: no dispersion then; fixed: no grain fixed then).
+RESET_FIELDS = ("added_mass_force", "turbulent_velocity", "fixed", "drag_coefficient",
+                "drag_momentum")
 SCRATCH_FIELDS = {"force": (3,), "torque": (3,), "pos_ref": (3,)}
 GHOST_FLOAT = ("pos", "vel_c", "omega_c", "radius")
 GHOST_INT = ("species", "gid")

@@ -155,7 +155,9 @@ class FluidSolver:
 
     State (``(NI, nj, nk)`` scalars, ``(3, NI, nj, nk)`` vectors, halos filled):
     ``u`` [m/s], ``p`` [Pa], ``k`` [m^2/s^2], ``eps`` [m^2/s^3], ``liquid_fraction`` Phi,
-    ``source`` R [N/m^3], ``t`` [s], ``flux`` F^{n+1} face volume fluxes [m^3/s].
+    ``source`` R [N/m^3], ``t`` [s], ``flux`` F^{n+1} face volume fluxes [m^3/s];
+    ``particle_drag`` K [kg/(m^3 s)] or None: a drag −K u^{n+1} the particles exert,
+    taken implicitly in the momentum diffusion (set by the coupling each step).
     """
 
     def __init__(self, grid: FluidGrid, exchange: HaloExchange, config: FluidConfig | None = None,
@@ -172,6 +174,7 @@ class FluidSolver:
         self.p = np.zeros(shp)
         self.liquid_fraction = np.ones(shp)
         self.source = np.zeros((3,) + shp)
+        self.particle_drag: np.ndarray | None = None
         c = self.cfg.kepsilon
         self.k = np.full(shp, 1e-8)
         self.eps = np.full(shp, 1e-8)
@@ -290,7 +293,8 @@ class FluidSolver:
           implicit wall drag of :class:`~.wall_functions.WallFunctions`, u** the
           velocity after diffusion), else the viscous flux through the faces to the wall
           nodes, ρ Σ (θ L_w u** + (1 − θ) L_w u*);
-        - ``particles``: Σ V R_x, the momentum source the particles gave this step;
+        - ``particles``: Σ V R_x − ρ Σ c_p u**, the momentum the particles gave this step
+          (c_p their implicit drag, V K / ρ, under ``coupling.implicit_drag``);
         - ``pressure``: −Σ m ∂φ/∂x, the projection's pressure force (p = ρ φ);
         - ``transpose``: ρ Σ T_x, the explicit transpose-gradient stress;
         - ``advection``: Σ m (u* − u^n) / Δt, what the semi-Lagrangian advection, which
@@ -344,7 +348,9 @@ class FluidSolver:
         terms = {
             "drive": rho * float(last["force"][0]) * mvol,
             "wall": wall,
-            "particles": self.vol * last["source"][0],
+            "particles": self.vol * last["source"][0] - (
+                0.0 if last["particle_drag"] is None
+                else rho * last["particle_drag"] * u_diff),
             "pressure": -rho * mvol * last["grad_phi"][0],
             "transpose": rho * last["transpose"][0],
             "advection": rho * mvol * (u_adv - u_old) / dt,
@@ -433,7 +439,12 @@ class FluidSolver:
             drag = None
         liquid_volume = liquid_fraction * self.vol
         mvol = liquid_volume if drag is None else self.walls.lumped_volume(liquid_volume)
-        diff = self._momentum_diffusion(mu_f, mvol, dt, drag)
+        # the particles' drag −K u^{n+1} is implicit beside the wall's (m^3/s per node)
+        particle_drag = (None if self.particle_drag is None
+                         else self.vol * self.particle_drag / cfg.rho)
+        implicit_drag = drag if particle_drag is None else (
+            particle_drag if drag is None else drag + particle_drag)
+        diff = self._momentum_diffusion(mu_f, mvol, dt, implicit_drag)
         du = np.zeros((3, 3) + g.shape)
         velocity_gradients(ustar, i0 - 1, i1 + 1, du)
         trans = np.zeros_like(self.u)
@@ -448,7 +459,7 @@ class FluidSolver:
         src = trans + mvol[None] * force[:, None, None, None] + self.vol * self.source / cfg.rho
         unew[:, i0:i1] = diff.solve(ustar, src)
         # a stale reused preconditioner may have been replaced in the solve: keep that one
-        self._keep_precond("u", diff, (mu_f, mvol, drag, self.cfg.theta, dt))
+        self._keep_precond("u", diff, (mu_f, mvol, implicit_drag, self.cfg.theta, dt))
         self._zero_walls(unew)
         self.fill(unew)
         ustar = unew
@@ -488,6 +499,7 @@ class FluidSolver:
                            "u_diffused": ustar, "u_new": self.u, "momentum_volume": mvol,
                            "liquid_fraction_old": liquid_fraction_old, "drag": drag,
                            "mu_f": mu_f, "force": force, "source": self.source,
+                           "particle_drag": particle_drag,
                            "transpose": trans, "grad_phi": grad}
         self.t += dt
         self._prec_dt = dt
@@ -525,8 +537,8 @@ class FluidSolver:
                             dt: float, drag: np.ndarray | None) -> ImplicitDiffusion:
         """The momentum diffusion solver; reused while dt, Phi and nu_eff are unchanged."""
         key = (dt, self._liquid_fraction_version)
-        if (not self.turbulent and self._diff_cache is not None
-                and self._diff_cache[0] == key):
+        if (not self.turbulent and self.particle_drag is None
+                and self._diff_cache is not None and self._diff_cache[0] == key):
             return self._diff_cache[1]
         diff = ImplicitDiffusion(self.g, self.ex, self.cg, mu_f, liquid_volume, self.cfg.theta, dt,
                                  drag=drag, precond=self._reuse_precond("u", dt))

@@ -256,6 +256,28 @@ def flat_cells(cells: np.ndarray, nj: int, nk: int) -> np.ndarray:
 
 
 @njit(cache=True)
+def scatter_trilinear(values: np.ndarray, cells: np.ndarray, xi: np.ndarray,
+                      out: np.ndarray) -> None:
+    """The transpose of :func:`interpolate_trilinear`: add each point's ``values`` (n, c)
+    into ``out`` (ni, nj, nk, c) at its cell's eight nodes with the trilinear weights it
+    would be interpolated with, so Σ_nodes out · f = Σ_points values · f(x_point) for any
+    node field f."""
+    n = cells.shape[0]
+    nc = values.shape[1]
+    for t in range(n):
+        i, j, k = cells[t, 0], cells[t, 1], cells[t, 2]
+        a, b, c = xi[t, 0], xi[t, 1], xi[t, 2]
+        for di in range(2):
+            wa = a if di else 1.0 - a
+            for dj in range(2):
+                wb = b if dj else 1.0 - b
+                for dk in range(2):
+                    w = wa * wb * (c if dk else 1.0 - c)
+                    for q in range(nc):
+                        out[i + di, j + dj, k + dk, q] += w * values[t, q]
+
+
+@njit(cache=True)
 def interpolate_trilinear(field: np.ndarray, cells: np.ndarray, xi: np.ndarray,
                           out: np.ndarray) -> None:
     """Trilinear interpolation of a node field at located points.

@@ -241,7 +241,8 @@ def _exchange(grid, comm, halo: int = 3):
 
 
 def bed_model(comm=None, steps_between_updates: int = 10, *, layout: str = "colocated",
-              time_coupling: str = "sequential", dispersion: bool = False):
+              time_coupling: str = "sequential", dispersion: bool = False,
+              implicit_drag: bool = False):
     """The coupled check bed: 60 S + 30 L grains dropped into a pipe under the drive.
 
     A random, seeded, non-overlapping mix in the lower half of the coarse pipe, released
@@ -252,7 +253,9 @@ def bed_model(comm=None, steps_between_updates: int = 10, *, layout: str = "colo
     ``time_coupling`` "lagged"); ``time_coupling``: "sequential" or "lagged"
     (``CouplingConfig``). ``dispersion``: a k–ε liquid (k = 1.5 (0.1 U0)², ε from a
     mixing length of 3.5 mm) whose velocity fluctuation the grains see
-    (``coupling.dispersion``). The grains are added on the ranks that hold particles.
+    (``coupling.dispersion``). ``implicit_drag``: the liquid takes the drag locally and
+    implicitly (``CouplingConfig.implicit_drag``). The grains are added on the ranks that
+    hold particles.
     """
     from solver.coupling.coupled import CouplingConfig
     from solver.dem.contact import ContactModel, Species
@@ -274,6 +277,7 @@ def bed_model(comm=None, steps_between_updates: int = 10, *, layout: str = "colo
                           coupling=CouplingConfig(substeps=50, force_updates=5,
                                                   time_coupling=time_coupling,
                                                   turbulent_dispersion=dispersion,
+                                                  implicit_drag=implicit_drag,
                                                   dispersion_seed=3))
     if dispersion and model.liquid is not None:
         k0 = 1.5 * (0.1 * 0.15) ** 2

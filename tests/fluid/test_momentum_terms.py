@@ -81,3 +81,49 @@ def test_under_wall_functions_the_wall_term_is_their_drag():
     t = s.axial_momentum_terms()
     _, loss = s.momentum_budget()
     assert t["wall"] == pytest.approx(-s.cfg.rho * loss, rel=0.05)
+
+
+@pytest.mark.parametrize("turbulence", ["laminar", "k-epsilon"])
+def test_the_particles_implicit_drag_is_in_their_term_and_the_balance_closes(turbulence):
+    """With an implicit particle drag K (``particle_drag``, coupling.implicit_drag) in the
+    'bed', the particles' term is Σ V R_x − Σ V K u** and the terms still add up (the
+    same tolerance as above)."""
+    s = _stirred_duct(turbulence)
+    low = s.g.x[2] < np.median(s.g.x[2])
+    s.particle_drag = np.where(low, 2.0e4, 0.0)            # kg/(m³ s): a packed bed's β
+    for _ in range(2):
+        s.step(2e-3)
+        t = s.axial_momentum_terms()
+        scale = max(abs(t[k]) for k in FORCES)
+        assert abs(t["momentum_rate"] - sum(t[k] for k in FORCES)) < 1e-8 * scale, t
+        u_diffused = s._last_step["u_diffused"][0]
+        expected = (s.vol * (s.source[0] - s.particle_drag * u_diffused))[s.interior].sum()
+        assert t["particles"] == pytest.approx(expected, rel=1e-12)
+
+
+def test_an_implicit_particle_drag_damps_every_mode_node_by_node():
+    """A uniform K on a liquid at rest but for a grid-scale (node-to-node alternating)
+    axial velocity: backward Euler gives each node u/(1 + Δt K/ρ) before the diffusion's
+    and the projection's share; the alternating mode, which a kernel-smoothed explicit
+    reaction cannot see, decays at least that fast (the viscous term only adds to it)."""
+    g = affine_box(8, 9, 9, (0.03, 0.02, 0.02), shear=0.0, halo=3)
+    s = FluidSolver(g, PeriodicExchange(g.ni, g.halo), FluidConfig(nu=1e-6, theta=1.0))
+    i = np.arange(g.shape[0])[:, None, None]
+    j = np.arange(g.shape[1])[None, :, None]
+    k = np.arange(g.shape[2])[None, None, :]
+    u = np.zeros_like(s.u)
+    u[0] = 0.01 * (-1.0) ** (i + j + k)
+    s.set_velocity(u)
+    inner = s.interior.copy()
+    before = np.abs(s.u[0][inner]).max()
+    K, dt = 2.0e5, 0.02                   # Δt K/ρ ≈ 4: the mode down to a fifth
+    s.particle_drag = np.full(g.shape, K)
+    s.step(dt)
+    after = np.abs(s.u[0][inner]).max()
+    assert after <= before / (1.0 + dt * K / s.cfg.rho) * (1 + 1e-9)
+    assert after < 0.25 * before
+    # without it the same mode is nearly undamped at ν = 1e-6 m²/s in one step
+    s2 = FluidSolver(g, PeriodicExchange(g.ni, g.halo), FluidConfig(nu=1e-6, theta=1.0))
+    s2.set_velocity(u)
+    s2.step(dt)
+    assert np.abs(s2.u[0][inner]).max() > 0.5 * before

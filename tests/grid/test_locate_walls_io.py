@@ -13,6 +13,7 @@ from solver.grid.locate import (
     interpolate_cubic,
     interpolate_trilinear,
     locate,
+    scatter_trilinear,
 )
 from solver.grid.pipe import make_pipe
 from solver.grid.shapes import constriction_radius, make_constriction
@@ -171,3 +172,24 @@ def test_location_near_the_degenerate_corner_cells_of_the_default_grid():
     ok = (st == 0) & ~on_face
     np.testing.assert_array_equal(c[ok], ref[ok])
     assert ok.sum() > 0.95 * n
+
+
+def test_scatter_is_the_transpose_of_the_trilinear_interpolation():
+    """<scatter(v), f>_nodes = <v, interpolate(f)>_points for random fields, points and
+    values (to round-off): what coupling.implicit_drag needs for the liquid to lose exactly
+    the drag the grains gain; and each point's weights sum to one."""
+    rng = np.random.default_rng(3)
+    field = rng.standard_normal((6, 5, 7, 2))
+    n = 50
+    cells = np.stack([rng.integers(0, 5, n), rng.integers(0, 4, n), rng.integers(0, 6, n)],
+                     axis=1).astype(np.int64)
+    xi = rng.random((n, 3))
+    values = rng.standard_normal((n, 2))
+    at_points = np.empty((n, 2))
+    interpolate_trilinear(np.ascontiguousarray(field), cells, xi, at_points)
+    scattered = np.zeros_like(field)
+    scatter_trilinear(values, cells, xi, scattered)
+    assert np.sum(scattered * field) == pytest.approx(np.sum(values * at_points), rel=1e-12)
+    ones = np.zeros((6, 5, 7, 1))
+    scatter_trilinear(np.ones((n, 1)), cells, xi, ones)
+    assert ones.sum() == pytest.approx(n, rel=1e-13)
