@@ -290,9 +290,12 @@ def test_coupling_section_defaults_are_the_solvers_and_switches_convert():
     from solver.cases.schema import sauter_diameter
 
     assert to_coupling(spec).turbulence_pore_diameter == sauter_diameter(spec) > 0.0
+    assert not to_coupling(spec).implicit_drag
+    data["coupling"]["implicit_drag"] = True
+    assert to_coupling(CaseSpec.model_validate(data)).implicit_drag
     # every other switch is a force term of [coupling.forces]
     switches = ({f.name for f in fields(CouplingConfig) if f.type in ("bool", bool)}
-                - {"two_way", "turbulent_dispersion"})
+                - {"two_way", "turbulent_dispersion", "implicit_drag"})
     from solver.cases.schema import ForcesSection
 
     assert switches == set(ForcesSection.model_fields)
