@@ -651,9 +651,11 @@ def check_bounds(spec: CaseSpec) -> list[tuple[str, str]]:
     # the insertion's bins, 2 r_max wide, each with room for 0.7405 of its volume in the
     # smallest grains and 6 more (solver.dem.insertion), 8 bytes a slot
     v_min = math.pi / 6.0 * d_min * d_min * d_min
-    bins = spec.geometry.pipe_length * pipe * pipe / (d_max * d_max * d_max)
-    insertion = (bins * (0.7405 * d_max * d_max * d_max / v_min + 7.0) * 8.0
-                 if v_min > 0.0 else math.inf)
+    v_max = d_max * d_max * d_max
+    # a diameter so small that its cube underflows needs more bins than any memory holds
+    insertion = (spec.geometry.pipe_length * pipe * pipe / v_max
+                 * (0.7405 * v_max / v_min + 7.0) * 8.0
+                 if v_min > 0.0 and v_max > 0.0 else math.inf)
     parts = {"species": n * _GRAIN_BYTES, "geometry": insertion,
              "geometry.n_axial": cells * _CELL_BYTES if spec.coupled else 0.0}
     memory = _BASE_BYTES + sum(parts.values())

@@ -95,6 +95,11 @@ class ParticleSide:
         self.timers = timers
         self.locator = ParticleLocator(grid, block.i_offset, block.ni, block.halo)
         self.deposition = Deposition(grid, block, exchange, config.bandwidth)
+        # the drag scattered with the sampling's weights lives on the liquid block's own
+        # arrays (implicit_drag), halo included
+        if config.implicit_drag and exchange.halo != block.halo:
+            raise ValueError("coupling.implicit_drag needs the liquid block's own halo "
+                             f"exchanger ({block.halo} planes), got {exchange.halo}")
         self.exchange = exchange
         self.locator_shape = block.shape
         diam = np.array([s.diameter for s in particles.species])

@@ -192,6 +192,10 @@ def _problems(overrides: dict[str, Any], base: dict[str, Any] | None = None
     ({"bed.max_time": 1e4}, "bed.max_time", "DEM steps"),
     ({"species[0].density": 1e-300}, "species[0].density", "DEM steps"),
     ({"species[0].diameter": 1e-200}, "species[0].diameter", "about inf DEM steps"),
+    # every diameter's cube underflows: a memory estimate, not a ZeroDivisionError (the
+    # service's fuzz found it)
+    ({"species[0].diameter": 5e-324, "species[1].diameter": 5e-324}, "species[0].diameter",
+     "inf GB of memory"),
     ({"geometry.pipe_diameter": 10.0, "geometry.pipe_length": 100.0},
      "geometry.pipe_diameter", "GB of memory"),
     ({"geometry.n_cross": 256, "geometry.n_axial": 4096}, "geometry.n_axial", "GB of memory"),

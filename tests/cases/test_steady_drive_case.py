@@ -87,13 +87,14 @@ def test_the_case_layer_drive_and_initial_turbulence():
     spec = parse_case(apply_overrides(reference_case(), {"drive.mean_gradient": 0.3}))
     drive = coupled_arguments(spec)["drive"]
     omega = 2 * math.pi / 0.18
+    u0 = spec.drive.u0
     for t in (0.0, 0.03, 0.5):
-        assert drive(t)[0] == pytest.approx(0.3 + 0.6 * omega * math.cos(omega * t),
+        assert drive(t)[0] == pytest.approx(0.3 + u0 * omega * math.cos(omega * t),
                                             rel=1e-14, abs=1e-14)
     # velocity scale of the initial k: the larger of U0 and the steady bulk velocity
     u_g = friction_bulk_velocity(0.3, 0.05, 1.004e-6)
     assert 1.2 < u_g < 1.4                                      # Colebrook at Re ~ 6e4
-    assert velocity_scale(spec) == pytest.approx(max(0.6, u_g))
+    assert velocity_scale(spec) == pytest.approx(max(u0, u_g))
     spec = parse_case(steady(reference_case(), g=0.05))
     assert coupled_arguments(spec)["drive"](0.7).tolist() == [0.05, 0.0, 0.0]
     assert velocity_scale(spec) == pytest.approx(friction_bulk_velocity(0.05, 0.05,
@@ -150,7 +151,9 @@ def test_the_grains_feel_the_mean_gradient():
     g, u0 = 1.0, 0.05
     data = apply_overrides(reference_case(), {
         "drive.mean_gradient": g, "drive.u0": u0, "liquid.turbulence": "laminar",
-        "geometry.n_cross": 8, "geometry.n_axial": 8, "coupling.two_way": False,
+        "coupling.turbulent_dispersion": False, "coupling.turbulence_pore_limit": False,
+        "geometry.n_cross": 8, "geometry.n_axial": 8, "geometry.first_cell": 0.003,
+        "coupling.two_way": False,
         "coupling.substeps": 20, "coupling.force_updates": 2, "coupling.bandwidth": 0.01,
         **off})
     spec = parse_case(data)

@@ -164,7 +164,7 @@ def test_the_shipped_cases_and_the_units_the_page_builds_its_form_from(make_clie
     assert [c["name"] for c in listed.json()] == ["oscillating_pipe", "settling_bed"]
     one = client.get("/shipped/oscillating_pipe").json()
     assert one["case"] == reference_case() and one["links"]["self"] == "/shipped/oscillating_pipe"
-    assert one["case"]["drive"]["u0"] == 0.6 and one["description"].startswith("1067 S")
+    assert one["case"]["drive"]["u0"] == 0.51 and one["description"].startswith("1067 S")
     r = client.get("/shipped/oscilating_pipe")
     assert r.status_code == 404 and "oscillating_pipe" in r.json()["detail"]
     schemas = client.get("/openapi.json").json()["components"]["schemas"]

@@ -149,6 +149,6 @@ def test_the_client_example_of_the_docs(server, tmp_path):
     assert m[3] == f"{store['segregation_index'][-1]:.4f}"
     assert float(m[4]) == pytest.approx(0.2, abs=0.01)
     rows = [ln.split() for ln in proc.stdout.splitlines()[1:] if ln.strip()]
-    assert [r[0] for r in rows[1:]] == ["0.3", "0.6"] and all(r[2] == "finished"
+    assert [r[0] for r in rows[1:]] == ["0.30", "0.51"] and all(r[2] == "finished"
                                                              for r in rows[1:]), proc.stdout
-    assert m[1] in {r[1] for r in rows[1:]}   # u0 = 0.6: the single case, shared
+    assert m[1] in {r[1] for r in rows[1:]}   # u0 = 0.51: the single case, shared

@@ -80,7 +80,7 @@ def test_the_case_form_submits_a_case_whose_view_draws_its_metrics(server, page,
     # the reference case's value (the schema's default where the case sets none)
     assert u0.locator(".units").inner_text() == "m/s"
     assert "bulk-velocity amplitude" in u0.locator(".desc").inner_text()
-    assert u0.locator("input").input_value() == "0.6"
+    assert u0.locator("input").input_value() == "0.51"
     assert row(page, "species[1].density").locator(".units").inner_text() == "kg/m³"
     assert row(page, "species[0].count").locator("input").input_value() == "1067"
     assert "≤ 1" in row(page, "species[0].diameter").locator(".bounds").inner_text()
