@@ -62,20 +62,23 @@ def global_dots(exchange: HaloExchange
 def bicgstab(matvec: Callable[[np.ndarray], np.ndarray],
              prec: Callable[[np.ndarray], np.ndarray], b: np.ndarray,
              dots: Callable[[list[tuple[np.ndarray, np.ndarray]]], np.ndarray], tol: float,
-             maxiter: int, x0: np.ndarray | None = None) -> tuple[np.ndarray, int, float]:
+             maxiter: int, x0: np.ndarray | None = None, scale: np.ndarray | None = None
+             ) -> tuple[np.ndarray, int, float]:
     """Right-preconditioned BiCGSTAB (van der Vorst 1992) for one or several systems.
 
     ``b`` is (n,) or (nsys, n) (independent systems with the same operator, solved in
     lockstep so that they share the collectives); ``matvec`` and ``prec`` act on
     (nsys, n) arrays; ``dots`` is :func:`global_dots`. A system stops updating once
-    ||b - K x|| <= tol ||b||; returns (x, iterations, largest relative residual) and
-    raises if ``maxiter`` iterations do not reach ``tol``.
+    ||b - K x|| <= tol ||s||, s = ``scale`` (the part of ``b`` the residual is to be
+    measured against, shaped like ``b``; by default ``b`` itself); returns (x, iterations,
+    largest relative residual) and raises if ``maxiter`` iterations do not reach ``tol``.
     """
     one = b.ndim == 1
     b2 = np.atleast_2d(np.asarray(b, float))
+    s2 = b2 if scale is None else np.atleast_2d(np.asarray(scale, float))
     x = np.zeros_like(b2) if x0 is None else np.array(np.atleast_2d(x0), float)
     r = b2 - matvec(x) if x0 is not None else b2.copy()
-    rr, bb = dots([(r, r), (b2, b2)])
+    rr, bb = dots([(r, r), (s2, s2)])
     bn = np.sqrt(bb)
     conv = np.sqrt(rr) <= tol * bn
     zero = bn == 0.0

@@ -270,12 +270,18 @@ class ImplicitDiffusion:
         if src is not None:
             rhs = rhs + self.dt * src
         rhs = rhs[:, i0:i1]
+        # the residual is measured against the balance rows only: the wall rows hold
+        # the field itself (f, not Phi V f: 10^7 times larger for k and epsilon), which
+        # x0 already satisfies, and would otherwise make the tolerance meaningless
+        scale = rhs.copy()
+        scale[:, :, self.wall] = 0.0
         rhs[:, :, self.wall] = fs[:, i0:i1][:, :, self.wall]
         nsys = fs.shape[0]
         x0 = np.ascontiguousarray(fs[:, i0:i1]).reshape(nsys, -1)
+        scale = scale.reshape(nsys, -1)
         try:
             x, it, _ = bicgstab(self._matvec, self._prec, rhs.reshape(nsys, -1),
-                                global_dots(self.ex), self.tol, self.maxiter, x0)
+                                global_dots(self.ex), self.tol, self.maxiter, x0, scale)
         except RuntimeError:
             if not self.reused:
                 raise
@@ -284,7 +290,7 @@ class ImplicitDiffusion:
             self.precond = self._build_precond()
             self.reused = False
             x, it, _ = bicgstab(self._matvec, self._prec, rhs.reshape(nsys, -1),
-                                global_dots(self.ex), self.tol, self.maxiter, x0)
+                                global_dots(self.ex), self.tol, self.maxiter, x0, scale)
         self.iterations = max(self.iterations, it)
         out = x.reshape((nsys, g.ni) + g.shape[1:])
         return out if many else out[0]
