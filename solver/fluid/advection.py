@@ -72,7 +72,8 @@ def departure_points(uc: np.ndarray, dt: float, i0: int, i1: int, niter: int,
 
 def advect(field: np.ndarray, pts: np.ndarray, i0: int, i1: int, bounded: bool = False,
            out: np.ndarray | None = None) -> np.ndarray:
-    """Semi-Lagrangian update of a scalar (NI, nj, nk) or vector (3, NI, nj, nk) field.
+    """Semi-Lagrangian update of a scalar (NI, nj, nk) or of m fields (m, NI, nj, nk): a
+    vector's components, or scalars advected alike (one point's weights serve them all).
 
     Rows outside i0..i1-1 of ``out`` are left as they were (halo rows are refilled by the
     caller's halo exchange).
@@ -80,8 +81,7 @@ def advect(field: np.ndarray, pts: np.ndarray, i0: int, i1: int, bounded: bool =
     if out is None:
         out = field.copy()
     if field.ndim == 3:
-        cubic_field(field, pts, i0, i1, bounded, out)
+        cubic_field(field[None], pts, i0, i1, bounded, out[None])
     else:
-        for a in range(field.shape[0]):
-            cubic_field(field[a], pts, i0, i1, bounded, out[a])
+        cubic_field(field, pts, i0, i1, bounded, out)
     return out

@@ -59,39 +59,47 @@ def cubic_at(f: np.ndarray, x0: float, x1: float, x2: float, bounded: bool) -> f
 
     Coordinates are array indices (floats); points outside are clamped onto the array.
     """
-    n0, n1, n2 = f.shape
-    w0 = np.empty(4)
-    w1 = np.empty(4)
-    w2 = np.empty(4)
+    out = np.empty(1)
+    _cubic_into(f[np.newaxis], x0, x1, x2, bounded, np.empty(4), np.empty(4),
+                np.empty(4), out)
+    return out[0]
+
+
+@njit(cache=True, inline="always")
+def _cubic_into(f, x0, x1, x2, bounded, w0, w1, w2, out):
+    """:func:`cubic_at` of each component f[q] (m, n0, n1, n2) into out[q] (m,), with the
+    window and the weights (work arrays w0, w1, w2 (4,)) found once for all of them."""
+    _, n0, n1, n2 = f.shape
     s0, t0 = _window(x0, n0)
     s1, t1 = _window(x1, n1)
     s2, t2 = _window(x2, n2)
     _lagrange4(t0, w0)
     _lagrange4(t1, w1)
     _lagrange4(t2, w2)
-    v = 0.0
-    for a in range(4):
-        va = 0.0
-        for b in range(4):
-            vb = 0.0
-            for c in range(4):
-                vb += w2[c] * f[s0 + a, s1 + b, s2 + c]
-            va += w1[b] * vb
-        v += w0[a] * va
-    if bounded:
-        c0 = _cell(x0, n0)
-        c1 = _cell(x1, n1)
-        c2 = _cell(x2, n2)
-        lo = f[c0, c1, c2]
-        hi = lo
-        for a in range(2):
-            for b in range(2):
-                for c in range(2):
-                    q = f[c0 + a, c1 + b, c2 + c]
-                    lo = min(lo, q)
-                    hi = max(hi, q)
-        v = min(max(v, lo), hi)
-    return v
+    c0 = _cell(x0, n0)
+    c1 = _cell(x1, n1)
+    c2 = _cell(x2, n2)
+    for q in range(f.shape[0]):
+        v = 0.0
+        for a in range(4):
+            va = 0.0
+            for b in range(4):
+                vb = 0.0
+                for c in range(4):
+                    vb += w2[c] * f[q, s0 + a, s1 + b, s2 + c]
+                va += w1[b] * vb
+            v += w0[a] * va
+        if bounded:
+            lo = f[q, c0, c1, c2]
+            hi = lo
+            for a in range(2):
+                for b in range(2):
+                    for c in range(2):
+                        z = f[q, c0 + a, c1 + b, c2 + c]
+                        lo = min(lo, z)
+                        hi = max(hi, z)
+            v = min(max(v, lo), hi)
+        out[q] = v
 
 
 @njit(cache=True)
@@ -121,14 +129,22 @@ def linear_at(f: np.ndarray, x0: float, x1: float, x2: float) -> float:
 @njit(cache=True)
 def cubic_field(f: np.ndarray, pts: np.ndarray, i0: int, i1: int, bounded: bool,
                 out: np.ndarray) -> None:
-    """Interpolate ``f`` (NI, nj, nk) at ``pts`` (3, NI, nj, nk) for axial rows i0..i1-1.
+    """Interpolate ``f`` (m, NI, nj, nk), m fields on one lattice, at ``pts`` (3, NI, nj,
+    nk) for axial rows i0..i1-1.
 
     ``pts[:, i, j, k]`` are the lattice coordinates (array indices) of the point that
-    belongs to node (i, j, k); the result goes to ``out[i, j, k]``.
+    belongs to node (i, j, k); the result goes to ``out[:, i, j, k]``. The m fields share
+    each point's window and weights (the velocity's components; k and epsilon).
     """
-    _, nj, nk = f.shape
+    m, _, nj, nk = f.shape
+    w0 = np.empty(4)
+    w1 = np.empty(4)
+    w2 = np.empty(4)
+    v = np.empty(m)
     for i in range(i0, i1):
         for j in range(nj):
             for k in range(nk):
-                out[i, j, k] = cubic_at(f, pts[0, i, j, k], pts[1, i, j, k],
-                                        pts[2, i, j, k], bounded)
+                _cubic_into(f, pts[0, i, j, k], pts[1, i, j, k], pts[2, i, j, k], bounded,
+                            w0, w1, w2, v)
+                for q in range(m):
+                    out[q, i, j, k] = v[q]

@@ -422,8 +422,7 @@ class FluidSolver:
         self.fill(ustar)
         u_advected = ustar
         if self.turbulent:
-            kstar = advect(self.k, pts, i0, i1, True)
-            estar = advect(self.eps, pts, i0, i1, True)
+            kstar, estar = advect(np.stack((self.k, self.eps)), pts, i0, i1, True)
             self.fill(kstar, estar)
 
         # 2. diffusion (theta scheme on the Laplacian part) + body forces

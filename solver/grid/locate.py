@@ -55,21 +55,31 @@ def _trilinear(nodes, i, j, k, xi, out, jac):
         jac[d, 2] = (1 - a) * h0 + a * h1
 
 
+@njit(cache=True, inline="always")
+def _det3(a00, a01, a02, a10, a11, a12, a20, a21, a22):
+    """Determinant of a 3 x 3 matrix given row by row (the cofactor expansion on row 0)."""
+    return (a00 * (a11 * a22 - a12 * a21)
+            - a01 * (a10 * a22 - a12 * a20)
+            + a02 * (a10 * a21 - a11 * a20))
+
+
 @njit(cache=True)
 def _solve3(A, r, out):
-    """out = A⁻¹ r by Cramer's rule; returns False if A is singular."""
-    det = (A[0, 0] * (A[1, 1] * A[2, 2] - A[1, 2] * A[2, 1])
-           - A[0, 1] * (A[1, 0] * A[2, 2] - A[1, 2] * A[2, 0])
-           + A[0, 2] * (A[1, 0] * A[2, 1] - A[1, 1] * A[2, 0]))
+    """out = A⁻¹ r by Cramer's rule; returns False if A is singular.
+
+    Scalars only: this runs for every particle several times a liquid step, and a copy of
+    A per column (as a heap array) cost more than the arithmetic.
+    """
+    det = _det3(A[0, 0], A[0, 1], A[0, 2], A[1, 0], A[1, 1], A[1, 2],
+                A[2, 0], A[2, 1], A[2, 2])
     if det == 0.0:
         return False
-    for col in range(3):
-        M = A.copy()
-        for row in range(3):
-            M[row, col] = r[row]
-        out[col] = (M[0, 0] * (M[1, 1] * M[2, 2] - M[1, 2] * M[2, 1])
-                    - M[0, 1] * (M[1, 0] * M[2, 2] - M[1, 2] * M[2, 0])
-                    + M[0, 2] * (M[1, 0] * M[2, 1] - M[1, 1] * M[2, 0])) / det
+    out[0] = _det3(r[0], A[0, 1], A[0, 2], r[1], A[1, 1], A[1, 2],
+                   r[2], A[2, 1], A[2, 2]) / det
+    out[1] = _det3(A[0, 0], r[0], A[0, 2], A[1, 0], r[1], A[1, 2],
+                   A[2, 0], r[2], A[2, 2]) / det
+    out[2] = _det3(A[0, 0], A[0, 1], r[0], A[1, 0], A[1, 1], r[1],
+                   A[2, 0], A[2, 1], r[2]) / det
     return True
 
 
@@ -82,15 +92,16 @@ def cell_newton(nodes: np.ndarray, i: int, j: int, k: int, p: np.ndarray,
     [0, 1]³ (the point is then in another cell), and is clamped to [−2, 3] per step so a
     far point still yields a usable direction.
     """
-    X = np.empty(3)
-    J = np.empty((3, 3))
-    r = np.empty(3)
-    d = np.empty(3)
+    return _newton(nodes, i, j, k, p, xi, np.empty(3), np.empty((3, 3)), np.empty(3),
+                   np.empty(3))
+
+
+@njit(cache=True)
+def _newton(nodes, i, j, k, p, xi, X, J, r, d):
+    """:func:`cell_newton` with its work arrays X, r, d (3,) and J (3, 3) passed in, so
+    the walk over many points allocates them once."""
     for q in range(3):
         xi[q] = 0.5
-    scale = 0.0
-    for q in range(3):
-        scale += abs(nodes[i + 1, j + 1, k + 1, q] - nodes[i, j, k, q])
     for _ in range(30):
         _trilinear(nodes, i, j, k, xi, X, J)
         for q in range(3):
@@ -111,12 +122,9 @@ def cell_newton(nodes: np.ndarray, i: int, j: int, k: int, p: np.ndarray,
 
 
 @njit(cache=True)
-def _linear_guess(nodes, i, j, k, p, xi):
-    """One Newton step from the cell centre: ξ of p under the map linearised there."""
-    X = np.empty(3)
-    J = np.empty((3, 3))
-    r = np.empty(3)
-    d = np.empty(3)
+def _linear_guess(nodes, i, j, k, p, xi, X, J, r, d):
+    """One Newton step from the cell centre: ξ of p under the map linearised there
+    (work arrays as in :func:`_newton`)."""
     for q in range(3):
         xi[q] = 0.5
     _trilinear(nodes, i, j, k, xi, X, J)
@@ -158,6 +166,7 @@ def locate_points(nodes: np.ndarray, points: np.ndarray, prev_cells: np.ndarray,
     xlen = nodes[ni - 1, nj // 2, nk // 2, 0] - x0
     p = np.empty(3)
     loc = np.empty(3)
+    X, J, r, d = np.empty(3), np.empty((3, 3)), np.empty(3), np.empty(3)
     for t in range(n):
         for q in range(3):
             p[q] = points[t, q]
@@ -178,10 +187,10 @@ def locate_points(nodes: np.ndarray, points: np.ndarray, prev_cells: np.ndarray,
         k = min(max(k, 0), ck - 1)
         st = -2
         for _ in range(max_steps):
-            ok = cell_newton(nodes, i, j, k, p, loc)
+            ok = _newton(nodes, i, j, k, p, loc, X, J, r, d)
             if not ok:
                 # a wandering Newton iterate is a poor compass; the linearised map is not
-                _linear_guess(nodes, i, j, k, p, loc)
+                _linear_guess(nodes, i, j, k, p, loc, X, J, r, d)
             di = 0
             dj = 0
             dk = 0

@@ -98,6 +98,21 @@ def test_cubic_field_matches_pointwise_kernel():
     f = rng.standard_normal((9, 6, 6))
     pts = rng.uniform(0, 5, (3, 9, 6, 6))
     out = np.zeros_like(f)
-    cubic_field(f, pts, 2, 7, False, out)
+    cubic_field(f[None], pts, 2, 7, False, out[None])
     assert out[3, 2, 4] == cubic_at(f, *pts[:, 3, 2, 4], False)
     assert np.all(out[:2] == 0) and np.all(out[7:] == 0)
+
+
+@pytest.mark.parametrize("bounded", [False, True])
+def test_fields_interpolated_together_equal_each_alone(bounded):
+    # the fields share each point's weights; the arithmetic per value is unchanged
+    rng = np.random.default_rng(4)
+    f = rng.standard_normal((2, 9, 6, 6))
+    pts = rng.uniform(-1, 6, (3, 9, 6, 6))     # some outside: clamped alike
+    both = np.zeros_like(f)
+    cubic_field(f, pts, 0, 9, bounded, both)
+    for q in range(2):
+        alone = np.zeros_like(f[q])
+        cubic_field(f[q][None], pts, 0, 9, bounded, alone[None])
+        np.testing.assert_array_equal(both[q], alone)
+        assert both[q, 4, 1, 5] == cubic_at(f[q], *pts[:, 4, 1, 5], bounded)
