@@ -90,6 +90,16 @@ def cpu_model() -> str:
     return platform.processor() or platform.machine()
 
 
+def instruction_set() -> str:
+    """The instruction set numba compiles for: LLVM's name of the host CPU and a digest of
+    its feature flags (``"znver3/1a2b3c4d"``). Fastmath code rounds alike on machines
+    whose instruction sets are equal; on others it may not (docs/dem.md)."""
+    import llvmlite.binding as llvm
+
+    features = llvm.get_host_cpu_features().flatten()
+    return f"{llvm.get_host_cpu_name()}/{hashlib.sha256(features.encode()).hexdigest()[:8]}"
+
+
 @cache
 def _machine() -> dict[str, Any]:
     import solver
@@ -102,14 +112,16 @@ def _machine() -> dict[str, Any]:
             versions[name] = None
     return {"segsim_version": solver.__version__, "source_digest": source_digest(*CASE_SOURCE),
             "git_commit": git_commit(), "python": platform.python_version(),
-            "libraries": versions, "cpu": cpu_model(), "machine": platform.machine(),
+            "libraries": versions, "cpu": cpu_model(), "instruction_set": instruction_set(),
+            "machine": platform.machine(),
             "system": platform.system(), "dem_fastmath": FASTMATH}
 
 
 def provenance(ranks: int | None = None) -> dict[str, Any]:
     """What computed a result, as plain JSON data: ``segsim_version``, ``source_digest``
     (of :data:`CASE_SOURCE`), ``git_commit`` (None outside a git checkout), ``python``,
-    ``libraries`` (name -> version), ``cpu``, ``machine``, ``system``, ``dem_fastmath``
+    ``libraries`` (name -> version), ``cpu``, ``instruction_set`` (:func:`instruction_set`),
+    ``machine``, ``system``, ``dem_fastmath``
     (the DEM kernels' build, :mod:`solver.build`) and, if given, the MPI
     ``ranks``."""
     out = dict(_machine())

@@ -17,6 +17,9 @@ def test_provenance_names_the_code_the_libraries_and_the_machine():
     assert set(p["libraries"]) == {"numpy", "scipy", "numba", "mpi4py", "h5py", "zarr"}
     assert all(isinstance(v, str) and v for v in p["libraries"].values())
     assert p["python"].count(".") == 2 and p["cpu"]
+    # numba's target, by which fastmath code rounds: LLVM's CPU name and a feature digest
+    cpu, digest = p["instruction_set"].split("/")
+    assert cpu and len(digest) == 8 and int(digest, 16) >= 0
     provenance(2)["libraries"]["numpy"] = "changed"     # a copy: the cache stays intact
     assert provenance()["libraries"]["numpy"] == p["libraries"]["numpy"]
 
