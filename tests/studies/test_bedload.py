@@ -169,8 +169,8 @@ def test_bedload_reduced(reduced_runs):
 @pytest.mark.slow
 @pytest.mark.validation
 @pytest.mark.xfail(strict=True, reason="with the dispersion and the pores' limit the 3 mm "
-                   "bed carries 0.38-1.78 x Wong-Parker's q* at θ_s 0.11-0.58: the two lowest "
-                   "levels below the factor 2, the fitted exponent 2.26 above 1.9 "
+                   "bed carries 0.32-1.79 x Wong-Parker's q* at θ_s 0.11-0.58: the two lowest "
+                   "levels below the factor 2, the fitted exponent 2.37 above 1.9 "
                    "(docs/validation-bed.md, 'The bedload case')")
 def test_bedload_full():
     """The tolerances, stated here again: q* within a factor 2 of Wong–Parker at every
