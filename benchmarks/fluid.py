@@ -19,7 +19,9 @@
 ``--grid reference`` times the same k-epsilon steps on the reference case's coupling grid
 instead (``solver/cases/oscillating_pipe.toml``: 16 axial x 16 section cells, a 2.25 mm
 first cell, 4,624 nodes, dt = 0.9 ms): ``ms_per_step_1_rank`` and ``ms_per_step_2_ranks``
-beside ``us_per_cell_step``, without the pressure-iteration parts.
+beside ``us_per_cell_step``, without the pressure-iteration parts, and the same with the
+diffusion solves preconditioned by their diagonal (``diagonal_preconditioner``:
+``FluidConfig.diffusion_jacobi_below``, off by default).
 """
 
 from __future__ import annotations
@@ -65,12 +67,13 @@ def pressure_iterations(n_cross: int, n_axial: int, steps: int) -> float:
 
 
 def timed_steps(n_cross: int, n_axial: int, steps: int, dt: float,
-                first_cell: float | None = None) -> dict[int, dict]:
+                first_cell: float | None = None, jacobi_below: float = 0.0) -> dict[int, dict]:
     """The mpi fluid bench's timings of k-epsilon steps on 1 and 2 ranks."""
     from solver.parallel.launch import run_mpi
 
     timings = {}
     extra = [] if first_cell is None else ["--first-cell", str(first_cell)]
+    extra += ["--jacobi-below", str(jacobi_below)]
     with tempfile.TemporaryDirectory() as tmp:
         for ranks in (1, 2):
             out = Path(tmp) / f"b{ranks}.json"
@@ -83,16 +86,27 @@ def timed_steps(n_cross: int, n_axial: int, steps: int, dt: float,
 
 
 def reference_grid(steps: int) -> int:
-    """``--grid reference``: the k-epsilon step on the reference case's coupling grid."""
+    """``--grid reference``: the k-epsilon step on the reference case's coupling grid, with
+    the default preconditioners and with the diagonal one for the diffusion solves."""
+    from solver.fluid.viscous import JACOBI_BELOW
+
     n_cross, n_axial, first_cell, dt = 16, 16, 0.00225, 9e-4
     timings = timed_steps(n_cross, n_axial, max(steps, 50), dt, first_cell)
+    # the same steps with the diffusion solves preconditioned by their diagonal
+    # (FluidConfig.diffusion_jacobi_below, off by default; docs/fluid.md)
+    diagonal = timed_steps(n_cross, n_axial, max(steps, 50), dt, first_cell,
+                           jacobi_below=JACOBI_BELOW)
     print(json.dumps({
         "grid": {"name": "reference", "n_axial": n_axial, "n_cross": n_cross,
                  "first_cell_m": first_cell, "nodes": timings[1]["nodes"]},
         "turbulence": "k-epsilon", "dt_s": dt, "steps": timings[1]["steps"],
         "us_per_cell_step": timings[1]["us_per_node_step"],
         "ms_per_step_1_rank": 1e3 * timings[1]["wall_s"] / timings[1]["steps"],
-        "ms_per_step_2_ranks": 1e3 * timings[2]["wall_s"] / timings[2]["steps"]}))
+        "ms_per_step_2_ranks": 1e3 * timings[2]["wall_s"] / timings[2]["steps"],
+        "diagonal_preconditioner": {
+            "jacobi_below": JACOBI_BELOW,
+            "ms_per_step_1_rank": 1e3 * diagonal[1]["wall_s"] / diagonal[1]["steps"],
+            "ms_per_step_2_ranks": 1e3 * diagonal[2]["wall_s"] / diagonal[2]["steps"]}}))
     return 0
 
 

@@ -61,7 +61,10 @@ class FluidConfig:
     nu [m^2/s], rho [kg/m^3]; turbulence: "laminar" or "k-epsilon"; cfl: Courant number
     in lattice units per step (the semi-Lagrangian scheme allows > 1; the axial value is
     further limited by the halo); dt_max: upper bound of the step [s];
-    diffusion_safety: fraction of the explicit stability limit used per sub-step.
+    diffusion_safety: fraction of the explicit stability limit used per sub-step;
+    diffusion_jacobi_below: the diffusion number under which the implicit diffusion solves
+    are preconditioned by their diagonal rather than the FFT-mode preconditioner (0, the
+    default: never; ``viscous.JACOBI_BELOW`` = 0.5 is the value measured).
     """
 
     nu: float = reference.WATER_VISCOSITY
@@ -72,6 +75,7 @@ class FluidConfig:
     theta: float = 0.5
     theta_turb: float = 1.0
     diffusion_refactor_every: int = 10
+    diffusion_jacobi_below: float = 0.0
     trajectory_iterations: int = 2
     bounded_velocity: bool = False
     pressure: PressureConfig = field(default_factory=PressureConfig)
@@ -540,7 +544,8 @@ class FluidSolver:
                 and self._diff_cache is not None and self._diff_cache[0] == key):
             return self._diff_cache[1]
         diff = ImplicitDiffusion(self.g, self.ex, self.cg, mu_f, liquid_volume, self.cfg.theta, dt,
-                                 drag=drag, precond=self._reuse_precond("u", dt))
+                                 drag=drag, precond=self._reuse_precond("u", dt),
+                                 jacobi_below=self.cfg.diffusion_jacobi_below)
         self._keep_precond("u", diff, (mu_f, liquid_volume, drag, self.cfg.theta, dt))
         self._diff_cache = (key, diff)
         return diff
@@ -609,7 +614,8 @@ class FluidSolver:
         for name, inputs in state["diffusion_preconditioners"].items():
             mu_f, vol, drag, theta, dt = inputs
             rebuilt = ImplicitDiffusion(self.g, self.ex, self.cg, mu_f, vol, theta, dt,
-                                        drag=drag)
+                                        drag=drag,
+                                        jacobi_below=self.cfg.diffusion_jacobi_below)
             self._precs[name] = rebuilt.op.precond
             self._prec_inputs[name] = inputs
 
@@ -631,7 +637,8 @@ class FluidSolver:
         for f, mu, vol in ((kstar, mu_k, kvol), (estar, mu_e, liquid_volume)):
             name = "k" if f is kstar else "eps"
             solver = ImplicitDiffusion(g, self.ex, self.cg, mu, vol, self.cfg.theta_turb, dt,
-                                       precond=self._reuse_precond(name, dt))
+                                       precond=self._reuse_precond(name, dt),
+                                       jacobi_below=self.cfg.diffusion_jacobi_below)
             self._keep_precond(name, solver, (mu, vol, None, self.cfg.theta_turb, dt))
             v = f.copy()
             v[i0:i1] = solver.solve(f)

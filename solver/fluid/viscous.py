@@ -167,6 +167,25 @@ def diffusion_stable_dt(cg: np.ndarray, mu_f: np.ndarray, liquid_volume: np.ndar
     return np.inf if lam == 0.0 else 2.0 / lam
 
 
+#: A diffusion number (:attr:`ImplicitDiffusion.diffusion_number`) below which a
+#: diffusion solve can be preconditioned by its diagonal (``jacobi_below``; off by
+#: default, docs/fluid.md "The diagonal preconditioner"). On the reference case's grid
+#: (k-epsilon, dt = 0.9 ms) the diagonal takes 2.2 BiCGSTAB iterations a solve where the
+#: FFT-mode preconditioner took 1.8, at half the liquid step's cost.
+JACOBI_BELOW = 0.5
+
+
+class JacobiPreconditioner:
+    """The inverse diagonal of an operator (owned nodes, flattened), applied pointwise."""
+
+    def __init__(self, inverse_diagonal: np.ndarray):
+        self.inverse_diagonal = inverse_diagonal
+
+    def apply(self, r: np.ndarray) -> np.ndarray:
+        """r (n,) or (nsys, n) times the inverse diagonal."""
+        return r * self.inverse_diagonal
+
+
 class ImplicitDiffusion:
     """Theta-scheme diffusion solve for one diffusivity field (matrix-free).
 
@@ -189,12 +208,15 @@ class ImplicitDiffusion:
     dt : time step [s].
     drag : optional (NI, nj, nk) implicit linear drag coefficient [m^3/s].
     precond : optional FFT-mode preconditioner of an earlier operator to reuse.
+    jacobi_below : the diffusion number below which the diagonal preconditions the solve
+        instead (0, the default: never; :data:`JACOBI_BELOW` is the value measured).
     """
 
     def __init__(self, grid, exchange: HaloExchange, cg: np.ndarray, mu_f: np.ndarray,
                  liquid_volume: np.ndarray,
                  theta: float, dt: float, tol: float = 1e-10, maxiter: int = 100,
-                 drag: np.ndarray | None = None, precond=None):
+                 drag: np.ndarray | None = None, precond=None,
+                 jacobi_below: float = 0.0):
         self.grid = grid
         self.ex = exchange
         self.cg = cg
@@ -207,9 +229,26 @@ class ImplicitDiffusion:
         self.diag = liquid_volume if drag is None else liquid_volume + dt * drag
         self.wall = ~grid.interior_mask()
         self.i0, self.i1 = grid.halo, grid.halo + grid.ni
-        #: True while the preconditioner is one reused from an earlier operator
-        self.reused = precond is not None
-        self.precond = precond if precond is not None else self._build_precond()
+        #: the operator's largest off-diagonal row sum over its diagonal (balance rows,
+        #: all ranks), worked out only when the diagonal may precondition (jacobi_below > 0)
+        self.diffusion_number = None
+        if jacobi_below > 0.0:
+            diagonal = self._diagonal()
+            self.diffusion_number = self._diffusion_number(diagonal)
+        if self.diffusion_number is not None and self.diffusion_number < jacobi_below:
+            # diagonally dominant: BiCGSTAB converges in a few iterations on the diagonal
+            # alone, and the FFT-mode preconditioner's factorizations and mode solves
+            # (most of a k-epsilon step on a small grid) buy nothing
+            inverse = 1.0 / diagonal[self.i0:self.i1]
+            inverse[:, self.wall] = 1.0  # wall rows are the identity
+            self.reused = False
+            self.precond = JacobiPreconditioner(inverse.ravel())
+        else:
+            if isinstance(precond, JacobiPreconditioner):
+                precond = None
+            #: True while the preconditioner is one reused from an earlier operator
+            self.reused = precond is not None
+            self.precond = precond if precond is not None else self._build_precond()
         self._work = np.zeros((1,) + grid.shape)
         self._lap = np.zeros(grid.shape)
         self.iterations = 0
@@ -220,6 +259,37 @@ class ImplicitDiffusion:
         cfm = np.ascontiguousarray(-self.theta * self.dt * self.cg * self.mu_f[:, None])
         return build_fft_preconditioner(self.ex, cfm, self.i0, self.i1, self.diag,
                                         self.wall, False)
+
+    def _face_coefficients(self, absolute: bool) -> np.ndarray:
+        """(3, NI, nj, nk) each face's coefficient mu_f C^{mm} (``absolute``: the sum of
+        |C^{mn}| over n, a bound on every coupling the face makes) [m^3/s]."""
+        c = np.abs(self.cg).sum(axis=1) if absolute else np.einsum("mm...->m...", self.cg)
+        return c * self.mu_f
+
+    @staticmethod
+    def _node_sums(face: np.ndarray) -> np.ndarray:
+        """(NI, nj, nk) the sum over each node's six faces of a face quantity."""
+        tot = face.sum(axis=0)
+        tot[1:] += face[0, :-1]
+        tot[:, 1:] += face[1, :, :-1]
+        tot[:, :, 1:] += face[2, :, :, :-1]
+        return tot
+
+    def _diagonal(self) -> np.ndarray:
+        """(NI, nj, nk) the operator's diagonal Phi V + dt c_d + theta dt sum_f mu_f C^{mm}
+        [m^3] (the cross terms' central differences do not touch the node itself)."""
+        return self.diag + self.theta * self.dt * self._node_sums(
+            self._face_coefficients(absolute=False))
+
+    def _diffusion_number(self, diagonal: np.ndarray) -> float:
+        """max over balance rows of theta dt (off-diagonal |row sum|) / diagonal: a
+        Gershgorin bound on how far the operator is from its diagonal."""
+        # a face's couplings: mu C^{mm} to the neighbour across it, and per n != m four
+        # nodes at mu |C^{mn}| / 4 (central differences on both sides)
+        off = self.theta * self.dt * self._node_sums(self._face_coefficients(absolute=True))
+        ratio = (off / diagonal)[self.i0:self.i1]
+        ratio[:, self.wall] = 0.0
+        return self.ex.max(float(ratio.max()))
 
     @property
     def op(self):
@@ -251,6 +321,8 @@ class ImplicitDiffusion:
     def _prec(self, r: np.ndarray) -> np.ndarray:
         from .krylov import apply_axial_precond
 
+        if isinstance(self.precond, JacobiPreconditioner):
+            return self.precond.apply(r)
         return apply_axial_precond(self.precond, self.ex, self.grid, r)
 
     def solve(self, f: np.ndarray, source: np.ndarray | None = None) -> np.ndarray:
@@ -283,10 +355,11 @@ class ImplicitDiffusion:
             x, it, _ = bicgstab(self._matvec, self._prec, rhs.reshape(nsys, -1),
                                 global_dots(self.ex), self.tol, self.maxiter, x0, scale)
         except RuntimeError:
-            if not self.reused:
+            if not self.reused and not isinstance(self.precond, JacobiPreconditioner):
                 raise
-            # a reused preconditioner has gone stale (Phi or nu_t moved on): build this
-            # operator's own and solve again; every rank fails together (global dots)
+            # a reused preconditioner has gone stale (Phi or nu_t moved on), or the
+            # diagonal was not enough: build this operator's own FFT-mode preconditioner
+            # and solve again; every rank fails together (global dots)
             self.precond = self._build_precond()
             self.reused = False
             x, it, _ = bicgstab(self._matvec, self._prec, rhs.reshape(nsys, -1),

@@ -16,9 +16,13 @@ from solver.validation.mpi.fluid import fluid_restart
 FIELDS = ("u", "p", "k", "eps", "flux", "time")
 
 
-@pytest.mark.parametrize("turbulence", ["laminar", "k-epsilon"])
-def test_restart_is_bitwise_on_one_block(turbulence):
-    worst = fluid_restart(None, turbulence)
+# jacobi_below None: the default, every diffusion solve on the FFT-mode preconditioners,
+# reused between refactorizations (the state they carry); 0.5: the diagonal where it is
+# enough (no state)
+@pytest.mark.parametrize("turbulence, jacobi_below", [
+    ("laminar", None), ("k-epsilon", None), ("k-epsilon", 0.5)])
+def test_restart_is_bitwise_on_one_block(turbulence, jacobi_below):
+    worst = fluid_restart(None, turbulence, jacobi_below=jacobi_below)
     assert all(worst[f] == 0.0 for f in FIELDS), worst
 
 

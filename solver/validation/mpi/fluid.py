@@ -58,12 +58,14 @@ def _setup(n_cross: int, n_axial: int, comm, nonmatching: tuple[tuple[int, ...],
 BLOB_SPEED = 0.02
 
 
-def blob_solver(grid, ex, turbulence: str, pressure=None) -> FluidSolver:
+def blob_solver(grid, ex, turbulence: str, pressure=None,
+                jacobi_below: float | None = None) -> FluidSolver:
     """The check flow at t = 0: a Poiseuille start under a constant drive, the blob set.
 
     Laminar: nu 1e-4 m^2/s, centreline 0.01 m/s, its Poiseuille drive; k-epsilon: water,
     0.5 m/s, drive 0.02 m/s^2, uniform k and a mixing-length epsilon. ``pressure``: an
-    optional ``PressureConfig``.
+    optional ``PressureConfig``; ``jacobi_below``: the config's diffusion_jacobi_below
+    (None: the config's default, the FFT-mode preconditioner for every diffusion solve).
     """
     from solver.validation.problems import blob_liquid_fraction
 
@@ -72,7 +74,9 @@ def blob_solver(grid, ex, turbulence: str, pressure=None) -> FluidSolver:
     force = 0.02 if turb else 4.0 * 1e-4 * u_c / RADIUS**2
     cfg = FluidConfig(nu=1.004e-6 if turb else 1e-4, turbulence=turbulence,
                       theta=1.0 if turb else 0.5,
-                      **({} if pressure is None else {"pressure": pressure}))
+                      **({} if pressure is None else {"pressure": pressure}),
+                      **({} if jacobi_below is None
+                         else {"diffusion_jacobi_below": jacobi_below}))
     s = FluidSolver(grid, ex, cfg, uniform_drive(lambda t: force))
     r = np.minimum(np.hypot(grid.x[1], grid.x[2]), RADIUS)
     u0 = np.zeros((3,) + grid.shape)
@@ -232,13 +236,15 @@ def interface_check(comm, n_cross: tuple[int, ...], n_axial: int) -> dict | None
 
 
 def bench(n_cross: int, n_axial: int, steps: int, warmup: int, turbulence: str,
-          dt: float, comm=None, first_cell: float | None = None) -> dict | None:
+          dt: float, comm=None, first_cell: float | None = None,
+          jacobi_below: float = 0.0) -> dict | None:
     """Time ``steps`` steps of the reference oscillating pipe flow (after ``warmup``).
 
     Reference pipe grid of the grid package (``make_pipe`` defaults for the wall
     clustering, or a first cell of ``first_cell`` m), water, F(t) = U0 omega cos(omega t)
-    with U0 = 0.15 m/s, T = 0.18 s (docs/model.md §5), Phi = 1.
-    Returns timings on rank 0 / serially.
+    with U0 = 0.15 m/s, T = 0.18 s (docs/model.md §5), Phi = 1; ``jacobi_below`` the
+    config's ``diffusion_jacobi_below``. Returns timings on rank 0 / serially, with the
+    mean BiCGSTAB iterations of the diffusion solves.
     """
     import time
 
@@ -253,7 +259,8 @@ def bench(n_cross: int, n_axial: int, steps: int, warmup: int, turbulence: str,
     grid = from_periodic_grid(pg, halo, ex.i_offset, ex.ni)
     omega = 2 * np.pi / 0.18
     u0 = 0.15
-    cfg = FluidConfig(turbulence=turbulence, theta=1.0 if turbulence != "laminar" else 0.5)
+    cfg = FluidConfig(turbulence=turbulence, theta=1.0 if turbulence != "laminar" else 0.5,
+                      diffusion_jacobi_below=jacobi_below)
     s = FluidSolver(grid, ex, cfg, uniform_drive(lambda t: u0 * omega * np.cos(omega * t)))
     if turbulence != "laminar":
         s.k[:] = 1.5 * (0.05 * u0) ** 2
@@ -277,7 +284,8 @@ def bench(n_cross: int, n_axial: int, steps: int, warmup: int, turbulence: str,
 
 
 def fluid_restart(comm, turbulence: str, n1: int = 4, n2: int = 4,
-                  drop: tuple[str, ...] = ()) -> dict[str, float]:
+                  drop: tuple[str, ...] = (),
+                  jacobi_below: float | None = None) -> dict[str, float]:
     """Max |straight - restored| over u, p, k, eps and the face fluxes, over all ranks.
 
     The moving low-Phi blob on the reference pipe (8 x 8 x 16 cells): the liquid fraction
@@ -287,7 +295,8 @@ def fluid_restart(comm, turbulence: str, n1: int = 4, n2: int = 4,
     at n1 (which must change nothing); ``restored``: that state in a fresh solver, n2
     steps. ``drop`` empties entries of the state before restoring (``uc_prev``,
     ``diffusion_preconditioners``: to show that the comparison sees them). ``comm`` None:
-    one block, no MPI.
+    one block, no MPI. ``jacobi_below``: as :func:`blob_solver` (a diagonal preconditioner
+    carries no state; the default FFT-mode ones are reused across the restart).
     """
     from solver.fluid.pressure import PressureConfig
     from solver.validation.problems import blob_liquid_fraction
@@ -302,12 +311,12 @@ def fluid_restart(comm, turbulence: str, n1: int = 4, n2: int = 4,
         for _ in range(n):   # a fixed step: preconditioners are reused only while dt is
             s.step(h, liquid_fraction_new=blob_liquid_fraction(grid, s.t + h, speed, length))
 
-    straight = blob_solver(grid, ex, turbulence, pressure)
+    straight = blob_solver(grid, ex, turbulence, pressure, jacobi_below)
     h = min(dt, 0.5 * straight.stable_dt())
     steps(straight, n1)
     state = straight.state()
     steps(straight, n2)
-    restored = blob_solver(grid, ex, turbulence, pressure)
+    restored = blob_solver(grid, ex, turbulence, pressure, jacobi_below)
     emptied = {"uc_prev": None, "diffusion_preconditioners": {}}
     restored.restore({k: emptied[k] if k in drop else v for k, v in state.items()})
     steps(restored, n2)
@@ -348,6 +357,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--dt", type=float, default=1e-3)
     ap.add_argument("--first-cell", type=float, default=None,
                     help="--bench: the wall's first cell [m] (default make_pipe's)")
+    ap.add_argument("--jacobi-below", type=float, default=0.0,
+                    help="--bench: FluidConfig.diffusion_jacobi_below (0: off)")
     a = ap.parse_args(argv)
     from solver.parallel.halo import world_comm
 
@@ -355,7 +366,7 @@ def main(argv: list[str] | None = None) -> int:
         import json
 
         res = bench(a.n_cross, a.n_axial, a.steps, a.warmup, a.turbulence, a.dt, world_comm(),
-                    a.first_cell)
+                    a.first_cell, a.jacobi_below)
         if res is not None:
             with open(a.out, "w") as fh:
                 json.dump(res, fh)
