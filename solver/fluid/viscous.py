@@ -170,8 +170,8 @@ def diffusion_stable_dt(cg: np.ndarray, mu_f: np.ndarray, liquid_volume: np.ndar
 #: A diffusion number (:attr:`ImplicitDiffusion.diffusion_number`) below which a
 #: diffusion solve can be preconditioned by its diagonal (``jacobi_below``; off by
 #: default, docs/fluid.md "The diagonal preconditioner"). On the reference case's grid
-#: (k-epsilon, dt = 0.9 ms) the diagonal takes 2.2 BiCGSTAB iterations a solve where the
-#: FFT-mode preconditioner took 1.8, at half the liquid step's cost.
+#: (k-epsilon, dt = 0.9 ms, Phi = 1) the diagonal takes 2.2 BiCGSTAB iterations a solve
+#: where the FFT-mode preconditioner took 1.8, and the liquid step 0.55-0.65 of the time.
 JACOBI_BELOW = 0.5
 
 
@@ -239,8 +239,9 @@ class ImplicitDiffusion:
             # diagonally dominant: BiCGSTAB converges in a few iterations on the diagonal
             # alone, and the FFT-mode preconditioner's factorizations and mode solves
             # (most of a k-epsilon step on a small grid) buy nothing
-            inverse = 1.0 / diagonal[self.i0:self.i1]
-            inverse[:, self.wall] = 1.0  # wall rows are the identity
+            owned = diagonal[self.i0:self.i1].copy()
+            owned[:, self.wall] = 1.0  # wall rows are the identity
+            inverse = 1.0 / owned
             self.reused = False
             self.precond = JacobiPreconditioner(inverse.ravel())
         else:
@@ -287,9 +288,10 @@ class ImplicitDiffusion:
         # a face's couplings: mu C^{mm} to the neighbour across it, and per n != m four
         # nodes at mu |C^{mn}| / 4 (central differences on both sides)
         off = self.theta * self.dt * self._node_sums(self._face_coefficients(absolute=True))
-        ratio = (off / diagonal)[self.i0:self.i1]
-        ratio[:, self.wall] = 0.0
-        return self.ex.max(float(ratio.max()))
+        i0, i1 = self.i0, self.i1
+        balance = np.broadcast_to(~self.wall, diagonal[i0:i1].shape)
+        ratio = off[i0:i1][balance] / diagonal[i0:i1][balance]
+        return self.ex.max(float(ratio.max()) if ratio.size else 0.0)
 
     @property
     def op(self):
