@@ -146,6 +146,16 @@ def scalar_diffusion(f: np.ndarray, cg: np.ndarray, mu_f: np.ndarray, i0: int, i
                         out[i2, j2, k2] -= fl
 
 
+def node_sums(face: np.ndarray) -> np.ndarray:
+    """(NI, nj, nk) the sum over each node's six faces of a face quantity ``face``
+    (3, NI, nj, nk), face (m, i, j, k) joining node (i, j, k) to its +1 neighbour along m."""
+    tot = face.sum(axis=0)
+    tot[1:] += face[0, :-1]
+    tot[:, 1:] += face[1, :, :-1]
+    tot[:, :, 1:] += face[2, :, :, :-1]
+    return tot
+
+
 def diffusion_stable_dt(cg: np.ndarray, mu_f: np.ndarray, liquid_volume: np.ndarray) -> float:
     """Largest explicit step for the diffusion operator (Gershgorin bound, RK2 limit 2).
 
@@ -157,11 +167,7 @@ def diffusion_stable_dt(cg: np.ndarray, mu_f: np.ndarray, liquid_volume: np.ndar
     """
     # Row sum of |coefficients| of the 2D/3D stencil: each face adds ~ 2 mu (|C^mm| +
     # sum_n |C^mn|) to its two nodes.
-    face = np.abs(cg).sum(axis=1) * mu_f  # (3, NI, nj, nk)
-    tot = face.sum(axis=0)
-    tot[1:] += face[0, :-1]
-    tot[:, 1:] += face[1, :, :-1]
-    tot[:, :, 1:] += face[2, :, :, :-1]
+    tot = node_sums(np.abs(cg).sum(axis=1) * mu_f)
     inner = tot[:, 1:-1, 1:-1] / liquid_volume[:, 1:-1, 1:-1]
     lam = 2.0 * float(inner.max())
     return np.inf if lam == 0.0 else 2.0 / lam
@@ -267,19 +273,10 @@ class ImplicitDiffusion:
         c = np.abs(self.cg).sum(axis=1) if absolute else np.einsum("mm...->m...", self.cg)
         return c * self.mu_f
 
-    @staticmethod
-    def _node_sums(face: np.ndarray) -> np.ndarray:
-        """(NI, nj, nk) the sum over each node's six faces of a face quantity."""
-        tot = face.sum(axis=0)
-        tot[1:] += face[0, :-1]
-        tot[:, 1:] += face[1, :, :-1]
-        tot[:, :, 1:] += face[2, :, :, :-1]
-        return tot
-
     def _diagonal(self) -> np.ndarray:
         """(NI, nj, nk) the operator's diagonal Phi V + dt c_d + theta dt sum_f mu_f C^{mm}
         [m^3] (the cross terms' central differences do not touch the node itself)."""
-        return self.diag + self.theta * self.dt * self._node_sums(
+        return self.diag + self.theta * self.dt * node_sums(
             self._face_coefficients(absolute=False))
 
     def _diffusion_number(self, diagonal: np.ndarray) -> float:
@@ -287,7 +284,7 @@ class ImplicitDiffusion:
         Gershgorin bound on how far the operator is from its diagonal."""
         # a face's couplings: mu C^{mm} to the neighbour across it, and per n != m four
         # nodes at mu |C^{mn}| / 4 (central differences on both sides)
-        off = self.theta * self.dt * self._node_sums(self._face_coefficients(absolute=True))
+        off = self.theta * self.dt * node_sums(self._face_coefficients(absolute=True))
         i0, i1 = self.i0, self.i1
         balance = np.broadcast_to(~self.wall, diagonal[i0:i1].shape)
         ratio = off[i0:i1][balance] / diagonal[i0:i1][balance]
