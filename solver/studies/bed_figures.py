@@ -114,7 +114,7 @@ def wave_friction_figure(results: list[dict], out: Path, exploratory: dict | Non
             label="Swart (1974), k_s = 2.5 d̄")
     ax.plot([r["u0"] for r in runs], [r["tau_balance_peak_Pa"] for r in runs], "o-",
             color="tab:blue", label=f"held bed, n_cross {p['n_cross']}, "
-            f"b = {1e3 * p['bandwidth_m']:g} mm (the case)")
+            f"b = {1e3 * p['bandwidth_m']:g} mm, the grains seeing the mean flow")
     fine = [r for r in p["runs"] if r["n_cross"] != p["n_cross"]]
     if fine:
         ax.plot([r["u0"] for r in fine], [r["tau_balance_peak_Pa"] for r in fine], "o",
