@@ -323,6 +323,8 @@ class OscillatingFlow(CaseKind):
         model = run.model
         mine = dict(model.coupling.timers) if model.coupling is not None else {}
         mine["output"] = run.timer.seconds
+        if model.particles is not None:   # the DEM's own split: its kernel, ghosts, lists
+            mine.update({f"dem_{k}": v for k, v in model.particles.timers.items()})
         every = run.comm.gather(mine, root=0)
         timers = ({} if every is None
                   else {k: max(t.get(k, 0.0) for t in every) for k in sorted(mine)})

@@ -15,6 +15,8 @@ Conventions
   indexed by species; index ns is the wall.
 """
 
+import functools
+
 import numpy as np
 from numba import njit
 
@@ -1053,3 +1055,56 @@ def run_serial(n_steps, half_skin2, ghost_src, ghost_shift,
         if disp2 > half_skin2:
             return s + 1
     return n_steps
+
+
+# --------------------------------------------------------------------------- two-rank loop
+@functools.cache
+def two_rank_loop(swap, clock):
+    """The step loop of two ranks with their ghost swap compiled in (not cached, as
+    :func:`run_serial`; ``swap`` and ``clock`` from :func:`solver.parallel.compiled.ghost_swap`).
+
+    Returns ``run(n_steps, half_skin2, disp2, t, other, send_l, shift_l, send_r, shift_r,
+    send, recv, buf_l, buf_r, recv_l, recv_r, timers, *step arguments)``, which does what
+    ``DemSystem.run``'s Python loop does per step — pack the ghost rows and this rank's
+    largest squared displacement ``disp2`` into ``send``, swap with rank ``other``, unpack,
+    then :func:`step`, then the clock ``t`` (s) on by ``dt`` — until a rebuild is due. It
+    returns ``(steps, disp2, t, due)``: the steps done, the last step's displacement, the
+    clock (advanced step by step as the Python loop does, so that it rounds alike: the
+    coupling reads the drive's phase from it) and whether the vote (the larger of the two
+    ranks' ``disp2`` above ``half_skin2``) stopped it; the ghosts are then fresh and the
+    step not yet taken, as in the Python loop before its rebuild. ``timers`` (2,) gains the
+    seconds spent swapping (with the wait for the other rank) and stepping.
+    """
+
+    @njit(cache=False)
+    def run(n_steps, half_skin2, disp2, t, other, send_l, shift_l, send_r, shift_r, send, recv,
+            buf_l, buf_r, recv_l, recv_r, timers,
+            n_own, n_ghost, pos, vel, vel_c, omega, omega_c, force, torque, force_out,
+            ext_force, ext_torque, radius, species, fixed, mass_s, inv_mass_s,
+            inv_inertia_s, law, gravity, dt,
+            nbr_start, nbr_j, nbr_hist, plane_start, plane, wall_start, wall_tri, tri_pts,
+            tri_nrm, tri_vert, edge_nbr_dir, vert_start, vert_dir, slot_n, slot_hist,
+            pos_ref, energy, scratch_f, scratch_i):
+        for s in range(n_steps):
+            t0 = clock()
+            pack_ghost_state(send_l, shift_l, send_r, shift_r, pos, vel_c, omega_c, buf_l,
+                             buf_r)
+            send[send.shape[0] - 1] = disp2
+            swap(send, recv, other)
+            worst = max(disp2, recv[recv.shape[0] - 1])
+            unpack_ghost_state(n_own, recv_l, recv_r, pos, vel_c, omega_c)
+            t1 = clock()
+            timers[0] += t1 - t0
+            if worst > half_skin2:
+                return s, disp2, t, True
+            disp2 = step(n_own, n_ghost, pos, vel, vel_c, omega, omega_c, force, torque,
+                         force_out, ext_force, ext_torque, radius, species, fixed, mass_s,
+                         inv_mass_s, inv_inertia_s, law, gravity, dt, nbr_start, nbr_j,
+                         nbr_hist, plane_start, plane, wall_start, wall_tri, tri_pts,
+                         tri_nrm, tri_vert, edge_nbr_dir, vert_start, vert_dir, slot_n,
+                         slot_hist, pos_ref, energy, scratch_f, scratch_i)
+            t += dt
+            timers[1] += clock() - t1
+        return n_steps, disp2, t, False
+
+    return run

@@ -30,6 +30,7 @@ from solver.dem.particles import (
 )
 from solver.dem.walls import WallMesh, WallTriangles, no_walls, prepare_triangles
 from solver.parallel.comm import Communicator
+from solver.parallel.compiled import ghost_swap
 from solver.parallel.slab import SlabTopology
 
 
@@ -73,6 +74,11 @@ class DemSystem(GhostsAndMigration):
         self.skin = float(skin) if skin is not None else default_skin(diameters)
         self.gravity = np.asarray(gravity, dtype=np.float64)
         self.topo = SlabTopology(box.x0, box.length, box.periodic, comm, bounds=slab_bounds)
+        # Two ranks step without returning to Python between steps (None: the Python loop,
+        # which more ranks take, or SEGSIM_COMPILED_EXCHANGE=0).
+        swap = ghost_swap(comm) if self.topo.parallel else None
+        self._two_rank_run = None if swap is None else K.two_rank_loop(*swap)
+        self._loop_timers = np.zeros(2)
         self.ghost_cut = contact_range(diameters, self.skin)
         if self.topo.width < 2.0 * self.ghost_cut and (self.topo.parallel or box.periodic):
             raise ValueError(
@@ -109,6 +115,12 @@ class DemSystem(GhostsAndMigration):
         # True after restore()/state(): the next rebuild keeps the partner tables as they
         # are (they hold the springs) instead of refolding lists that no longer match.
         self._keep_partners = False
+
+    @property
+    def compiled_loop(self) -> bool:
+        """Whether :meth:`run` steps two ranks in compiled code (``kernels.two_rank_loop``)
+        rather than in the Python loop, which exchanges through mpi4py."""
+        return self._two_rank_run is not None
 
     @property
     def dt(self) -> float:
@@ -340,6 +352,9 @@ class DemSystem(GhostsAndMigration):
                     self.rebuild()
                     timers["rebuild"] += clock() - t1
             return
+        if self._two_rank_run is not None:
+            self._run_two_ranks(n_steps, half_skin2)
+            return
         for _ in range(n_steps):
             # The vote on the last step's displacement travels with this step's ghosts;
             # on a rebuild the ghosts come fresh from the rebuild itself.
@@ -356,6 +371,33 @@ class DemSystem(GhostsAndMigration):
             timers["contacts"] += clock() - t1
             self.step_count += 1
             self.time += self.dt
+
+    def _run_two_ranks(self, n_steps: int, half_skin2: float) -> None:
+        """:meth:`run`'s loop on two ranks, compiled with its ghost swap: the same steps,
+        votes and rebuilds as the Python loop below it, which their kernels share."""
+        timers, clock, acc = self.timers, time.perf_counter, self._loop_timers
+        done = 0
+        while done < n_steps:
+            acc[:] = 0.0
+            k, self._disp2, self.time, due = self._two_rank_run(
+                n_steps - done, half_skin2, self._disp2, self.time, 1 - self.topo.rank,
+                self.send_l, self.shift_l, self.send_r, self.shift_r, self._send,
+                self._recv, self._buf_l, self._buf_r, self._recv_l, self._recv_r, acc,
+                *self._args)
+            timers["exchange"] += acc[0]
+            timers["contacts"] += acc[1]
+            done += k
+            self.step_count += k
+            if due:   # as the Python loop: rebuild (fresh ghosts), then this step
+                t0 = clock()
+                self.rebuild()
+                t1 = clock()
+                timers["rebuild"] += t1 - t0
+                self._disp2 = K.step(*self._args)
+                timers["contacts"] += clock() - t1
+                done += 1
+                self.step_count += 1
+                self.time += self.dt
 
     def _moved_too_far(self, half_skin2: float) -> bool:
         n = self.p.n_own

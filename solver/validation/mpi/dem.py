@@ -72,7 +72,8 @@ def equality(steps: int, out: str, bed: str | None = None, every: int = 25,
     Saved: the final gid, pos, vel, omega (gathered, by gid), the initial positions, the
     total and kinetic energy every ``every`` steps (J), the largest speed at the start and
     at the end (m/s), the rebuild count and the seam and slab-face crossings summed over
-    the ranks. ``bed``: an npz of the start state (:func:`save_state`); made here if None.
+    the ranks, and whether the compiled two-rank loop stepped it. ``bed``: an npz of the
+    start state (:func:`save_state`); made here if None.
     ``layout_cells`` > 0: co-located slabs (:func:`colocated_slabs`), else equal ones.
     """
     comm = world_comm()
@@ -98,6 +99,7 @@ def equality(steps: int, out: str, bed: str | None = None, every: int = 25,
                  radius=g["radius"], pos0=g0["pos"], energy=np.array(energies),
                  speed0=np.linalg.norm(g0["vel"], axis=1).max(),
                  speed=np.linalg.norm(g["vel"], axis=1).max(), rebuilds=system.rebuilds,
+                 compiled_loop=system.compiled_loop,
                  seam_crossings=int(seam), face_crossings=int(face))
 
 
