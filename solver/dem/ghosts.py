@@ -50,19 +50,15 @@ class GhostsAndMigration:
             go_left = (~stay) & (dest == (topo.left if topo.left is not None else -1))
             go_right = (~stay) & ~go_left
             out_l, out_r = np.nonzero(go_left)[0], np.nonzero(go_right)[0]
-        parts = []
-        rows = {}
-        for tag, idx in (("l", out_l), ("r", out_r)):
-            d = p.take_owned(idx)
-            rows[tag] = (pack_rows(d, FLOAT_FIELDS, np.float64), pack_rows(d, INT_FIELDS, np.int64))
-        fl, fr = topo.exchange(rows["l"][0], rows["r"][0])
-        il, ir = topo.exchange(rows["l"][1], rows["r"][1])
-        keep = p.take_owned(np.nonzero(stay)[0])
-        parts.append(keep)
-        for frows, irows in ((fl, il), (fr, ir)):
+        rows = {tag: pack_rows(p.take_owned(idx), FLOAT_FIELDS, INT_FIELDS)
+                for tag, idx in (("l", out_l), ("r", out_r))}
+        fl, fr = topo.exchange(rows["l"], rows["r"])
+        if len(out_l) + len(out_r) + len(fl) + len(fr) == 0:
+            return   # nobody left or came: the rows stay as they are
+        parts = [p.take_owned(np.nonzero(stay)[0])]
+        for frows in (fl, fr):
             d: dict[str, np.ndarray] = {}
-            unpack_rows(frows, FLOAT_FIELDS, d)
-            unpack_rows(irows, INT_FIELDS, d)
+            unpack_rows(frows, FLOAT_FIELDS, INT_FIELDS, d)
             parts.append(d)
         p.set_owned({k: np.concatenate([d[k] for d in parts]) for k in FIELDS})
 
@@ -86,15 +82,13 @@ class GhostsAndMigration:
             d = {k: p.arrays[k][idx] for k in GHOST_FLOAT + GHOST_INT}
             d["pos"] = d["pos"].copy()
             d["pos"][:, 0] += shift
-            rows[tag] = (pack_rows(d, GHOST_FLOAT, np.float64), pack_rows(d, GHOST_INT, np.int64))
-        fl, fr = topo.exchange(rows["l"][0], rows["r"][0])
-        il, ir = topo.exchange(rows["l"][1], rows["r"][1])
+            rows[tag] = pack_rows(d, GHOST_FLOAT, GHOST_INT)
+        fl, fr = topo.exchange(rows["l"], rows["r"])
         self.n_from_left, self.n_from_right = len(fl), len(fr)
         ng = len(fl) + len(fr)
         p.reserve(n + ng)
         d: dict[str, np.ndarray] = {}
-        unpack_rows(np.concatenate([fl, fr]), GHOST_FLOAT, d)
-        unpack_rows(np.concatenate([il, ir]), GHOST_INT, d)
+        unpack_rows(np.concatenate([fl, fr]), GHOST_FLOAT, GHOST_INT, d)
         for k in GHOST_FLOAT + GHOST_INT:
             p.arrays[k][n:n + ng] = d[k]
         p.n_ghost = ng

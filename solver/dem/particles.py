@@ -3,7 +3,7 @@
 A structure of arrays with a capacity (:class:`ParticleStore`): rows ``0..n_own-1`` are
 this rank's particles, ``n_own..n_own+n_ghost-1`` ghost copies of the neighbours'. Every
 field of :data:`FIELDS` moves with a particle when it is re-sorted or migrates; rows are
-packed into flat float64 / int64 messages by :func:`pack_rows`.
+packed into one flat float64 message (the int64 fields as their bits) by :func:`pack_rows`.
 """
 
 from __future__ import annotations
@@ -137,7 +137,9 @@ class ParticleStore:
             raise AttributeError(name) from None
 
     def take_owned(self, rows: np.ndarray) -> dict[str, np.ndarray]:
-        return {name: self.arrays[name][rows].copy() for name in FIELDS}
+        """Copies of every field's rows ``rows`` (an integer index array: numpy's
+        indexing by it copies already)."""
+        return {name: self.arrays[name][rows] for name in FIELDS}
 
     def set_owned(self, data: dict[str, np.ndarray]) -> None:
         n = len(data["gid"])
@@ -150,24 +152,31 @@ class ParticleStore:
             self.arrays[name][:n] = 0.0
 
 
-def pack_rows(data: dict[str, np.ndarray], names, dtype) -> np.ndarray:
-    """The fields ``names`` of ``data`` (rows of particles) side by side: (n, width) array."""
+#: the columns each field takes in a packed row
+WIDTH: dict[str, int] = {k: int(np.prod(shape)) if shape else 1
+                         for k, (_, shape) in FIELDS.items()}
+
+
+def pack_rows(data: dict[str, np.ndarray], float_names, int_names) -> np.ndarray:
+    """The fields of ``data`` (rows of particles) side by side in one (n, width) float64
+    array: the float64 fields ``float_names``, then the int64 fields ``int_names`` as their
+    bits (viewed, not converted), so one message carries both exactly."""
     n = len(data["gid"])
-    cols = []
-    for k in names:
-        shape = FIELDS[k][1]
-        width = int(np.prod(shape)) if shape else 1
-        cols.append(data[k].reshape(n, width).astype(dtype, copy=False))
+    cols = [data[k].reshape(n, WIDTH[k]) for k in float_names]
+    cols += [np.ascontiguousarray(data[k]).reshape(n, WIDTH[k]).view(np.float64)
+             for k in int_names]
     return np.ascontiguousarray(np.concatenate(cols, axis=1))
 
 
-def unpack_rows(rows: np.ndarray, names, out: dict[str, np.ndarray]) -> None:
-    """The inverse of :func:`pack_rows`: columns of ``rows`` into ``out[name]``."""
-    c = 0
-    for k in names:
-        dtype, shape = FIELDS[k]
-        w = int(np.prod(shape)) if shape else 1
-        out[k] = rows[:, c:c + w].reshape((len(rows), *shape)).astype(dtype)
+def unpack_rows(rows: np.ndarray, float_names, int_names, out: dict[str, np.ndarray]) -> None:
+    """The inverse of :func:`pack_rows`: columns of ``rows`` into ``out[name]`` (copies)."""
+    n, c = len(rows), 0
+    for k in (*float_names, *int_names):
+        w = WIDTH[k]
+        col = np.ascontiguousarray(rows[:, c:c + w])
+        if FIELDS[k][0] is np.int64:
+            col = col.view(np.int64)
+        out[k] = col.reshape((n, *FIELDS[k][1]))
         c += w
 
 
