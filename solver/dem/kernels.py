@@ -192,7 +192,13 @@ def point_triangle_distance2(px, py, pz, tri_pts, t):
 
 @njit(cache=CACHE)
 def build_wall_list(n_own, pos, radius, skin, tri_pts, origin, inv_h, dims):
-    """Per owned particle, the wall triangles closer than r + skin (CSR)."""
+    """Per owned particle, the wall triangles closer than r + skin (CSR).
+
+    Only the triangles whose reach-expanded bounding box meets the cell grid are binned
+    (the grid spans this rank's particles and a cell more, so no other triangle is within
+    reach of any of them; on two ranks that is half the pipe's), and each candidate's
+    distance is computed once, into a list that grows as it fills.
+    """
     ntri = tri_pts.shape[0]
     nx, ny, nz = dims[0], dims[1], dims[2]
     ncell = nx * ny * nz
@@ -204,13 +210,19 @@ def build_wall_list(n_own, pos, radius, skin, tri_pts, origin, inv_h, dims):
     # Bin each triangle into every cell its reach-expanded bounding box overlaps.
     lo = np.empty((ntri, 3), dtype=np.int64)
     hi = np.empty((ntri, 3), dtype=np.int64)
+    near = np.zeros(ntri, dtype=np.bool_)
     cstart = np.zeros(ncell + 1, dtype=np.int64)
     for t in range(ntri):
+        near[t] = True
         for a in range(3):
             mn = min(tri_pts[t, 0, a], tri_pts[t, 1, a], tri_pts[t, 2, a]) - reach
             mx = max(tri_pts[t, 0, a], tri_pts[t, 1, a], tri_pts[t, 2, a]) + reach
+            if mx < origin[a] or mn > origin[a] + dims[a] * h:
+                near[t] = False
             lo[t, a] = min(max(int(np.floor((mn - origin[a]) / h)), 0), dims[a] - 1)
             hi[t, a] = min(max(int(np.floor((mx - origin[a]) / h)), 0), dims[a] - 1)
+        if not near[t]:
+            continue
         for iz in range(lo[t, 2], hi[t, 2] + 1):
             for iy in range(lo[t, 1], hi[t, 1] + 1):
                 for ix in range(lo[t, 0], hi[t, 0] + 1):
@@ -220,6 +232,8 @@ def build_wall_list(n_own, pos, radius, skin, tri_pts, origin, inv_h, dims):
     fill = cstart[:-1].copy()
     items = np.empty(cstart[ncell], dtype=np.int64)
     for t in range(ntri):
+        if not near[t]:
+            continue
         for iz in range(lo[t, 2], hi[t, 2] + 1):
             for iy in range(lo[t, 1], hi[t, 1] + 1):
                 for ix in range(lo[t, 0], hi[t, 0] + 1):
@@ -227,24 +241,22 @@ def build_wall_list(n_own, pos, radius, skin, tri_pts, origin, inv_h, dims):
                     items[fill[c]] = t
                     fill[c] += 1
     counts = np.zeros(n_own + 1, dtype=np.int64)
-    for sweep in range(2):
-        if sweep == 1:
-            for i in range(n_own):
-                counts[i + 1] += counts[i]
-            wall_tri = np.empty(counts[n_own], dtype=np.int64)
-        for i in range(n_own):
-            c = cell_index(pos[i, 0], pos[i, 1], pos[i, 2], origin, inv_h, dims)
-            k = counts[i] if sweep == 1 else 0
-            ri = radius[i] + skin
-            for q in range(cstart[c], cstart[c + 1]):
-                t = items[q]
-                if point_triangle_distance2(pos[i, 0], pos[i, 1], pos[i, 2], tri_pts, t) < ri * ri:
-                    if sweep == 1:
-                        wall_tri[k] = t
-                    k += 1
-            if sweep == 0:
-                counts[i + 1] = k
-    return counts, wall_tri
+    wall_tri = np.empty(max(16, 4 * n_own), dtype=np.int64)
+    k = 0
+    for i in range(n_own):
+        c = cell_index(pos[i, 0], pos[i, 1], pos[i, 2], origin, inv_h, dims)
+        ri = radius[i] + skin
+        for q in range(cstart[c], cstart[c + 1]):
+            t = items[q]
+            if point_triangle_distance2(pos[i, 0], pos[i, 1], pos[i, 2], tri_pts, t) < ri * ri:
+                if k == wall_tri.shape[0]:
+                    grown = np.empty(2 * k, dtype=np.int64)
+                    grown[:k] = wall_tri
+                    wall_tri = grown
+                wall_tri[k] = t
+                k += 1
+        counts[i + 1] = k
+    return counts, wall_tri[:k].copy()
 
 
 # --------------------------------------------------------------------------- contact law
