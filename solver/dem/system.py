@@ -90,6 +90,10 @@ class DemSystem(GhostsAndMigration):
             prepare_triangles(walls, x0=box.x0,
                               length=box.length if box.periodic else None, reach=reach)
             if walls is not None else no_walls())
+        if self.walls.count:   # the walls' box, a cell wider (fixed: not recomputed per list)
+            corners = self.walls.points.reshape(-1, 3)
+            self._walls_lo = corners.min(axis=0) - self.cell
+            self._walls_hi = corners.max(axis=0) + self.cell
         self.mass_s = np.array([s.mass for s in self.species])
         self.inv_mass_s = 1.0 / self.mass_s
         self.inv_inertia_s = np.array([1.0 / s.inertia for s in self.species])
@@ -237,10 +241,8 @@ class DemSystem(GhostsAndMigration):
         lo = pts.min(axis=0) - self.cell if n_tot else np.zeros(3)
         hi = pts.max(axis=0) + self.cell if n_tot else np.ones(3)
         if self.walls.count:
-            wlo = self.walls.points.reshape(-1, 3).min(axis=0)
-            whi = self.walls.points.reshape(-1, 3).max(axis=0)
-            lo = np.maximum(lo, wlo - self.cell)
-            hi = np.minimum(hi, whi + self.cell)
+            lo = np.maximum(lo, self._walls_lo)
+            hi = np.minimum(hi, self._walls_hi)
         dims = np.maximum(1, np.minimum(np.ceil((hi - lo) / self.cell), 1024)).astype(np.int64)
         # Cells never smaller than the contact range, so 27 cells hold every partner.
         h = max(self.cell, float(np.max((hi - lo) / dims)))
