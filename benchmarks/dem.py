@@ -5,7 +5,8 @@
 prints one JSON object: ``us_per_particle_step`` (median of --repeats runs; wall time of
 the timed steps / (steps x particles), everything a step needs included), ``by_rank``
 (each rank's grains, ghosts, pairs and µs a step by phase in the first run: the step
-kernel, the ghost exchange with its wait for the other rank, rebuilds) and the
+kernel, the ghost exchange with its wait for the other rank, rebuilds), ``ms_per_rebuild``
+(one list rebuild of the settled bed, from 100 after the first run's timed steps) and the
 parameters. With --ranks N > 1 the script relaunches itself under mpiexec.
 
 Beds: ``small`` is 1,067 spheres of 2 mm and 533 of 3 mm, 2000 kg/m³, settled in a box
@@ -135,7 +136,22 @@ def run_once(bed: str, bench_dir: Path, comm, wall_face: float) -> dict:
             "wall_triangles": system.walls.count,
             "profile_s": dict(system.timers),
             "wall_pass_us_per_particle_step": _wall_pass_cost(system),
+            "ms_per_rebuild": _rebuild_cost(system, comm),
             "us_per_particle_step": wall / (cfg["timed"] * n) * 1e6}
+
+
+def _rebuild_cost(system, comm, count: int = 100) -> float:
+    """Wall time of one list rebuild (ms, collective: migration, ghosts, pair and wall
+    lists), from ``count`` rebuilds after the timed steps; the bed does not move between
+    them, so it is the rebuild's own cost, not that of the steps before it."""
+    if comm is not None:
+        comm.Barrier()
+    t0 = time.perf_counter()
+    for _ in range(count):
+        system.rebuild()
+    if comm is not None:
+        comm.Barrier()
+    return (time.perf_counter() - t0) / count * 1e3
 
 
 def _wall_pass_cost(system) -> float:
@@ -202,6 +218,7 @@ def main() -> None:
             # phases in µs a step (the step kernel, the ghost exchange and its wait)
             "by_rank": runs[0]["ranks"],
             "wall_pass_us_per_particle_step_rank0": runs[0]["wall_pass_us_per_particle_step"],
+            "ms_per_rebuild": runs[0]["ms_per_rebuild"],
         }))
 
 

@@ -323,12 +323,15 @@ class OscillatingFlow(CaseKind):
         model = run.model
         mine = dict(model.coupling.timers) if model.coupling is not None else {}
         mine["output"] = run.timer.seconds
+        rebuilds = 0
         if model.particles is not None:   # the DEM's own split: its kernel, ghosts, lists
             mine.update({f"dem_{k}": v for k, v in model.particles.timers.items()})
-        every = run.comm.gather(mine, root=0)
+            rebuilds = model.particles.rebuilds
+        every = run.comm.gather((mine, rebuilds), root=0)
         timers = ({} if every is None
-                  else {k: max(t.get(k, 0.0) for t in every) for k in sorted(mine)})
-        return {"n_total": model.n_particles, "timers": timers}
+                  else {k: max(t.get(k, 0.0) for t, _ in every) for k in sorted(mine)})
+        return {"n_total": model.n_particles, "timers": timers,
+                "dem_rebuilds": None if every is None else max(r for _, r in every)}
 
     def summary(self, run, reason, final):
         from solver.cases.schema import contact_steps
@@ -343,7 +346,9 @@ class OscillatingFlow(CaseKind):
                 "n_metrics": run.metrics.count,
                 "final_metrics": self.final_metrics(run),
                 **self.flow_numbers(run),
-                "loop_time_s": run.loop_time, "phase_s": final["timers"]}
+                "loop_time_s": run.loop_time, "phase_s": final["timers"],
+                # the DEM's neighbour-list rebuilds in this run (all ranks rebuild together)
+                "dem_rebuilds": final["dem_rebuilds"]}
 
     @staticmethod
     def final_metrics(run) -> dict[str, Any] | None:

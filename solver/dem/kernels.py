@@ -1090,13 +1090,10 @@ def two_rank_loop(swap, clock):
 
     @njit(cache=False)
     def run(n_steps, half_skin2, disp2, t, other, send_l, shift_l, send_r, shift_r, send, recv,
-            buf_l, buf_r, recv_l, recv_r, timers,
-            n_own, n_ghost, pos, vel, vel_c, omega, omega_c, force, torque, force_out,
-            ext_force, ext_torque, radius, species, fixed, mass_s, inv_mass_s,
-            inv_inertia_s, law, gravity, dt,
-            nbr_start, nbr_j, nbr_hist, plane_start, plane, wall_start, wall_tri, tri_pts,
-            tri_nrm, tri_vert, edge_nbr_dir, vert_start, vert_dir, slot_n, slot_hist,
-            pos_ref, energy, scratch_f, scratch_i):
+            buf_l, buf_r, recv_l, recv_r, timers, *step_args):
+        # step's arguments as DemSystem._kernel_args orders them
+        n_own, pos, vel_c, omega_c, dt = (step_args[0], step_args[2], step_args[4],
+                                          step_args[6], step_args[20])
         for s in range(n_steps):
             t0 = clock()
             pack_ghost_state(send_l, shift_l, send_r, shift_r, pos, vel_c, omega_c, buf_l,
@@ -1109,12 +1106,7 @@ def two_rank_loop(swap, clock):
             timers[0] += t1 - t0
             if worst > half_skin2:
                 return s, disp2, t, True
-            disp2 = step(n_own, n_ghost, pos, vel, vel_c, omega, omega_c, force, torque,
-                         force_out, ext_force, ext_torque, radius, species, fixed, mass_s,
-                         inv_mass_s, inv_inertia_s, law, gravity, dt, nbr_start, nbr_j,
-                         nbr_hist, plane_start, plane, wall_start, wall_tri, tri_pts,
-                         tri_nrm, tri_vert, edge_nbr_dir, vert_start, vert_dir, slot_n,
-                         slot_hist, pos_ref, energy, scratch_f, scratch_i)
+            disp2 = step(*step_args)
             t += dt
             timers[1] += clock() - t1
         return n_steps, disp2, t, False

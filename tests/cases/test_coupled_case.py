@@ -119,6 +119,13 @@ def test_outputs_of_a_finished_run(work):
     assert (ds["bedload_flux"].isel(time=slice(1, None)) > 0).all()
     summary = json.loads((out / "summary.json").read_text())
     assert summary["n_particles"] == 90 and set(summary["phase_s"]) >= {"liquid", "dem"}
+    # the DEM's own split (each the largest over the ranks) lies within its phase; it
+    # stepped, and built its lists at least once
+    phase = summary["phase_s"]
+    assert phase["dem_contacts"] > 0.0
+    for k in ("contacts", "exchange", "rebuild"):
+        assert 0.0 <= phase[f"dem_{k}"] <= phase["dem"], k
+    assert isinstance(summary["dem_rebuilds"], int) and summary["dem_rebuilds"] >= 1
     assert (summary["steps"], summary["dt_liquid_s"], summary["dt_dem_s"]) == \
         (120, 100 * 4.5e-6, 4.5e-6)
     assert summary["dt_dem_contact_s"] == pytest.approx(4.6517e-6, rel=1e-4)
