@@ -1071,9 +1071,10 @@ def run_serial(n_steps, half_skin2, ghost_src, ghost_shift,
 
 # --------------------------------------------------------------------------- two-rank loop
 @functools.cache
-def two_rank_loop(swap, clock):
+def two_rank_loop(swap, clock, status_ints):
     """The step loop of two ranks with their ghost swap compiled in (not cached, as
-    :func:`run_serial`; ``swap`` and ``clock`` from :func:`solver.parallel.compiled.ghost_swap`).
+    :func:`run_serial`; ``swap``, ``clock`` and ``status_ints`` from
+    :func:`solver.parallel.compiled.ghost_swap`).
 
     Returns ``run(n_steps, half_skin2, disp2, t, other, send_l, shift_l, send_r, shift_r,
     send, recv, buf_l, buf_r, recv_l, recv_r, timers, *step arguments)``, which does what
@@ -1094,12 +1095,13 @@ def two_rank_loop(swap, clock):
         # step's arguments as DemSystem._kernel_args orders them
         n_own, pos, vel_c, omega_c, dt = (step_args[0], step_args[2], step_args[4],
                                           step_args[6], step_args[20])
+        status = np.empty(status_ints, dtype=np.int32)   # once, not per step
         for s in range(n_steps):
             t0 = clock()
             pack_ghost_state(send_l, shift_l, send_r, shift_r, pos, vel_c, omega_c, buf_l,
                              buf_r)
             send[send.shape[0] - 1] = disp2
-            swap(send, recv, other)
+            swap(send, recv, other, status)
             worst = max(disp2, recv[recv.shape[0] - 1])
             unpack_ghost_state(n_own, recv_l, recv_r, pos, vel_c, omega_c)
             t1 = clock()

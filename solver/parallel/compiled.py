@@ -6,7 +6,7 @@ and unpacking the ghost rows (two more compiled calls), mpi4py's ``Sendrecv`` an
 loop's own bookkeeping (docs/dem.md, "Two ranks without Python between the steps"). A
 step loop compiled with its swap pays none of it.
 
-:func:`ghost_swap` returns a compiled ``swap(send, recv, other)`` (``MPI_Sendrecv`` of two
+:func:`ghost_swap` returns a compiled ``swap(send, recv, other, status)`` (``MPI_Sendrecv`` of two
 float64 buffers with rank ``other`` of the communicator given) and a compiled ``clock()``
 (``MPI_Wtime``, s, for the loop's phase timers), or None when ``SEGSIM_COMPILED_EXCHANGE=0``
 asks for the Python path, when the communicator is not an mpi4py one of two ranks, or when
@@ -25,8 +25,6 @@ import os
 from collections.abc import Callable
 from typing import Any, NamedTuple
 
-import numpy as np
-
 #: tag of the compiled swap's messages: apart from every tag the Python paths use
 SWAP_TAG = 21
 
@@ -36,10 +34,14 @@ ENABLED: bool = os.environ.get("SEGSIM_COMPILED_EXCHANGE", "1").strip() != "0"
 
 
 class CompiledSwap(NamedTuple):
-    """Compiled functions for a step loop: ``swap(send, recv, other)``, ``clock() -> s``."""
+    """Compiled functions for a step loop: ``swap(send, recv, other, status)``,
+    ``clock() -> s``, and ``status_ints``, the int32 length of the ``status`` buffer the
+    caller allocates once (MPI writes the receive's status there; ``MPI_STATUS_IGNORE``'s
+    value differs by library)."""
 
     swap: Callable
     clock: Callable
+    status_ints: int
 
 
 def ghost_swap(comm: Any) -> CompiledSwap | None:
@@ -94,14 +96,11 @@ def _compiled_swap(library: str, comm_handle: int) -> CompiledSwap:
     wtime.restype = ctypes.c_double
     wtime.argtypes = []
     double, tag = int(MPI._handleof(MPI.DOUBLE)), SWAP_TAG
-    # room for a status of the library's own size (MPI_STATUS_IGNORE's value differs by
-    # library); allocated per call, since an array held by the closure would be a constant
-    status_ints = MPI._sizeof(MPI.Status) // 4 + 1
 
     @njit(cache=False)
-    def swap(send, recv, other):
-        """Send ``send`` (float64, C-contiguous) to rank ``other``; receive into ``recv``."""
-        status = np.empty(status_ints, dtype=np.int32)
+    def swap(send, recv, other, status):
+        """Send ``send`` (float64, C-contiguous) to rank ``other``; receive into ``recv``
+        (``status``: int32, ``status_ints`` long)."""
         err = sendrecv(send.ctypes.data, send.size, double, other, tag,
                        recv.ctypes.data, recv.size, double, other, tag,
                        comm_handle, status.ctypes.data)
@@ -113,4 +112,4 @@ def _compiled_swap(library: str, comm_handle: int) -> CompiledSwap:
         """MPI_Wtime, s."""
         return wtime()
 
-    return CompiledSwap(swap, clock)
+    return CompiledSwap(swap, clock, MPI._sizeof(MPI.Status) // 4 + 1)
