@@ -1,17 +1,19 @@
 """The reference case end to end; prints one JSON object.
 
     .venv/bin/python benchmarks/case.py [--ranks 2] [--periods 5.6] [--keep DIR] [--cold]
+                                        [--set KEY=VALUE ...]
 
-Runs ``segsim run oscillating_pipe`` (the shipped reference case, ``--set
-run.periods=...``) as a user would — a real ``mpiexec`` on ``--ranks`` ranks, the
-co-located layout, every output written (metrics every T/20, snapshots, checkpoints, the
-figures) — into a temporary directory, with the settled bed from the cache when it is
-there. Printed: ``wall_s`` (the whole command: launch, bed, run, outputs), ``setup_s``
-(the worker's time before the loop: grid, the bed settled or read from the cache, the
-model, the first outputs), ``phase_s`` (seconds by phase,
-the largest over the ranks: liquid, dem, coupling, communication — inside the phases in
-the co-located layout, so 0 here — and output), ``loop_s``, ``steps``, ``periods``, the
-final segregation index and the bed source.
+Runs ``segsim run oscillating_pipe`` (the shipped reference case, ``--set run.periods=...``)
+as a user would — a real ``mpiexec`` on ``--ranks`` ranks, the case's own layout
+(``coupling.layout = "auto"``: on an even rank count half the ranks the particles, half the
+liquid), every output written (metrics every T/20, snapshots, checkpoints, the figures) —
+into a temporary directory, with the settled bed from the cache when it is there. Printed:
+``wall_s`` (the whole command: launch, bed, run, outputs), ``setup_s`` (the worker's time
+before the loop: grid, the bed settled or read from the cache, the model, the first
+outputs), ``phase_s`` (seconds by phase, the largest over the ranks: liquid, dem, coupling,
+communication — the concurrent layout's waits for the partner rank; inside the phases in the
+co-located layout, so 0 there — and output), the ``layout`` and ``time_coupling`` that ran,
+``loop_s``, ``steps``, ``periods``, the final segregation index and the bed source.
 
 ``--cold`` measures what a newcomer's first run costs: the same command with an empty
 numba cache (``NUMBA_CACHE_DIR``) and an empty bed cache (``SEGSIM_CACHE``), both in a
@@ -39,6 +41,9 @@ def main() -> None:
     ap.add_argument("--keep", default=None, help="write the run here instead of a temp dir")
     ap.add_argument("--cold", action="store_true",
                     help="empty numba and bed caches (a first run on a fresh checkout)")
+    ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                    help="a case override as segsim run takes it, e.g. "
+                         "coupling.layout=colocated (repeatable)")
     args = ap.parse_args()
     from solver.io.metrics import read_metrics
     from solver.io.rundir import RunDirectory
@@ -46,7 +51,8 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(args.keep) if args.keep else Path(tmp) / "run"
         cmd = [sys.executable, "-m", "solver.cli", "run", "oscillating_pipe", "--out", str(out),
-               "--ranks", str(args.ranks), "--set", f"run.periods={args.periods}"]
+               "--ranks", str(args.ranks), "--set", f"run.periods={args.periods}",
+               *(a for kv in args.set for a in ("--set", kv))]
         env = dict(os.environ)
         if args.cold:   # the ranks inherit the environment through mpiexec
             env["NUMBA_CACHE_DIR"] = str(Path(tmp) / "numba-cache")
@@ -69,8 +75,9 @@ def main() -> None:
         phase["output"] = phase.get("output", 0.0) + figures_s
         print(json.dumps({
             "benchmark": "case", "case": "oscillating_pipe", "ranks": args.ranks,
-            "cold": args.cold,
-            "layout": "colocated", "wall_s": wall,
+            "cold": args.cold, "overrides": args.set,
+            "layout": summary["layout"], "time_coupling": summary["time_coupling"],
+            "wall_s": wall,
             "setup_s": summary["wall_time_s"] - summary["loop_time_s"],
             "figures_s": figures_s,
             "bed": cached.group(1) if cached else None, "loop_s": summary["loop_time_s"],

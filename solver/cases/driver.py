@@ -334,11 +334,16 @@ class OscillatingFlow(CaseKind):
                 "dem_rebuilds": None if every is None else max(r for _, r in every)}
 
     def summary(self, run, reason, final):
-        from solver.cases.schema import contact_steps
+        from solver.cases.schema import case_layout, case_time_coupling, contact_steps
 
         model = run.model
         period = run.spec.period
+        ranks = run.comm.Get_size()
         return {"periods": None if period is None else model.time / period,
+                # where the phases ran and how they were coupled in time (layout "auto"
+                # resolved on this run's rank count)
+                "layout": case_layout(run.spec, ranks),
+                "time_coupling": case_time_coupling(run.spec, ranks),
                 "dt_liquid_s": model.dt,
                 "dt_dem_s": run.dem_step,
                 # before it was shortened to land on the output times (the bed's step)

@@ -277,11 +277,19 @@ class CouplingSection(_Section):
     min_liquid_fraction: Annotated[float, Field(gt=0.0, lt=1.0, allow_inf_nan=False)] = Field(
         0.3, description="floor Φ_min of the liquid fraction")
     two_way: bool = Field(True, description="false: the liquid does not feel the particles")
-    layout: Literal["colocated", "concurrent"] = Field(
+    time_coupling: Literal["sequential", "lagged"] | None = Field(
+        None, description="sequential: the DEM of a liquid step sees the liquid at that "
+        "step's start and end; lagged: at the previous step's end and this one's start, "
+        "extrapolated, so the two phases can run at once; default: lagged in the "
+        "concurrent layout, sequential otherwise (docs/coupling.md)")
+    layout: Literal["colocated", "concurrent", "auto"] = Field(
         "colocated", description="colocated: every rank holds both phases of one axial "
         "block; concurrent: half the ranks hold the particles, half the liquid, advancing "
-        "at the same time with the lagged time coupling (an even rank count; docs/coupling.md)")
+        "at the same time with the lagged time coupling (an even rank count); auto: "
+        "concurrent on an even rank count when time_coupling is lagged, else colocated "
+        "(docs/coupling.md)")
     forces: ForcesSection = ForcesSection()
+
 
     @model_validator(mode="after")
     def _variances_make_k(self) -> CouplingSection:
@@ -501,6 +509,31 @@ def case_ranks(spec: CaseSpec, ranks: int | None = None, default: int | None = N
     return spec.run.ranks or default or default_ranks()
 
 
+def case_layout(spec: CaseSpec, ranks: int) -> str:
+    """Where the phases run on ``ranks`` ranks: "colocated" or "concurrent".
+
+    ``coupling.layout``, with "auto" resolved: concurrent on an even rank count when the
+    time coupling is lagged (each particle rank then runs beside its liquid partner, and
+    1 + 1 ranks give the serial lagged run bit for bit), co-located otherwise.
+    """
+    c = spec.coupling
+    if c is None:
+        return "colocated"
+    if c.layout == "auto":
+        return "concurrent" if c.time_coupling == "lagged" and ranks % 2 == 0 else "colocated"
+    return c.layout
+
+
+def case_time_coupling(spec: CaseSpec, ranks: int) -> str:
+    """The time coupling a case runs with on ``ranks`` ranks: ``coupling.time_coupling``,
+    or when not given the layout's (lagged in the concurrent layout, which needs it,
+    sequential otherwise)."""
+    c = spec.coupling
+    if c is not None and c.time_coupling is not None:
+        return c.time_coupling
+    return "lagged" if case_layout(spec, ranks) == "concurrent" else "sequential"
+
+
 def contact_range(spec: CaseSpec) -> float:
     """Largest diameter plus the default Verlet skin (m): the ghost layer width per side.
 
@@ -579,7 +612,7 @@ def check_case(spec: CaseSpec, ranks: int | None = None) -> list[tuple[str, str]
     problems += _tile_problems(spec)
     n = case_ranks(spec, ranks)
     where = "run.ranks" if ranks is None else "--ranks"
-    concurrent = spec.coupling is not None and spec.coupling.layout == "concurrent"
+    concurrent = case_layout(spec, n) == "concurrent"
     if concurrent and n % 2:
         problems.append((where, f"{n} rank(s): the concurrent layout (coupling.layout) pairs "
                                 "one particle rank with one liquid rank: give an even "
@@ -613,6 +646,12 @@ def check_case(spec: CaseSpec, ranks: int | None = None) -> list[tuple[str, str]
             if getattr(spec.coupling, field):
                 problems.append((f"coupling.{field}", "needs a turbulent liquid "
                                  f"(liquid.turbulence = \"k-epsilon\"): {why}"))
+    if (spec.coupling is not None and spec.coupling.layout == "concurrent"
+            and spec.coupling.time_coupling == "sequential"):
+        problems.append(("coupling.time_coupling", "\"sequential\" cannot run in the "
+                         "concurrent layout: its phases run at once only with the lagged "
+                         "time coupling (give \"lagged\", or coupling.layout = "
+                         "\"colocated\")"))
     if spec.coupling is not None and spec.coupling.implicit_drag and concurrent:
         problems.append(("coupling.implicit_drag", "needs coupling.layout = \"colocated\": "
                          "the concurrent layout passes the liquid the reaction alone"))

@@ -19,6 +19,8 @@ from solver.cases.schema import (
     CaseSpec,
     DriveSection,
     LiquidSection,
+    case_layout,
+    case_time_coupling,
     contact_steps,
     fitted_step,
     output_times,
@@ -84,15 +86,15 @@ def build_model(spec: CaseSpec, grid: PeriodicGrid, comm: Communicator | None = 
     return Model.dem(grid, **dem_arguments(spec), comm=comm)
 
 
-def coupled_arguments(spec: CaseSpec) -> dict[str, Any]:
-    """``Model.coupled``'s physics of an oscillating-flow case, on its fitted DEM step
-    (:func:`time_steps`).
+def coupled_arguments(spec: CaseSpec, ranks: int = 1) -> dict[str, Any]:
+    """``Model.coupled``'s physics of an oscillating-flow case on ``ranks`` ranks, on its
+    fitted DEM step (:func:`time_steps`).
 
     The liquid from ``[liquid]`` (k–ε with θ = 1, backward Euler, as its validation runs)
     under the drive of ``[drive]``, F(t) = G + U0 ω cos ωt (``oscillating_drive``: a plain
     function of time, which the particles' pressure-gradient force evaluates too), the
-    coupling of ``[coupling]`` in its layout (the concurrent one runs the lagged time
-    coupling).
+    coupling of ``[coupling]`` in the layout and time coupling it takes on ``ranks`` ranks
+    (``case_layout``, ``case_time_coupling``).
     """
     from solver.fluid.solver import FluidConfig, oscillating_drive
 
@@ -101,10 +103,9 @@ def coupled_arguments(spec: CaseSpec) -> dict[str, Any]:
     turbulent = liquid.turbulence == "k-epsilon"
     config = FluidConfig(nu=liquid.viscosity, rho=liquid.density,
                          turbulence=liquid.turbulence, theta=1.0 if turbulent else 0.5)
-    coupling = to_coupling(spec)
-    layout = spec.coupling.layout if spec.coupling is not None else "colocated"
-    if layout == "concurrent":   # the phases run at once only with the lagged coupling
-        coupling = dataclasses.replace(coupling, time_coupling="lagged")
+    layout = case_layout(spec, ranks)
+    coupling = dataclasses.replace(to_coupling(spec),
+                                   time_coupling=case_time_coupling(spec, ranks))
     return {"species": to_species(spec), "contact": to_contact(spec), "fluid_config": config,
             "drive": oscillating_drive(drive.u0, drive.period, drive.mean_gradient,
                                        drive.mean_gradient_ramp),
@@ -148,7 +149,8 @@ def build_coupled_model(spec: CaseSpec, grid: PeriodicGrid, comm: Communicator |
                         ) -> Model:
     """The coupled model of an oscillating-flow case (``Model.coupled``): liquid at rest
     (:func:`initial_turbulence`), no particles yet."""
-    model = Model.coupled(grid, **coupled_arguments(spec), comm=comm)
+    ranks = 1 if comm is None else comm.Get_size()
+    model = Model.coupled(grid, **coupled_arguments(spec, ranks), comm=comm)
     initial_turbulence(spec, model)
     return model
 

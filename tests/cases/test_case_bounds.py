@@ -259,7 +259,10 @@ def test_blocks_thinner_than_the_liquids_halo_are_refused_before_the_bed_settles
     from solver.model import Model
 
     assert inspect.signature(Model.coupled).parameters["halo"].default == LIQUID_HALO
-    data = apply_overrides(_reference(), {"geometry.n_axial": 4})
+    # co-located, every rank holds a liquid block (the shipped case's "auto" layout puts
+    # 2 ranks' liquid on one of them)
+    data = apply_overrides(_reference(), {"geometry.n_axial": 4,
+                                          "coupling.layout": "colocated"})
     assert parse_case(data, "case", ranks=1).geometry.n_axial == 4       # one rank: fine
     with pytest.raises(CaseError) as info:
         parse_case(data, "case", ranks=2)

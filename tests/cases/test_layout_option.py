@@ -7,6 +7,7 @@ whole output directory, and their metrics agree to within what the time coupling
 
 from __future__ import annotations
 
+import json
 import os
 import subprocess
 import sys
@@ -20,10 +21,10 @@ from solver.cases.schema import CaseError, parse_case
 from solver.io.metrics import read_metrics
 
 
-def _run(root: Path, out: str, *extra: str) -> subprocess.CompletedProcess:
+def _run(root: Path, out: str, *extra: str, ranks: int = 2) -> subprocess.CompletedProcess:
     env = {**os.environ, "SEGSIM_CACHE": str(root / "cache")}
     return subprocess.run([sys.executable, "-m", "solver.cli", "run", "case.toml", "--ranks",
-                           "2", "--out", out, *extra], cwd=root, capture_output=True,
+                           str(ranks), "--out", out, *extra], cwd=root, capture_output=True,
                           text=True, timeout=600, env=env)
 
 
@@ -70,6 +71,52 @@ def test_the_concurrent_layout_runs_a_case_like_the_colocated_one(tmp_path):
                                rtol=0, atol=1e-3 * np.abs(a["liquid_drive_force"][1:]).max())
 
 
+@pytest.mark.mpi
+def test_the_auto_layout_gives_one_and_two_ranks_the_same_lagged_run(tmp_path):
+    """``layout = "auto"`` with the lagged time coupling (the reference case's setting):
+    one rank runs the serial lagged step, two ranks a particle rank beside a liquid rank,
+    whose arithmetic is the same, so every metric is bit for bit the same."""
+    (tmp_path / "case.toml").write_text(tiny_case_toml(
+        drive={"u0": 0.3}, run={"periods": 0.1},
+        coupling={"time_coupling": "lagged", "layout": "auto"}))
+    runs = {}
+    for ranks in (1, 2):
+        proc = _run(tmp_path, f"ranks{ranks}", ranks=ranks)
+        assert proc.returncode == 0, proc.stderr[-3000:]
+        summary = json.loads((tmp_path / f"ranks{ranks}" / "summary.json").read_text())
+        assert summary["time_coupling"] == "lagged"
+        assert summary["layout"] == ("colocated" if ranks == 1 else "concurrent")
+        runs[ranks] = read_metrics(tmp_path / f"ranks{ranks}" / "metrics.zarr")
+    one, two = runs[1], runs[2]
+    assert set(one) == set(two)
+    moved = np.abs(one["mean_height"] - one["mean_height"][0]).max()
+    assert moved > 0.0                                   # the grains did move
+    for name in set(one) - {"attrs"}:                     # attrs: provenance, rank count
+        a, b = np.asarray(one[name]), np.asarray(two[name])
+        assert np.array_equal(a, b, equal_nan=a.dtype.kind == "f"), name
+
+
+def test_the_auto_layout_and_the_time_coupling_resolve_by_rank_count():
+    from solver.cases.schema import case_layout, case_time_coupling
+
+    lagged = parse_case(tiny_case(coupling={"time_coupling": "lagged", "layout": "auto"}),
+                        "case.toml", ranks=3)
+    assert [case_layout(lagged, n) for n in (1, 2, 3, 4)] == [
+        "colocated", "concurrent", "colocated", "concurrent"]
+    assert {case_time_coupling(lagged, n) for n in (1, 2, 3, 4)} == {"lagged"}
+    sequential = parse_case(tiny_case(coupling={"layout": "auto"}), "case.toml", ranks=2)
+    assert case_layout(sequential, 2) == "colocated"
+    assert case_time_coupling(sequential, 2) == "sequential"
+    # the concurrent layout's default time coupling is the lagged one it needs
+    concurrent = parse_case(tiny_case(coupling={"layout": "concurrent"}), "case.toml", ranks=2)
+    assert case_time_coupling(concurrent, 2) == "lagged"
+    with pytest.raises(CaseError, match="coupling.time_coupling.*lagged"):
+        parse_case(tiny_case(coupling={"layout": "concurrent", "time_coupling": "sequential"}),
+                   "case.toml", ranks=2)
+    with pytest.raises(CaseError, match="coupling.time_coupling"):
+        parse_case(tiny_case(coupling={"time_coupling": "late"}), "case.toml", ranks=2)
+
+
 def test_the_concurrent_layout_needs_an_even_rank_count():
     data = tiny_case(coupling={"layout": "concurrent"})
     with pytest.raises(CaseError, match="--ranks.*even number"):
@@ -81,20 +128,25 @@ def test_the_concurrent_layout_needs_an_even_rank_count():
 
 @pytest.mark.slow
 @pytest.mark.mpi
-def test_a_concurrent_reference_run_stays_inside_the_seed_spread(tmp_path):
-    """The reference case on 2 ranks, co-located and concurrent (1 + 1): the growth of the
-    segregation index differs by less than its spread over three seeds of the co-located
-    run (0.44, 0.47, 0.50 at t/T = 5.6: docs/reference-case.md), since the concurrent
-    layout changes only the time coupling (lagged by one liquid step)."""
+def test_the_lagged_reference_run_stays_inside_the_seed_spread(tmp_path):
+    """The reference case on 2 ranks as shipped (the lagged time coupling, so the
+    concurrent layout: one particle rank, one liquid rank) and with the sequential time
+    coupling co-located: the growth of the segregation index differs by less than its
+    spread over three seeds of the sequential run (+0.417, +0.426, +0.456 at t/T = 5.6:
+    docs/reference-case.md), since only the time coupling differs (the grains see the
+    liquid one liquid step back, extrapolated)."""
     env = {**os.environ, "SEGSIM_CACHE": str(tmp_path / "cache")}
     growth = {}
-    for layout in ("colocated", "concurrent"):
+    for name, extra in (("shipped", ()),
+                        ("sequential", ("--set", "coupling.time_coupling=sequential",
+                                        "--set", "coupling.layout=colocated"))):
         proc = subprocess.run([sys.executable, "-m", "solver.cli", "run", "oscillating_pipe",
-                               "--ranks", "2", "--out", layout, "--set",
-                               f"coupling.layout={layout}"], cwd=tmp_path,
+                               "--ranks", "2", "--out", name, *extra], cwd=tmp_path,
                               capture_output=True, text=True, timeout=3000, env=env)
         assert proc.returncode == 0, proc.stderr[-3000:]
-        index = read_metrics(tmp_path / layout / "metrics.zarr")["segregation_index"]
-        growth[layout] = index[-1] - index[0]
-    assert growth["colocated"] > 0.3                       # the reference case segregates
-    assert abs(growth["concurrent"] - growth["colocated"]) < 0.50 - 0.44
+        summary = json.loads((tmp_path / name / "summary.json").read_text())
+        assert summary["layout"] == ("concurrent" if name == "shipped" else "colocated")
+        index = read_metrics(tmp_path / name / "metrics.zarr")["segregation_index"]
+        growth[name] = index[-1] - index[0]
+    assert growth["sequential"] > 0.3                      # the reference case segregates
+    assert abs(growth["shipped"] - growth["sequential"]) < 0.456 - 0.417
