@@ -2,6 +2,7 @@
 
     .venv/bin/python benchmarks/scale.py [--copies 1,4,16] [--ranks 2] [--periods 1.0]
                                          [--largest-ranks 2,4,8] [--keep DIR]
+                                         [--set KEY=VALUE ...]
 
 Each run is the shipped reference case (``oscillating_pipe``) with its pipe, axial cells
 and every species' count multiplied by the copies N (90 mm → N × 90 mm, 16 → 16 N axial
@@ -44,9 +45,10 @@ print(json.dumps({"rc": proc.returncode, "stderr": proc.stderr[-4000:], "rss_kb"
 """
 
 
-def scaled_case(copies: int, periods: float) -> dict:
-    """The reference case's data with its pipe, axial cells and counts times ``copies``."""
-    from solver.cases.schema import read_case_data
+def scaled_case(copies: int, periods: float, sets: dict | None = None) -> dict:
+    """The reference case's data with its pipe, axial cells and counts times ``copies``,
+    and the fields of ``sets`` (dotted keys, as ``--set`` gives them) set."""
+    from solver.cases.schema import apply_overrides, read_case_data
 
     data = read_case_data(resources.files("solver.cases") / "oscillating_pipe.toml")
     geometry = data.setdefault("geometry", {})
@@ -58,7 +60,7 @@ def scaled_case(copies: int, periods: float) -> dict:
     data.setdefault("output", {})["figures"] = False
     data["run"]["periods"] = periods
     data["case"]["name"] = f"oscillating_pipe_x{copies}"
-    return data
+    return apply_overrides(data, sets or {})
 
 
 def run_one(data: dict, ranks: int, work: Path) -> dict:
@@ -110,15 +112,20 @@ def main() -> None:
     ap.add_argument("--largest-ranks", default="2,4,8",
                     help="comma list of rank counts for the largest N ('' for none)")
     ap.add_argument("--keep", default=None, help="keep the runs here instead of a temp dir")
+    ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                    help="a case override, e.g. coupling.layout=colocated (repeatable)")
     args = ap.parse_args()
+    from solver.cases.overrides import parse_sets
+
+    sets = parse_sets(args.set)
     copies = sorted(int(c) for c in args.copies.split(","))
     more = [int(r) for r in args.largest_ranks.split(",") if r]
     with tempfile.TemporaryDirectory() as tmp:
         work = Path(args.keep) if args.keep else Path(tmp)
         work.mkdir(parents=True, exist_ok=True)
-        runs = [run_one(scaled_case(c, args.periods), args.ranks, work) for c in copies]
+        runs = [run_one(scaled_case(c, args.periods, sets), args.ranks, work) for c in copies]
         largest = [next(r for r in runs if r["copies"] == copies[-1])]
-        largest += [run_one(scaled_case(copies[-1], args.periods), r, work)
+        largest += [run_one(scaled_case(copies[-1], args.periods, sets), r, work)
                     for r in more if r != args.ranks]
     first, last = runs[0], runs[-1]
 
@@ -130,6 +137,7 @@ def main() -> None:
     base = largest[0]
     print(json.dumps({
         "benchmark": "scale", "case": "oscillating_pipe", "ranks": args.ranks,
+        "overrides": args.set,
         "periods": args.periods, "runs": runs + largest[1:],
         "flat": {"us_per_particle_step": spread("us_per_particle_step"),
                  "us_per_node_step": spread("us_per_node_step")},
