@@ -514,13 +514,15 @@ def case_layout(spec: CaseSpec, ranks: int) -> str:
 
     ``coupling.layout``, with "auto" resolved: concurrent on an even rank count when the
     time coupling is lagged (each particle rank then runs beside its liquid partner, and
-    1 + 1 ranks give the serial lagged run bit for bit), co-located otherwise.
+    1 + 1 ranks give the serial lagged run bit for bit) and nothing needs the co-located
+    layout (``implicit_drag``), co-located otherwise.
     """
     c = spec.coupling
     if c is None:
         return "colocated"
     if c.layout == "auto":
-        return "concurrent" if c.time_coupling == "lagged" and ranks % 2 == 0 else "colocated"
+        side_by_side = c.time_coupling == "lagged" and not c.implicit_drag
+        return "concurrent" if side_by_side and ranks % 2 == 0 else "colocated"
     return c.layout
 
 
@@ -651,6 +653,15 @@ def check_case(spec: CaseSpec, ranks: int | None = None) -> list[tuple[str, str]
         problems.append(("coupling.time_coupling", "\"sequential\" cannot run in the "
                          "concurrent layout: its phases run at once only with the lagged "
                          "time coupling (give \"lagged\", or coupling.layout = "
+                         "\"colocated\")"))
+    held = spec.bed is not None and spec.bed.hold_time > 0.0
+    if (held and case_time_coupling(spec, n) == "lagged"
+            and (spec.coupling is None or spec.coupling.forces.added_mass)):
+        # measured: the bedload case's held bed blew up at t = 0.18 s (docs/coupling.md)
+        problems.append(("coupling.time_coupling", "\"lagged\" with a held bed "
+                         "(bed.hold_time) is unstable: the held grains hand the liquid "
+                         "the added-mass reaction to its own acceleration one liquid step "
+                         "late; use \"sequential\" (and coupling.layout = "
                          "\"colocated\")"))
     if spec.coupling is not None and spec.coupling.implicit_drag and concurrent:
         problems.append(("coupling.implicit_drag", "needs coupling.layout = \"colocated\": "

@@ -66,14 +66,23 @@ def sleath_amplitude(spec, sleath: float) -> float:
     return sleath * (_specific_gravity(spec) - 1.0) * GRAVITY / omega
 
 
+#: The coupling the bed cases run, whatever the reference case's: the sequential one,
+#: co-located, with which they were measured (docs/validation-bed.md). The lagged one the
+#: reference case runs blows up in the ``bedload`` case (its fixed base and held bed:
+#: docs/coupling.md, "Time coupling").
+BED_CASE_COUPLING = {"coupling.time_coupling": "sequential", "coupling.layout": "colocated"}
+
+
 def reference_data(changes: dict[str, Any]) -> dict[str, Any]:
-    """The shipped reference case (``oscillating_pipe``) with ``changes`` set by dotted
-    name (as ``--set``), validated."""
+    """The shipped reference case (``oscillating_pipe``) on the bed cases' coupling
+    (:data:`BED_CASE_COUPLING`) with ``changes`` set by dotted name (as ``--set``),
+    validated."""
     from solver.cases.run import resolve_case_path
     from solver.cases.schema import apply_overrides, read_case_data
 
     source = resolve_case_path("oscillating_pipe")
-    return apply_overrides(read_case_data(source), changes, str(source))
+    return apply_overrides(read_case_data(source), {**BED_CASE_COUPLING, **changes},
+                           str(source))
 
 
 def bisect(failed, lo: float, hi: float, steps: int) -> tuple[float, float, list]:

@@ -104,6 +104,10 @@ def test_the_auto_layout_and_the_time_coupling_resolve_by_rank_count():
     assert [case_layout(lagged, n) for n in (1, 2, 3, 4)] == [
         "colocated", "concurrent", "colocated", "concurrent"]
     assert {case_time_coupling(lagged, n) for n in (1, 2, 3, 4)} == {"lagged"}
+    # the implicit drag needs both phases on one rank: "auto" keeps them there
+    implicit = parse_case(tiny_case(coupling={"time_coupling": "lagged", "layout": "auto",
+                                              "implicit_drag": True}), "case.toml", ranks=2)
+    assert case_layout(implicit, 2) == "colocated"
     sequential = parse_case(tiny_case(coupling={"layout": "auto"}), "case.toml", ranks=2)
     assert case_layout(sequential, 2) == "colocated"
     assert case_time_coupling(sequential, 2) == "sequential"
@@ -115,6 +119,24 @@ def test_the_auto_layout_and_the_time_coupling_resolve_by_rank_count():
                    "case.toml", ranks=2)
     with pytest.raises(CaseError, match="coupling.time_coupling"):
         parse_case(tiny_case(coupling={"time_coupling": "late"}), "case.toml", ranks=2)
+
+
+def test_the_lagged_coupling_is_refused_for_a_held_bed():
+    """A held bed (bed.hold_time) under the lagged coupling blew up (the held grains'
+    added-mass reaction to the liquid's acceleration, one liquid step late: the bedload
+    case at t = 0.18 s; docs/coupling.md): refused before anything runs, naming the
+    field; the sequential coupling, or the added mass off, is accepted."""
+    held = {"bed": {"max_time": 0.3, "hold_time": 0.05}}
+    with pytest.raises(CaseError, match="coupling.time_coupling.*held bed"):
+        parse_case(tiny_case(coupling={"time_coupling": "lagged"}, **held), "case.toml",
+                   ranks=1)
+    with pytest.raises(CaseError, match="coupling.time_coupling.*held bed"):
+        parse_case(tiny_case(coupling={"layout": "concurrent"}, **held), "case.toml",
+                   ranks=2)
+    assert parse_case(tiny_case(**held), "case.toml", ranks=2).bed.hold_time == 0.05
+    no_added_mass = tiny_case(coupling={"time_coupling": "lagged",
+                                        "forces": {"added_mass": False}}, **held)
+    assert parse_case(no_added_mass, "case.toml", ranks=1).bed.hold_time == 0.05
 
 
 def test_the_concurrent_layout_needs_an_even_rank_count():
