@@ -286,10 +286,9 @@ class CouplingSection(_Section):
         "colocated", description="colocated: every rank holds both phases of one axial "
         "block; concurrent: half the ranks hold the particles, half the liquid, advancing "
         "at the same time with the lagged time coupling (an even rank count); auto: "
-        "concurrent on an even rank count when time_coupling is lagged, else colocated "
-        "(docs/coupling.md)")
+        "concurrent on an even rank count when time_coupling is lagged and implicit_drag "
+        "is off, else colocated (docs/coupling.md)")
     forces: ForcesSection = ForcesSection()
-
 
     @model_validator(mode="after")
     def _variances_make_k(self) -> CouplingSection:
