@@ -68,8 +68,8 @@ def sleath_amplitude(spec, sleath: float) -> float:
 
 #: The coupling the bed cases run, whatever the reference case's: the sequential one,
 #: co-located, with which they were measured (docs/validation-bed.md). The lagged one the
-#: reference case runs blows up in the ``bedload`` case (its fixed base and held bed:
-#: docs/coupling.md, "Time coupling").
+#: reference case runs blows up in the ``bedload`` case (its held bed: docs/coupling.md,
+#: "Time coupling"), and the case check refuses it for a held bed.
 BED_CASE_COUPLING = {"coupling.time_coupling": "sequential", "coupling.layout": "colocated"}
 
 
