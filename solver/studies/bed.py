@@ -119,17 +119,25 @@ PACKING = 0.60
 
 
 def steady_bed_fields(diameter: float, n_cross: int, bandwidth: float, dispersion: bool,
-                      pore_limit: bool) -> dict[str, Any]:
+                      pore_limit: bool, n_axial: int) -> dict[str, Any]:
     """The fields the steady-flow bed cases (``threshold``, ``bedload``) set alike, as
-    ``--set`` overrides: ``n_cross`` section cells (first cell 3 mm × 12 / n_cross), the
-    kernel ``bandwidth`` (m), no figures, the turbulent dispersion and the pores' limit on
-    the turbulence as asked, no oscillation, and the liquid step of the reference case
-    (0.93 ms) for grains of either size (``diameter``, m)."""
+    ``--set`` overrides: ``n_cross`` section cells (first cell 3 mm × 12 / n_cross) and
+    ``n_axial`` axial cells, the kernel ``bandwidth`` (m), no figures, the turbulent
+    dispersion and the pores' limit on the turbulence as asked, no oscillation, and the
+    liquid step of the reference case (0.93 ms) for grains of either size (``diameter``,
+    m)."""
     return {"geometry.n_cross": n_cross, "geometry.first_cell": 0.003 * 12 / n_cross,
+            "geometry.n_axial": n_axial,
             "coupling.bandwidth": bandwidth, "output.figures": False,
             "coupling.turbulent_dispersion": dispersion,
             "coupling.turbulence_pore_limit": pore_limit, "drive.u0": 0.0,
             "coupling.substeps": 200 if diameter < 0.0025 else 100}
+
+
+def refined_axial_cells(pipe_length: float, axial_refinement: int) -> int:
+    """The axial cell count of the reference pipe ``pipe_length`` (m) long with its
+    axial cells (5.6 mm) divided into ``axial_refinement``."""
+    return axial_refinement * reference_in_pipe(pipe_length)["geometry"]["n_axial"]
 
 
 def single_size_bed(diameter: float, pipe_length: float, depth: float, source: str,

@@ -58,6 +58,7 @@ import numpy as np
 from solver.cases.schema import LIFETIME_CONSTANT
 from solver.reference import GRAVITY, PIPE_DIAMETER
 from solver.studies.bed import (
+    refined_axial_cells,
     run_case_data,
     segment_area,
     single_size_bed,
@@ -425,8 +426,8 @@ def bedload_case(diameter: float, pipe_length: float, depth: float, fixed_depth:
                  for th in thetas]
     points, plateaus = level_schedule(gradients, hold, first, each, ramp)
     data = single_size_bed(diameter, pipe_length, depth, "bedload", {
-        **steady_bed_fields(diameter, n_cross, bandwidth, dispersion, pore_limit),
-        "geometry.n_axial": axial_refinement * base["geometry"]["n_axial"],
+        **steady_bed_fields(diameter, n_cross, bandwidth, dispersion, pore_limit,
+                            refined_axial_cells(pipe_length, axial_refinement)),
         "coupling.dispersion_lifetime": dispersion_lifetime,
         "drive.mean_gradient_ramp": points, "bed.hold_time": hold,
         "bed.fixed_depth": fixed_depth,

@@ -41,7 +41,13 @@ from typing import Any
 import numpy as np
 
 from solver.reference import GRAVITY
-from solver.studies.bed import run_case_data, single_size_bed, steady_bed_fields, steady_series
+from solver.studies.bed import (
+    refined_axial_cells,
+    run_case_data,
+    single_size_bed,
+    steady_bed_fields,
+    steady_series,
+)
 from solver.validation import sediment as sed
 from solver.validation.registry import Measurement, validation_case
 
@@ -80,22 +86,38 @@ def flux_threshold(time: np.ndarray, theta: np.ndarray, qstar: np.ndarray,
     return math.nan, math.nan
 
 
+def threshold_case(diameter: float, pipe_length: float, ramp_time: float, hold: float,
+                   n_cross: int, axial_refinement: int, bandwidth: float, dispersion: bool,
+                   pore_limit: bool) -> dict[str, Any]:
+    """The case data of one size (``diameter``, m): its bed alone in the pipe
+    ``pipe_length`` (m) long, G from ``RAMP_START`` to ``RAMP_END[diameter]`` over
+    ``ramp_time`` s, the bed held for the first ``hold`` s, on ``n_cross`` section cells
+    and the reference's axial cells divided by ``axial_refinement``."""
+    ramp = [[0.0, RAMP_START], [ramp_time, RAMP_END[diameter]]]
+    return single_size_bed(diameter, pipe_length, BED_DEPTH, "threshold", {
+        **steady_bed_fields(diameter, n_cross, bandwidth, dispersion, pore_limit,
+                            refined_axial_cells(pipe_length, axial_refinement)),
+        "drive.mean_gradient_ramp": ramp, "bed.hold_time": hold,
+        "run.periods": None, "run.end_time": ramp_time,
+        "run.metrics_interval": 0.05, "run.snapshot_interval": 1.0,
+        "run.checkpoint_interval": 2.0})
+
+
 @validation_case("threshold",
                  # half the pipe, one size, a ramp two thirds as long, on one rank (a
                  # 4-cell axis cannot be cut in two): measured 1.01 x in 170 s
                  reduced={"diameters": (0.003,), "pipe_length": 0.0225, "ramp_time": 8.0,
                           "ranks": 1},
                  pipe_length=0.045, diameters=(0.002, 0.003), ramp_time=12.0,
-                 hold=1.0, n_cross=16, bandwidth=0.004, dispersion=True, pore_limit=True,
-                 ranks=2, workdir="")
+                 hold=1.0, n_cross=16, axial_refinement=1, bandwidth=0.004,
+                 dispersion=True, pore_limit=True, ranks=2, workdir="")
 def threshold(pipe_length: float, diameters: tuple, ramp_time: float, hold: float,
-              n_cross: int, bandwidth: float, dispersion: bool, pore_limit: bool, ranks: int,
-              workdir: str) -> list[Measurement]:
+              n_cross: int, axial_refinement: int, bandwidth: float, dispersion: bool,
+              pore_limit: bool, ranks: int, workdir: str) -> list[Measurement]:
     """θ_c of each size from a ramp of the mean gradient, against Soulsby–Whitehouse.
 
-    Per diameter: a bed of that size alone (``single_size_bed``), G from 0 to
-    ``RAMP_END[d]`` over ``ramp_time`` s, the bed held for the first ``hold`` s;
-    metrics every 0.05 s; θ_c by :func:`flux_threshold` on θ(t) from the surface stress.
+    Per diameter, the case of :func:`threshold_case` (metrics every 0.05 s); θ_c by
+    :func:`flux_threshold` on θ(t) from the surface stress.
     ``dispersion``: the grains see the liquid's velocity fluctuation
     (``coupling.turbulent_dispersion``); ``pore_limit``: k–ε's eddies do not reach into
     the bed (``coupling.turbulence_pore_limit``). Both on by default: the model the bed
@@ -107,14 +129,11 @@ def threshold(pipe_length: float, diameters: tuple, ramp_time: float, hold: floa
     with tempfile.TemporaryDirectory(prefix="segsim-threshold-") as tmp:
         out = Path(workdir) if workdir else Path(tmp)
         for d in diameters:
-            ramp = [[0.0, RAMP_START], [ramp_time, RAMP_END[d]]]
-            data = single_size_bed(d, pipe_length, BED_DEPTH, "threshold", {
-                **steady_bed_fields(d, n_cross, bandwidth, dispersion, pore_limit),
-                "drive.mean_gradient_ramp": ramp, "bed.hold_time": hold,
-                "run.periods": None, "run.end_time": ramp_time,
-                "run.metrics_interval": 0.05, "run.snapshot_interval": 1.0,
-                "run.checkpoint_interval": 2.0})
-            m = run_case_data(data, out, f"threshold_d{1e3 * d:g}mm", ranks)
+            data = threshold_case(d, pipe_length, ramp_time, hold, n_cross,
+                                  axial_refinement, bandwidth, dispersion, pore_limit)
+            name = (f"threshold_d{1e3 * d:g}mm"
+                    f"{f'_n{n_cross}_axial{axial_refinement}' if axial_refinement != 1 else ''}")
+            m = run_case_data(data, out, name, ranks)
             out_ms += threshold_measurements(data, m)
     return out_ms
 
@@ -138,6 +157,7 @@ def threshold_measurements(data: dict[str, Any], m: dict[str, np.ndarray]
               "ramp": ramp, "hold_s": hold, "threshold_time_s": t_c,
               "theta_at_release": released, "reference_flux": REFERENCE_FLUX,
               "window_s": WINDOW, "n_cross": spec.geometry.n_cross,
+              "n_axial": spec.geometry.n_axial,
               "bandwidth_m": spec.coupling.bandwidth,
               "turbulent_dispersion": spec.coupling.turbulent_dispersion,
               "turbulence_pore_limit": spec.coupling.turbulence_pore_limit,

@@ -108,3 +108,18 @@ def test_the_measurements_of_one_run():
     assert ratio.measured == pytest.approx(0.1245 / expected, rel=1e-9) and not ratio.passed
     assert ratio.params["porosity"] == pytest.approx(porosity, rel=1e-12)
     assert held.measured == pytest.approx(0.02 / expected, rel=1e-9) and held.passed
+
+
+def test_the_threshold_case_takes_the_finer_cells_it_is_given():
+    """The refinement study's grid (docs/validation-bed.md): the section cells and first
+    cell as ``n_cross`` says, the reference's 5.6 mm axial cells divided by
+    ``axial_refinement``; the ramp and hold as asked."""
+    from solver.studies.threshold import RAMP_END, RAMP_START, threshold_case
+
+    plain = threshold_case(0.003, 0.045, 12.0, 1.0, 16, 1, 0.004, True, True)
+    finer = threshold_case(0.003, 0.045, 12.0, 1.0, 32, 2, 0.004, True, True)
+    assert (plain["geometry"]["n_axial"], finer["geometry"]["n_axial"]) == (8, 16)
+    assert (plain["geometry"]["n_cross"], finer["geometry"]["n_cross"]) == (16, 32)
+    assert finer["geometry"]["first_cell"] == pytest.approx(0.001125)
+    assert finer["drive"]["mean_gradient_ramp"] == [[0.0, RAMP_START], [12.0, RAMP_END[0.003]]]
+    assert finer["bed"]["hold_time"] == 1.0 and finer["run"]["end_time"] == 12.0
