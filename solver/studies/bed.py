@@ -118,26 +118,28 @@ def segment_area(radius: float, height: float) -> float:
 PACKING = 0.60
 
 
-def steady_bed_fields(diameter: float, n_cross: int, bandwidth: float, dispersion: bool,
-                      pore_limit: bool, n_axial: int) -> dict[str, Any]:
+def bed_grid_fields(pipe_length: float, n_cross: int = 16, axial_refinement: int = 1
+                    ) -> dict[str, Any]:
+    """The grid of the bed cases, as ``--set`` overrides: ``n_cross`` section cells with
+    the first cell 3 mm × 12 / n_cross (the reference's 2.25 mm at 16, to round-off),
+    and the reference's 5.6 mm axial cells over a pipe ``pipe_length`` (m) long divided
+    into ``axial_refinement`` each."""
+    n_axial = reference_in_pipe(pipe_length)["geometry"]["n_axial"]
+    return {"geometry.n_cross": n_cross, "geometry.first_cell": 0.003 * 12 / n_cross,
+            "geometry.n_axial": axial_refinement * n_axial}
+
+
+def steady_bed_fields(diameter: float, bandwidth: float, dispersion: bool,
+                      pore_limit: bool) -> dict[str, Any]:
     """The fields the steady-flow bed cases (``threshold``, ``bedload``) set alike, as
-    ``--set`` overrides: ``n_cross`` section cells (first cell 3 mm × 12 / n_cross) and
-    ``n_axial`` axial cells, the kernel ``bandwidth`` (m), no figures, the turbulent
+    ``--set`` overrides: the kernel ``bandwidth`` (m), no figures, the turbulent
     dispersion and the pores' limit on the turbulence as asked, no oscillation, and the
     liquid step of the reference case (0.93 ms) for grains of either size (``diameter``,
     m)."""
-    return {"geometry.n_cross": n_cross, "geometry.first_cell": 0.003 * 12 / n_cross,
-            "geometry.n_axial": n_axial,
-            "coupling.bandwidth": bandwidth, "output.figures": False,
+    return {"coupling.bandwidth": bandwidth, "output.figures": False,
             "coupling.turbulent_dispersion": dispersion,
             "coupling.turbulence_pore_limit": pore_limit, "drive.u0": 0.0,
             "coupling.substeps": 200 if diameter < 0.0025 else 100}
-
-
-def refined_axial_cells(pipe_length: float, axial_refinement: int) -> int:
-    """The axial cell count of the reference pipe ``pipe_length`` (m) long with its
-    axial cells (5.6 mm) divided into ``axial_refinement``."""
-    return axial_refinement * reference_in_pipe(pipe_length)["geometry"]["n_axial"]
 
 
 def single_size_bed(diameter: float, pipe_length: float, depth: float, source: str,
@@ -308,16 +310,17 @@ def reference_in_pipe(pipe_length: float, changes: dict[str, Any] | None = None,
 @validation_case("plug-flow",
                  reduced={"pipe_length": 0.045, "bracket": True, "ranks": 1},
                  pipe_length=PIPE_LENGTH, tilt_range=(0.05, 0.6), tilt_steps=5,
-                 sleath_range=(0.05, 0.4), sleath_steps=4, bracket=False, ranks=2,
-                 tolerance=0.25, workdir="")
+                 sleath_range=(0.05, 0.4), sleath_steps=4, bracket=False, n_cross=16,
+                 axial_refinement=1, ranks=2, tolerance=0.25, workdir="")
 def plug_flow(pipe_length: float, tilt_range: tuple, tilt_steps: int, sleath_range: tuple,
-              sleath_steps: int, bracket: bool, ranks: int, tolerance: float, workdir: str
-              ) -> list[Measurement]:
+              sleath_steps: int, bracket: bool, n_cross: int, axial_refinement: int,
+              ranks: int, tolerance: float, workdir: str) -> list[Measurement]:
     """The bed fails as a block at Sleath's S_c = (1 − n) tan φ, tan φ the bed's own.
 
     The reference case (its mix, contact law, grid and drive period) in a pipe
     ``pipe_length`` long, the grain counts and axial cells scaled to it (the reduced
-    case halves them: the same bed depth and cells). Full: S_c by bisection in
+    case halves them: the same bed depth and cells), on the grid of
+    :func:`bed_grid_fields` (``n_cross``, ``axial_refinement``). Full: S_c by bisection in
     ``sleath_range`` (``sleath_steps`` halvings), against (1 − n) β_c within
     ``tolerance`` (relative). ``bracket`` (the reduced check): two runs only, at
     (1 ∓ ``tolerance``) (1 − n) β_c; the bed must hold at the first and fail at the
@@ -334,7 +337,12 @@ def plug_flow(pipe_length: float, tilt_range: tuple, tilt_steps: int, sleath_ran
     from solver.cases.schema import parse_case
     from solver.cases.setup import build_grid
 
-    data = reference_in_pipe(pipe_length, source="plug-flow")
+    # the reference grid itself unless asked otherwise (bed_grid_fields' first cell is
+    # the reference's to round-off only, and a changed grid would settle a new bed)
+    refined = (n_cross, axial_refinement) != (16, 1)
+    data = reference_in_pipe(pipe_length, bed_grid_fields(pipe_length, n_cross,
+                                                          axial_refinement)
+                             if refined else {}, "plug-flow")
     spec = parse_case(data, "plug-flow")
     grid = build_grid(spec)
     state, _ = settled_bed(spec, grid)
@@ -351,6 +359,7 @@ def plug_flow(pipe_length: float, tilt_range: tuple, tilt_steps: int, sleath_ran
     expected = sleath_plug_threshold(porosity, math.atan(beta_c)) \
         if math.isfinite(beta_c) else math.nan
     params = {"porosity": porosity, "bed_height_m": height, "beta_c": beta_c,
+              "n_cross": n_cross, "n_axial": spec.geometry.n_axial,
               "beta_c_half_width": beta_err, "friction_angle_deg": math.degrees(
                   math.atan(beta_c)) if math.isfinite(beta_c) else math.nan,
               "slip_velocity_m_s": v_slip, "hold_s": hold, "particles": spec.n_particles,

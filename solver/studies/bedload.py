@@ -58,7 +58,7 @@ import numpy as np
 from solver.cases.schema import LIFETIME_CONSTANT
 from solver.reference import GRAVITY, PIPE_DIAMETER
 from solver.studies.bed import (
-    refined_axial_cells,
+    bed_grid_fields,
     run_case_data,
     segment_area,
     single_size_bed,
@@ -426,8 +426,8 @@ def bedload_case(diameter: float, pipe_length: float, depth: float, fixed_depth:
                  for th in thetas]
     points, plateaus = level_schedule(gradients, hold, first, each, ramp)
     data = single_size_bed(diameter, pipe_length, depth, "bedload", {
-        **steady_bed_fields(diameter, n_cross, bandwidth, dispersion, pore_limit,
-                            refined_axial_cells(pipe_length, axial_refinement)),
+        **bed_grid_fields(pipe_length, n_cross, axial_refinement),
+        **steady_bed_fields(diameter, bandwidth, dispersion, pore_limit),
         "coupling.dispersion_lifetime": dispersion_lifetime,
         "drive.mean_gradient_ramp": points, "bed.hold_time": hold,
         "bed.fixed_depth": fixed_depth,

@@ -42,7 +42,7 @@ import numpy as np
 
 from solver.reference import GRAVITY
 from solver.studies.bed import (
-    refined_axial_cells,
+    bed_grid_fields,
     run_case_data,
     single_size_bed,
     steady_bed_fields,
@@ -95,8 +95,8 @@ def threshold_case(diameter: float, pipe_length: float, ramp_time: float, hold: 
     and the reference's axial cells divided by ``axial_refinement``."""
     ramp = [[0.0, RAMP_START], [ramp_time, RAMP_END[diameter]]]
     return single_size_bed(diameter, pipe_length, BED_DEPTH, "threshold", {
-        **steady_bed_fields(diameter, n_cross, bandwidth, dispersion, pore_limit,
-                            refined_axial_cells(pipe_length, axial_refinement)),
+        **bed_grid_fields(pipe_length, n_cross, axial_refinement),
+        **steady_bed_fields(diameter, bandwidth, dispersion, pore_limit),
         "drive.mean_gradient_ramp": ramp, "bed.hold_time": hold,
         "run.periods": None, "run.end_time": ramp_time,
         "run.metrics_interval": 0.05, "run.snapshot_interval": 1.0,

@@ -37,7 +37,7 @@ import numpy as np
 
 from solver.cases.schema import LIFETIME_CONSTANT
 from solver.reference import GRAVITY, PIPE_LENGTH
-from solver.studies.bed import SLIP_VELOCITY, reference_in_pipe, run_case_data
+from solver.studies.bed import SLIP_VELOCITY, bed_grid_fields, reference_in_pipe, run_case_data
 from solver.validation import sediment as sed
 from solver.validation.registry import Measurement, validation_case
 
@@ -93,14 +93,12 @@ def wave_friction_case(pipe_length: float, n_cross: int, axial_refinement: int,
     in a pipe ``pipe_length`` long on ``n_cross`` section cells (first cell 3 mm ×
     12/n_cross), its axial cells divided by ``axial_refinement``, kernel ``bandwidth``
     (m), and the coupling options (see :func:`wave_friction`)."""
-    data = reference_in_pipe(pipe_length, {
-        "geometry.n_cross": n_cross, "geometry.first_cell": 0.003 * 12 / n_cross,
+    return reference_in_pipe(pipe_length, {
+        **bed_grid_fields(pipe_length, n_cross, axial_refinement),
         "coupling.bandwidth": bandwidth, "output.figures": False,
         "coupling.turbulent_dispersion": dispersion,
         "coupling.dispersion_lifetime": dispersion_lifetime,
         "coupling.turbulence_pore_limit": pore_limit}, "wave-friction")
-    data["geometry"]["n_axial"] *= axial_refinement
-    return data
 
 
 @validation_case("wave-friction",

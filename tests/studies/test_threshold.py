@@ -123,3 +123,16 @@ def test_the_threshold_case_takes_the_finer_cells_it_is_given():
     assert finer["geometry"]["first_cell"] == pytest.approx(0.001125)
     assert finer["drive"]["mean_gradient_ramp"] == [[0.0, RAMP_START], [12.0, RAMP_END[0.003]]]
     assert finer["bed"]["hold_time"] == 1.0 and finer["run"]["end_time"] == 12.0
+
+
+def test_the_bed_cases_grid_is_the_references_or_its_halved_cells():
+    from solver.studies.bed import bed_grid_fields, reference_in_pipe
+
+    ref = reference_in_pipe(0.09)["geometry"]
+    plain, finer = bed_grid_fields(0.09), bed_grid_fields(0.09, 32, 2)
+    assert plain["geometry.n_cross"] == ref["n_cross"] == 16
+    assert plain["geometry.n_axial"] == ref["n_axial"] == 16
+    assert plain["geometry.first_cell"] == pytest.approx(ref["first_cell"], rel=1e-12)
+    assert finer == {"geometry.n_cross": 32, "geometry.n_axial": 32,
+                     "geometry.first_cell": pytest.approx(0.5 * ref["first_cell"])}
+    assert bed_grid_fields(0.045, 32, 2)["geometry.n_axial"] == 16
