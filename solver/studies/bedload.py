@@ -439,7 +439,7 @@ def bedload_case(diameter: float, pipe_length: float, depth: float, fixed_depth:
 
 @validation_case("bedload",
                  # half the pipe, two levels (θ ≈ 0.21, 0.39), shorter plateaus, one rank:
-                 # measured 0.62 and 1.46 x Wong-Parker in 116 s
+                 # measured 0.50 and 1.48 x Wong-Parker (θ_s 0.20, 0.39) in 187 s
                  reduced={"pipe_length": 0.0225, "thetas": (0.27, 0.55), "hold": 1.0,
                           "first": 1.5, "each": 1.5, "average": 0.5, "ranks": 1},
                  diameters=(0.003,), pipe_length=0.045, depth=BED_DEPTH,
