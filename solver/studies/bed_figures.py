@@ -257,7 +257,8 @@ def bedload_figure(results: list[dict], out: Path, unfixed: dict | None = None) 
                           label=f"fit {a:.2g} (θ − 0.0495)^{m:.2f}")
         else:
             ax.loglog(x[y > 0], y[y > 0], "s", mfc="none", color=colour,
-                      label=label + " (near-bed cells halved)")
+                      label=f"{1e3 * d:g} mm, cells halved (n_cross {n}): "
+                            f"exponent {p['exponent']:.2f}")
         shown[f"{1e3 * d:g} mm, n_cross {n}" + (f", {extra}" if extra else "")] = {
             "theta": x.tolist(), "qstar": y.tolist(), "exponent": p["exponent"],
             "ratio_to_wong_parker": [v["ratio_to_wong_parker"] for v in p["levels"]]}
