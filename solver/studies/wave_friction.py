@@ -153,7 +153,7 @@ def wave_friction(pipe_length: float, amplitudes: tuple, periods: float, n_cross
         case = apply_overrides(base, {
             "drive.u0": u0, "run.periods": periods, "run.metrics_interval": period / 40,
             "run.snapshot_interval": period * periods, "run.checkpoint_interval": period,
-            "geometry.n_cross": n, "geometry.first_cell": 0.003 * 12 / n}, "wave-friction")
+            **bed_grid_fields(pipe_length, n, axial_refinement)}, "wave-friction")
         m = run_case_data(case, out, f"held_u{u0:g}_n{n}", ranks)
         row = {"u0": u0, "n_cross": n, **peak_stresses(m, 1.0),
                **law_stresses(u0, period, diameters, d_mean, rho_f)}
